@@ -1,0 +1,24 @@
+# morphlib experiment suite: data-driven shape morphing (Gao, Lai, Huang, Hu, Eurographics 2013).
+#
+#   snakemake --cores 2                                   default run (procedural database)
+#   snakemake --cores 2 --configfile config/paper.yaml    paper reproduction on ../shared/datasets
+#   snakemake -n                                          dry run
+from snakemake.utils import min_version, validate
+
+min_version("8.0")
+
+
+configfile: "config/config.yaml"
+
+
+validate(config, "workflow/schemas/config.schema.yaml")
+
+
+include: "workflow/rules/common.smk"
+include: "workflow/rules/database.smk"
+
+
+rule all:
+    input:
+        all_outputs(),
+    default_target: True

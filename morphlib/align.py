@@ -1,0 +1,95 @@
+"""Rigid alignment (Procrustes / Kabsch): rotation and translation, no scaling, no reflection."""
+
+import numpy as np
+
+
+def procrustes(X, Y, weights=None):
+    """Best rigid motion taking ``X`` onto ``Y`` in the least-squares sense.
+
+    Parameters
+    ----------
+    X, Y : (n, 3) float64
+        Corresponding points.
+    weights : (n,) float64, optional
+        Non-negative per-point weights.
+
+    Returns
+    -------
+    R : (3, 3) float64
+        Proper rotation (det R = +1).
+    t : (3,) float64
+        Translation, so that ``Y ≈ X @ R.T + t``.
+    """
+    X = np.asarray(X, dtype=np.float64)
+    Y = np.asarray(Y, dtype=np.float64)
+    w = np.ones(len(X)) if weights is None else np.asarray(weights, dtype=np.float64)
+    w = w / w.sum()
+    cx, cy = w @ X, w @ Y
+    H = (X - cx).T @ ((Y - cy) * w[:, None])
+    U, _, Vt = np.linalg.svd(H)
+    # Reflection fix: flip the singular vector of the smallest singular value.
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T)) or 1.0])
+    R = Vt.T @ D @ U.T
+    return R, cy - cx @ R.T
+
+
+def rigid_align(X, Y, weights=None):
+    """``X`` moved rigidly onto ``Y``: (n, 3) float64."""
+    R, t = procrustes(X, Y, weights)
+    return np.asarray(X, dtype=np.float64) @ R.T + t
+
+
+def procrustes_batch(X, Y):
+    """Best rigid motions taking each ``X[k]`` onto ``Y`` (or ``Y[k]``).
+
+    Parameters
+    ----------
+    X : (K, n, 3) float64
+    Y : (n, 3) or (K, n, 3) float64
+
+    Returns
+    -------
+    R : (K, 3, 3) float64
+    t : (K, 3) float64
+        ``Y[k] ≈ X[k] @ R[k].T + t[k]``.
+    """
+    X = np.asarray(X, dtype=np.float64)
+    Y = np.broadcast_to(np.asarray(Y, dtype=np.float64), X.shape)
+    cx, cy = X.mean(axis=1), Y.mean(axis=1)
+    H = np.einsum("kni,knj->kij", X - cx[:, None], Y - cy[:, None])
+    U, _, Vt = np.linalg.svd(H)
+    d = np.sign(np.linalg.det(np.einsum("kji,klj->kil", Vt, U)))
+    d[d == 0] = 1.0
+    Vt = Vt.copy()
+    Vt[:, 2, :] *= d[:, None]
+    R = np.einsum("kji,klj->kil", Vt, U)
+    return R, cy - np.einsum("kj,kij->ki", cx, R)
+
+
+def align_to(vertices, target):
+    """Each model of ``vertices (K, n, 3)`` moved rigidly onto ``target (n, 3)``: (K, n, 3) float64."""
+    vertices = np.asarray(vertices, dtype=np.float64)
+    R, t = procrustes_batch(vertices, target)
+    return np.einsum("kni,kji->knj", vertices, R) + t[:, None, :]
+
+
+def align_database(vertices, reference=0):
+    """Align every model rigidly onto one reference model.
+
+    Parameters
+    ----------
+    vertices : (N, n, 3) float64
+    reference : int
+        Index of the model the others are aligned to (it is left where it is).
+
+    Returns
+    -------
+    aligned : (N, n, 3) float64
+    rotations : (N, 3, 3) float64
+    translations : (N, 3) float64
+        ``aligned[k] = vertices[k] @ rotations[k].T + translations[k]``.
+    """
+    vertices = np.asarray(vertices, dtype=np.float64)
+    R, t = procrustes_batch(vertices, vertices[reference])
+    R[reference], t[reference] = np.eye(3), 0.0
+    return np.einsum("kni,kji->knj", vertices, R) + t[:, None, :], R, t

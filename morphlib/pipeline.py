@@ -1,0 +1,151 @@
+"""Workflow stages as functions of file paths.
+
+Each function reads its inputs, calls the library and writes its outputs atomically, so the
+Snakemake scripts in ``workflow/scripts/`` stay a few lines long and tests can call the same code.
+"""
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from morphlib.io import atomic_output
+
+
+def log(message):
+    """Progress line on standard error (redirected to the rule's log by the scripts)."""
+    print(message, file=sys.stderr, flush=True)
+
+
+def save_npz(path, **arrays):
+    """``numpy.savez_compressed`` written atomically."""
+    with atomic_output(path) as tmp:
+        with open(tmp, "wb") as handle:
+            np.savez_compressed(handle, **arrays)
+    return Path(path)
+
+
+def save_json(path, data):
+    """JSON written atomically (numpy scalars and arrays converted)."""
+    with atomic_output(path) as tmp:
+        Path(tmp).write_text(json.dumps(data, indent=2, default=_jsonable) + "\n")
+    return Path(path)
+
+
+def save_text(path, text):
+    with atomic_output(path) as tmp:
+        Path(tmp).write_text(text)
+    return Path(path)
+
+
+def _jsonable(value):
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def generate_database(output, character="default", seed=0, n_models=80, n_heldout=200):
+    """Write the procedural database of ``character`` to ``output`` (.npz)."""
+    from morphlib.procedural import generate_database as generate, save_database_npz
+
+    log(f"generating procedural database {character!r} (seed {seed}, {n_models} models, {n_heldout} held out)")
+    data = generate(seed=seed, n_models=n_models, n_heldout=n_heldout, character=character)
+    save_database_npz(output, data)
+    log(f"wrote {output}: {data['vertices'].shape[0]} models x {data['vertices'].shape[1]} vertices")
+
+
+def build_database(source, output):
+    """Read and validate a database (folder, .npz, procedural:NAME); write it as float64 .npz."""
+    from morphlib.database import load_database
+
+    database = load_database(source)
+    log(f"{source}: {database.n_models} models, {database.n_vertices} vertices, {len(database.faces)} faces")
+    database.save_npz(output)
+
+
+def align_database(source, output, reference=0):
+    """Rigidly align every model to model ``reference`` (Procrustes, no scale, no reflection)."""
+    from morphlib.align import align_database as align, align_to
+    from morphlib.database import MeshDatabase, load_database
+
+    database = load_database(source)
+    aligned, rotations, translations = align(database.vertices, reference=reference)
+    residual = np.sqrt(((aligned - aligned[reference]) ** 2).sum(-1).mean(-1))
+    log(f"aligned {database.n_models} models to model {reference}; RMS residual "
+        f"median {np.median(residual):.4g}, max {residual.max():.4g}")
+    extras = dict(database.extras, align_rotations=rotations, align_translations=translations)
+    if "heldout_vertices" in extras:
+        extras["heldout_vertices"] = align_to(extras["heldout_vertices"], aligned[reference])
+    MeshDatabase(aligned, database.faces, database.names, extras, database.path).save_npz(output)
+
+
+def distance_matrix(source, output):
+    """d̄ and d = d̄² of Eq. 1 for all pairs of the aligned database."""
+    from morphlib.database import load_database
+    from morphlib.distance import distance_matrix as distances
+
+    database = load_database(source, validate=False)
+    dbar = distances(database.vertices)
+    log(f"distance matrix {dbar.shape}: median d̄ {np.median(dbar[np.triu_indices(len(dbar), 1)]):.4g}")
+    save_npz(output, dbar=dbar, d=dbar**2, names=database.names)
+
+
+def plot_rank_fit(inputs, datasets, figure, table, fit_fraction=0.5):
+    """Figure 1: rank function of d̄ and its quadratic fit, one curve pair per dataset, plus a TSV."""
+    import pandas as pd
+
+    from morphlib.distance import rank_fit
+
+    curves, rows = {}, []
+    for name, path in zip(datasets, inputs):
+        with np.load(path) as data:
+            dbar = data["dbar"]
+        curves[name] = dbar
+        fit = rank_fit(dbar, fit_fraction=fit_fraction)
+        rows.append({"dataset": name, "models": len(dbar), **fit, "fit_fraction": fit_fraction})
+    from morphlib.figures import plot_rank_fit as plot
+
+    plot(curves, figure)
+    with atomic_output(table) as tmp:
+        pd.DataFrame(rows).to_csv(tmp, sep="\t", index=False, float_format="%.6g")
+    log(pd.DataFrame(rows).to_string(index=False))
+
+
+class logged:
+    """Context manager for Snakemake scripts: stderr (and stdout) go to the rule's log, and a
+    :class:`~morphlib.errors.MorphlibError` ends the script with its one-line message (also
+    printed to the console's stderr) and exit status 1."""
+
+    def __init__(self, snakemake):
+        self.log_path = snakemake.log[0] if len(snakemake.log) else None
+
+    def __enter__(self):
+        self.console = sys.__stderr__
+        if self.log_path:
+            Path(self.log_path).parent.mkdir(parents=True, exist_ok=True)
+            self.handle = open(self.log_path, "w", buffering=1)
+            sys.stderr = sys.stdout = self.handle
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        from morphlib.errors import MorphlibError
+
+        if self.log_path:
+            sys.stderr, sys.stdout = sys.__stderr__, sys.__stdout__
+            self.handle.close()
+        if exc_type is not None and issubclass(exc_type, MorphlibError):
+            message = f"morphlib: error: {exc}"
+            print(message, file=self.console)
+            if self.log_path:
+                with open(self.log_path, "a") as handle:
+                    handle.write(message + "\n")
+            raise SystemExit(1)
+        if exc_type is not None and self.log_path:
+            import traceback
+
+            with open(self.log_path, "a") as handle:
+                traceback.print_exception(exc_type, exc, tb, file=handle)
+        return False

@@ -1,0 +1,176 @@
+"""Checks of a same-connectivity mesh database.
+
+:func:`check_database` returns every problem found as a one-line message; :func:`require_valid`
+raises the first of them as a :class:`~morphlib.errors.DatabaseError`. Unreferenced vertices are a
+warning, and :func:`drop_unreferenced` removes them from every model consistently.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from morphlib.errors import DatabaseError, located
+
+#: A face counts as degenerate when its area is below this fraction of the mean face area.
+DEGENERATE_AREA_FRACTION = 1e-12
+
+
+@dataclass
+class ValidationReport:
+    """Problems (errors) and warnings found in a database, each a one-line message."""
+
+    path: object = None
+    problems: list = field(default_factory=list)
+    warnings: list = field(default_factory=list)
+
+    @property
+    def ok(self):
+        return not self.problems
+
+    def summary(self):
+        lines = [located(self.path, p) for p in self.problems]
+        lines += [located(self.path, "warning: " + w) for w in self.warnings]
+        return "\n".join(lines)
+
+
+def directed_edges(F):
+    """All directed half-edges of the faces: (3m, 2) int64, face f contributes rows 3f..3f+2."""
+    return np.stack([F, np.roll(F, -1, axis=1)], axis=2).reshape(-1, 2)
+
+
+def edge_face_counts(F, n_vertices):
+    """Undirected edges with how many faces use them and how many use them in each direction.
+
+    Returns
+    -------
+    edges : (E, 2) int64
+        Unique undirected edges (i < j).
+    counts : (E,) int64
+        Number of faces containing each edge.
+    forward : (E,) int64
+        Number of faces traversing the edge as i -> j.
+    """
+    half = directed_edges(F)
+    lo, hi = half.min(axis=1), half.max(axis=1)
+    key = lo * np.int64(n_vertices) + hi
+    unique, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+    forward = np.bincount(inverse, weights=(half[:, 0] < half[:, 1]), minlength=len(unique)).astype(np.int64)
+    edges = np.stack([unique // n_vertices, unique % n_vertices], axis=1)
+    return edges, counts, forward
+
+
+def triangle_areas(V, F):
+    """Areas of the faces of one mesh (m,) or of a stack of meshes (N, m)."""
+    a, b, c = V[..., F[:, 0], :], V[..., F[:, 1], :], V[..., F[:, 2], :]
+    return 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=-1)
+
+
+def check_database(vertices, faces, names=None, path=None):
+    """Check a database and collect every problem.
+
+    Parameters
+    ----------
+    vertices : (N, n, 3) array_like of float
+    faces : (m, 3) array_like of int
+    names : (N,) sequence of str, optional
+        Used in messages to say which model is affected.
+    path : str or Path, optional
+        The file or folder the database came from (named in every message).
+
+    Returns
+    -------
+    ValidationReport
+    """
+    report = ValidationReport(path=path)
+    vertices = np.asarray(vertices)
+    faces = np.asarray(faces)
+    if vertices.ndim != 3 or vertices.shape[-1] != 3:
+        report.problems.append(f"vertices must have shape (models, n, 3), got {vertices.shape}")
+        return report
+    if faces.ndim != 2 or faces.shape[1] != 3:
+        report.problems.append(f"faces must have shape (m, 3) (triangles), got {faces.shape}")
+        return report
+    N, n, _ = vertices.shape
+    names = [str(x) for x in names] if names is not None else [f"model {i}" for i in range(N)]
+    if N == 0:
+        report.problems.append("database has no models")
+        return report
+    if N == 1:
+        report.problems.append("database has only one model (need at least two)")
+    if len(faces) == 0:
+        report.problems.append("database has no faces")
+        return report
+    if not np.issubdtype(faces.dtype, np.integer):
+        report.problems.append(f"faces must be integers, got {faces.dtype}")
+        return report
+    if faces.min() < 0 or faces.max() >= n:
+        bad = int(np.count_nonzero((faces < 0) | (faces >= n)))
+        report.problems.append(f"{bad} face indices out of range [0, {n - 1}] (found {faces.min()}..{faces.max()})")
+        return report
+
+    finite = np.isfinite(vertices).all(axis=(1, 2))
+    for i in np.nonzero(~finite)[0][:5]:
+        count = int(np.count_nonzero(~np.isfinite(vertices[i]).all(axis=1)))
+        report.problems.append(f"{names[i]}: {count} vertices with NaN or infinite coordinates")
+    if not finite.all():
+        return report
+
+    if len(np.unique(np.sort(faces, axis=1), axis=0)) < len(faces):
+        report.problems.append("duplicate faces (the same three vertices twice)")
+    repeated = (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 0] == faces[:, 2])
+    if repeated.any():
+        report.problems.append(f"{int(repeated.sum())} faces repeat a vertex index")
+
+    areas = triangle_areas(vertices.astype(np.float64), faces)
+    threshold = DEGENERATE_AREA_FRACTION * areas.mean(axis=1, keepdims=True)
+    degenerate = areas <= threshold
+    for i in np.nonzero(degenerate.any(axis=1))[0][:5]:
+        report.problems.append(f"{names[i]}: {int(degenerate[i].sum())} zero-area faces")
+
+    edges, counts, forward = edge_face_counts(faces, n)
+    non_manifold = counts > 2
+    if non_manifold.any():
+        i, j = edges[non_manifold][0]
+        report.problems.append(f"{int(non_manifold.sum())} non-manifold edges (e.g. {i}-{j} is shared by "
+                               f"{int(counts[non_manifold][0])} faces)")
+    inconsistent = (counts == 2) & (forward != 1)
+    if inconsistent.any():
+        i, j = edges[inconsistent][0]
+        report.problems.append(f"inconsistent winding: {int(inconsistent.sum())} edges are traversed in the same "
+                               f"direction by both faces (e.g. edge {i}-{j})")
+
+    unreferenced = n - len(np.unique(faces))
+    if unreferenced:
+        report.warnings.append(f"{unreferenced} unreferenced vertices (dropped from every model)")
+    return report
+
+
+def require_valid(vertices, faces, names=None, path=None):
+    """Raise :class:`DatabaseError` with the first problem found; return the report otherwise."""
+    report = check_database(vertices, faces, names, path)
+    if report.problems:
+        more = f" (and {len(report.problems) - 1} more problems)" if len(report.problems) > 1 else ""
+        raise DatabaseError(located(path, report.problems[0] + more))
+    return report
+
+
+def drop_unreferenced(vertices, faces):
+    """Remove vertices that no face uses, consistently across all models.
+
+    Parameters
+    ----------
+    vertices : (N, n, 3) float64
+    faces : (m, 3) int64
+
+    Returns
+    -------
+    vertices : (N, n', 3) float64
+    faces : (m, 3) int64
+        Re-indexed; the relative order of the kept vertices is unchanged.
+    kept : (n',) int64
+        Original indices of the kept vertices.
+    """
+    kept = np.unique(faces)
+    remap = np.full(vertices.shape[1], -1, dtype=np.int64)
+    remap[kept] = np.arange(len(kept))
+    return vertices[:, kept], remap[faces], kept
