@@ -16,6 +16,11 @@ validate(config, "workflow/schemas/config.schema.yaml")
 
 include: "workflow/rules/common.smk"
 include: "workflow/rules/database.smk"
+include: "workflow/rules/shape_space.smk"
+include: "workflow/rules/path.smk"
+include: "workflow/rules/interpolate.smk"
+include: "workflow/rules/evaluate.smk"
+include: "workflow/rules/report.smk"
 
 
 rule all:

@@ -25,23 +25,77 @@ align:
 rank_fit:
   fit_fraction: 0.5
 
+# Upsampling (Sec. 3.2 step 1): databases with fewer than `max_size` models are clustered with
+# Affinity Propagation (preference null = median similarity, scikit-learn's default) and one model
+# is ARAP-interpolated half-way between every pair inside each cluster.
+upsample:
+  max_size: 200
+  preference: null
+
+# Path optimisation (Sec. 3.3). solver: "fast" (exact active-set QP on Gram matrices) or "cvxpy"
+# (the paper's CVX formulation, slow, kept as the reference).
+path:
+  solver: fast
+  max_iterations: 50
+  tol: 1.0e-9
+
+# Reference-guided interpolation (Sec. 3.4).
+interpolation:
+  frames: 22              # frames in all, source and target included (20 in-between)
+  eps: 6.0                # Gaussian weight width, omega_k(t) ~ exp(-eps |t - t_k|^2)
+  gamma: 0.001            # per-vertex closeness to the references (Eq. 5)
+  iterations: 3           # local/global iterations per frame
+  time_spacing: uniform   # reference times: uniform (paper) or distance (cumulative Eq. 1 distance)
+
+# Evaluation: methods compared on every experiment, and the two protocols on sequence data.
+evaluation:
+  methods: [datadriven, arap, poisson, linear]
+  plausibility:
+    pairs: 5              # far-apart source/target pairs per dataset
+    keep_every: 2         # sequences: keep every 2nd frame in the database, hold out the others
+  fidelity:
+    pairs: 3              # (a, a + gap) pairs per dataset, frames between them removed
+    gap: 6
+
 # Catalogue of known datasets. `path` is relative to dataset_root; `procedural` names a character
-# of the embedded generator instead. `up` is the up axis for figures.
+# of the embedded generator instead. `up` is the up axis for figures. `experiments` are showcase
+# morphs (model index or name; for the procedural database the pairs stored with it, by name).
+# `sequence: [first, last]` marks models first..last as one ordered motion. `protocols` lists the
+# evaluation protocols to run on the dataset.
 catalogue:
   default:
     procedural: default
     up: "y"
+    experiments:
+      - {name: arms_overhead}
+      - {name: stride_mirror}
+      - {name: twist}
+    protocols: [plausibility, fidelity]
   sumner_horse_gallop:
     path: sumner_horse_gallop/sumner_horse_gallop.npz
     up: "y"
-  sumner_horse_poses:
-    path: sumner_horse_poses/sumner_horse_poses.npz
-    up: "y"
+    sequence: [1, 48]
+    experiments:
+      - {name: gallop_06_30, source: 6, target: 30}
+      - {name: gallop_12_36, source: 12, target: 36}
+    protocols: [plausibility, fidelity]
   vlasic_samba:
     path: vlasic_samba/vlasic_samba.npz
     up: "y"
+    sequence: [0, 174]
+    experiments:
+      - {name: samba_092_112, source: 92, target: 112}
+      - {name: samba_071_092, source: 71, target: 92}
+    protocols: [plausibility, fidelity]
   scape_convmesh_2161:
     path: scape_convmesh_2161/scape_convmesh_2161.npz
+    up: "x"
+    experiments:
+      - {name: scape_33_70, source: 33, target: 70}
+      - {name: scape_14_33, source: 14, target: 33}
+      - {name: scape_18_55, source: 18, target: 55}
+  sumner_horse_poses:
+    path: sumner_horse_poses/sumner_horse_poses.npz
     up: "y"
   sumner_cat_poses:
     path: sumner_cat_poses/sumner_cat_poses.npz

@@ -2,6 +2,8 @@
 import sys
 from pathlib import Path
 
+from morphlib.experiments import experiment_names, variant_names
+
 
 def _resolve_datasets():
     """Requested datasets that can run here; the others are reported once and skipped."""
@@ -29,10 +31,15 @@ def _resolve_datasets():
 
 DATASETS = _resolve_datasets()
 PROCEDURAL = sorted({e["procedural"] for e in config["catalogue"].values() if "procedural" in e})
+PROCEDURAL_USED = sorted({spec["procedural"] for d, spec in config["catalogue"].items()
+                          if d in DATASETS and "procedural" in spec})
 
 
 wildcard_constraints:
     dataset="|".join(sorted(config["catalogue"])),
+    variant=r"full|plausibility|fidelity-\d+",
+    experiment=r"[A-Za-z0-9_.]+(-\d+)?",
+    method="datadriven|arap|poisson|linear",
     character="|".join(PROCEDURAL) if PROCEDURAL else "none",
 
 
@@ -44,7 +51,71 @@ def dataset_source(wildcards):
     return str(Path(config["dataset_root"]) / entry["path"])
 
 
+def spec(dataset):
+    return config["catalogue"][dataset]
+
+
+def experiments_of(dataset):
+    """Static experiment names of a dataset (indices are resolved at run time)."""
+    return experiment_names(spec(dataset), config["evaluation"])
+
+
+def variants_of(dataset):
+    return variant_names(spec(dataset), config["evaluation"])
+
+
+def experiment_variant(wildcards):
+    """Database variant guiding an experiment: its protocol's own, or the full database."""
+    name = wildcards.experiment
+    if name.startswith("fidelity-"):
+        return name
+    if name.startswith("plausibility-") and "plausibility" in variants_of(wildcards.dataset):
+        return "plausibility"
+    return "full"
+
+
+def morph_outputs(dataset):
+    return expand(
+        "results/morph/{dataset}/{experiment}/{method}.npz",
+        dataset=dataset,
+        experiment=experiments_of(dataset),
+        method=config["evaluation"]["methods"],
+    )
+
+
+def showcase_of(dataset):
+    return [e["name"] for e in spec(dataset).get("experiments", [])]
+
+
+def metric_files():
+    return [
+        f"results/metrics/{d}/{e}/{m}.json"
+        for d in DATASETS
+        for e in experiments_of(d)
+        for m in config["evaluation"]["methods"]
+    ]
+
+
+def figure_files():
+    figures = ["results/figures/rank_fit.png"]
+    figures += [f"results/figures/{c}_database.png" for c in PROCEDURAL_USED]
+    for d in DATASETS:
+        figures.append(f"results/figures/{d}/cluster.png")
+        for e in experiments_of(d):
+            figures.append(f"results/figures/{d}/{e}/comparison.png")
+            figures += [f"results/figures/{d}/{e}/{m}.gif" for m in config["evaluation"]["methods"]]
+        if "datadriven" in config["evaluation"]["methods"]:
+            for e in showcase_of(d):
+                figures += [f"results/figures/{d}/{e}/references.png", f"results/figures/{d}/{e}/displacement.png"]
+    return figures
+
+
+def interpolation_params():
+    return {k: v for k, v in config["interpolation"].items() if k != "frames"}
+
+
 def all_outputs():
     outputs = ["results/figures/rank_fit.png", "results/figures/rank_fit.tsv"]
     outputs += expand("results/distances/{dataset}.npz", dataset=DATASETS)
+    outputs += ["results/report/index.md"]
     return outputs

@@ -82,3 +82,22 @@ rule plot_rank_fit:
         "../envs/morphlib.yaml"
     script:
         "../scripts/plot_rank_fit.py"
+
+
+rule plot_database:
+    input:
+        "results/generated/{character}.npz",
+    output:
+        report(
+            "results/figures/{character}_database.png",
+            category="Database",
+            labels={"figure": "database poses", "character": "{character}"},
+        ),
+    log:
+        "logs/plot_database/{character}.log",
+    benchmark:
+        "benchmarks/plot_database/{character}.tsv"
+    conda:
+        "../envs/morphlib.yaml"
+    script:
+        "../scripts/plot_database.py"

@@ -31,6 +31,52 @@ properties:
       fit_fraction: {type: number, exclusiveMinimum: 0, maximum: 1}
     required: [fit_fraction]
     additionalProperties: false
+  upsample:
+    type: object
+    properties:
+      max_size: {type: integer, minimum: 0}
+      preference: {type: ["number", "null"]}
+    required: [max_size]
+    additionalProperties: false
+  path:
+    type: object
+    properties:
+      solver: {type: string, enum: [fast, cvxpy]}
+      max_iterations: {type: integer, minimum: 1}
+      tol: {type: number, minimum: 0}
+    required: [solver]
+    additionalProperties: false
+  interpolation:
+    type: object
+    properties:
+      frames: {type: integer, minimum: 2}
+      eps: {type: number, exclusiveMinimum: 0}
+      gamma: {type: number, exclusiveMinimum: 0}
+      iterations: {type: integer, minimum: 1}
+      time_spacing: {type: string, enum: [uniform, distance]}
+    required: [frames, eps, gamma, iterations, time_spacing]
+    additionalProperties: false
+  evaluation:
+    type: object
+    properties:
+      methods:
+        type: array
+        items: {type: string, enum: [datadriven, arap, poisson, linear]}
+        minItems: 1
+        uniqueItems: true
+      plausibility:
+        type: object
+        properties:
+          pairs: {type: integer, minimum: 1}
+          keep_every: {type: integer, minimum: 2}
+        required: [pairs]
+      fidelity:
+        type: object
+        properties:
+          pairs: {type: integer, minimum: 1}
+          gap: {type: integer, minimum: 2}
+        required: [pairs, gap]
+    required: [methods, plausibility, fidelity]
   catalogue:
     type: object
     additionalProperties:
@@ -39,7 +85,28 @@ properties:
         path: {type: string}
         procedural: {type: string}
         up: {type: string, enum: ["x", "y", "z", "-x", "-y", "-z"]}
+        sequence:
+          type: array
+          items: {type: integer, minimum: 0}
+          minItems: 2
+          maxItems: 2
+        experiments:
+          type: array
+          items:
+            type: object
+            properties:
+              name: {type: string, pattern: "^[A-Za-z0-9_.]+$"}
+              source: {type: ["integer", "string"]}
+              target: {type: ["integer", "string"]}
+            required: [name]
+            dependentRequired:
+              source: [target]
+              target: [source]
+        protocols:
+          type: array
+          items: {type: string, enum: [plausibility, fidelity]}
       oneOf:
         - required: [path]
         - required: [procedural]
-required: [datasets, dataset_root, seed, procedural, align, rank_fit, catalogue]
+required: [datasets, dataset_root, seed, procedural, align, rank_fit, upsample, path, interpolation, evaluation,
+           catalogue]

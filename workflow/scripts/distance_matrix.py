@@ -1,4 +1,5 @@
-from morphlib.pipeline import distance_matrix, logged
+from morphlib.stages.common import logged
+from morphlib.stages.database import distance_matrix
 
 with logged(snakemake):
     distance_matrix(snakemake.input[0], snakemake.output[0])

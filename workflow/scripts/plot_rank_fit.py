@@ -1,4 +1,5 @@
-from morphlib.pipeline import logged, plot_rank_fit
+from morphlib.stages.common import logged
+from morphlib.stages.database import plot_rank_fit
 
 with logged(snakemake):
     plot_rank_fit(snakemake.input, snakemake.params.datasets, snakemake.output.figure,

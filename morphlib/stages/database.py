@@ -1,50 +1,9 @@
-"""Workflow stages as functions of file paths.
-
-Each function reads its inputs, calls the library and writes its outputs atomically, so the
-Snakemake scripts in ``workflow/scripts/`` stay a few lines long and tests can call the same code.
-"""
-
-import json
-import sys
-from pathlib import Path
+"""Database stages: generation, reading and validation, alignment, distances, Figure 1."""
 
 import numpy as np
 
 from morphlib.io import atomic_output
-
-
-def log(message):
-    """Progress line on standard error (redirected to the rule's log by the scripts)."""
-    print(message, file=sys.stderr, flush=True)
-
-
-def save_npz(path, **arrays):
-    """``numpy.savez_compressed`` written atomically."""
-    with atomic_output(path) as tmp:
-        with open(tmp, "wb") as handle:
-            np.savez_compressed(handle, **arrays)
-    return Path(path)
-
-
-def save_json(path, data):
-    """JSON written atomically (numpy scalars and arrays converted)."""
-    with atomic_output(path) as tmp:
-        Path(tmp).write_text(json.dumps(data, indent=2, default=_jsonable) + "\n")
-    return Path(path)
-
-
-def save_text(path, text):
-    with atomic_output(path) as tmp:
-        Path(tmp).write_text(text)
-    return Path(path)
-
-
-def _jsonable(value):
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, np.generic):
-        return value.item()
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+from morphlib.stages.common import log, save_npz
 
 
 def generate_database(output, character="default", seed=0, n_models=80, n_heldout=200):
@@ -114,38 +73,11 @@ def plot_rank_fit(inputs, datasets, figure, table, fit_fraction=0.5):
     log(pd.DataFrame(rows).to_string(index=False))
 
 
-class logged:
-    """Context manager for Snakemake scripts: stderr (and stdout) go to the rule's log, and a
-    :class:`~morphlib.errors.MorphlibError` ends the script with its one-line message (also
-    printed to the console's stderr) and exit status 1."""
+def plot_database(source, figure):
+    """A grid of database poses (procedural database) so a person sees what the data is."""
+    from morphlib.procedural import plot_database_grid
 
-    def __init__(self, snakemake):
-        self.log_path = snakemake.log[0] if len(snakemake.log) else None
-
-    def __enter__(self):
-        self.console = sys.__stderr__
-        if self.log_path:
-            Path(self.log_path).parent.mkdir(parents=True, exist_ok=True)
-            self.handle = open(self.log_path, "w", buffering=1)
-            sys.stderr = sys.stdout = self.handle
-        return self
-
-    def __exit__(self, exc_type, exc, tb):
-        from morphlib.errors import MorphlibError
-
-        if self.log_path:
-            sys.stderr, sys.stdout = sys.__stderr__, sys.__stdout__
-            self.handle.close()
-        if exc_type is not None and issubclass(exc_type, MorphlibError):
-            message = f"morphlib: error: {exc}"
-            print(message, file=self.console)
-            if self.log_path:
-                with open(self.log_path, "a") as handle:
-                    handle.write(message + "\n")
-            raise SystemExit(1)
-        if exc_type is not None and self.log_path:
-            import traceback
-
-            with open(self.log_path, "a") as handle:
-                traceback.print_exception(exc_type, exc, tb, file=handle)
-        return False
+    with np.load(source) as data:
+        arrays = {key: data[key] for key in data.files}
+    plot_database_grid(arrays, figure)
+    log(f"wrote {figure}")

@@ -1,0 +1,202 @@
+"""Speed benchmark of the ARAP machinery against peers, measured side by side in one run.
+
+Run ``python -m morphlib.bench --out results/benchmarks/speed.csv [--quick]``. Each row is the
+median wall-clock time of ``repeats`` (>= 5) runs of our step and of the peer step on the same
+mesh and matrix:
+
+* ``factorisation``: :class:`morphlib.arap.SparseCholesky` of ``2 L + gamma I`` vs
+  ``scipy.sparse.linalg.splu`` of the same matrix;
+* ``iteration_5refs``: one local/global iteration of reference-guided interpolation with 5
+  references of non-negligible weight vs one iteration of libigl's ARAP
+  (``igl.arap_precomputation`` once, then ``igl.arap_solve`` with ``max_iter = 1``);
+* ``morph_20_frames``: a whole 20-frame morph (5 references, 3 iterations per frame, including
+  the factorisation) vs 20 frames of libigl ARAP (precomputation once, 3 iterations per frame,
+  handles at 2% of the vertices following the linear interpolation).
+
+Extra rows (e.g. path optimisation from another module) are added with :func:`add_rows_hook`:
+a hook is a callable ``hook(rows, quick)`` that appends rows built with :func:`make_row`.
+"""
+
+import argparse
+import csv
+import os
+import sys
+import time
+
+import numpy as np
+import scipy.sparse as sp
+
+from morphlib import synthetic
+from morphlib.arap import ARAPSystem, SparseCholesky
+from morphlib.interpolate import ReferenceGuidedInterpolator
+
+COLUMNS = ["step", "mesh", "vertices", "ours_s", "peer", "peer_s", "ratio"]
+HORSE = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "datasets",
+                     "sumner_horse_gallop", "sumner_horse_gallop.npz")
+HORSE_ABS = "/work/shared/datasets/sumner_horse_gallop/sumner_horse_gallop.npz"
+
+_HOOKS = []
+
+
+def add_rows_hook(hook):
+    """Register ``hook(rows, quick)``, called after the built-in rows; returns ``hook``."""
+    _HOOKS.append(hook)
+    return hook
+
+
+def make_row(step, mesh, vertices, ours_s, peer, peer_s):
+    """One CSV row as a dict with ``ratio = ours_s / peer_s``."""
+    return {"step": step, "mesh": mesh, "vertices": int(vertices), "ours_s": float(ours_s),
+            "peer": peer, "peer_s": float(peer_s),
+            "ratio": float(ours_s) / float(peer_s) if peer_s > 0 else float("nan")}
+
+
+def median_time(fn, repeats=5, setup=None):
+    """Median wall-clock seconds of ``fn(setup())`` (or ``fn()``) over ``repeats`` runs."""
+    times = []
+    for _ in range(repeats):
+        arg = setup() if setup is not None else None
+        start = time.perf_counter()
+        fn(arg) if setup is not None else fn()
+        times.append(time.perf_counter() - start)
+    return float(np.median(times))
+
+
+def side_by_side(ours, peer, repeats=5):
+    """Alternate our step and the peer step ``repeats`` times; return both medians."""
+    a, b = [], []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        ours()
+        a.append(time.perf_counter() - start)
+        start = time.perf_counter()
+        peer()
+        b.append(time.perf_counter() - start)
+    return float(np.median(a)), float(np.median(b))
+
+
+def twisted_sphere_references(level=5, K=5, max_twist=np.pi / 2, bend=0.6):
+    """K progressively twisted and bent icospheres: (K, n, 3) and faces."""
+    V, F = synthetic.icosphere(level)
+    V = V * np.array([0.6, 0.6, 1.5])  # an elongated body so twist and bend matter
+    refs = []
+    for s in np.linspace(0.0, 1.0, K):
+        z = V[:, 2]
+        a = s * max_twist * z / 1.5
+        c, si = np.cos(a), np.sin(a)
+        W = np.stack([c * V[:, 0] - si * V[:, 1], si * V[:, 0] + c * V[:, 1], z], 1)
+        b = s * bend * np.clip(z, 0, None) / 1.5
+        cb, sb = np.cos(b), np.sin(b)
+        W = np.stack([cb * W[:, 0] + sb * W[:, 2], W[:, 1], -sb * W[:, 0] + cb * W[:, 2]], 1)
+        refs.append(W)
+    return np.stack(refs), F
+
+
+def horse_references(K=5):
+    """K frames of the horse gallop (every 6th frame), or None when the dataset is absent."""
+    for path in (HORSE_ABS, HORSE):
+        if os.path.exists(path):
+            data = np.load(path)
+            V = data["vertices"].astype(np.float64)
+            idx = np.linspace(1, min(len(V) - 1, 1 + 6 * (K - 1)), K).astype(int)
+            return V[idx], data["faces"].astype(np.int64)
+    return None
+
+
+def bench_mesh(name, refs, F, rows, repeats=5, frames=20, iterations=3):
+    """Append the three built-in rows for one mesh."""
+    import igl
+    import scipy.sparse.linalg as sla
+
+    n = refs.shape[1]
+    gamma = 1e-3
+
+    # (a) factorisation of the same matrix
+    system = ARAPSystem(refs[0], F, gamma)
+    A = (2.0 * system.L + gamma * sp.identity(n, format="csr")).tocsr()
+    A_csc = A.tocsc()
+    ours, peer = side_by_side(lambda: SparseCholesky(A), lambda: sla.splu(A_csc), repeats)
+    backend = SparseCholesky(A).backend
+    rows.append(make_row(f"factorisation[{backend}]", name, n, ours, "scipy.splu", peer))
+
+    # (b) one iteration with 5 references of non-negligible weight (t = 0.5, uniform times)
+    interp = ReferenceGuidedInterpolator(refs, F, gamma=gamma, iterations=1)
+    active, _ = interp.weights_at(0.5)
+    assert len(active) == len(refs), "all references must carry weight at t = 0.5"
+    start = interp.linear_start(0.5)
+    rng = np.random.default_rng(0)
+    b = np.sort(rng.choice(n, size=max(3, n // 50), replace=False)).astype(np.int32)
+    target = 0.5 * (refs[0] + refs[-1])
+    data = igl.ARAPData()
+    data.max_iter = 1
+    igl.arap_precomputation(refs[0], F, 3, b, data)
+    bc = np.ascontiguousarray(target[b])
+    U0 = np.ascontiguousarray(refs[0])
+    ours, peer = side_by_side(lambda: interp.frame(0.5, start=start),
+                              lambda: igl.arap_solve(bc, data, U0), repeats)
+    rows.append(make_row("iteration_5refs", name, n, ours, "igl.arap_solve(max_iter=1)", peer))
+
+    # (c) a whole morph of `frames` frames, construction included
+    ts = np.linspace(0.0, 1.0, frames)
+
+    def ours_morph():
+        ReferenceGuidedInterpolator(refs, F, gamma=gamma, iterations=iterations).frames(ts)
+
+    def peer_morph():
+        d = igl.ARAPData()
+        d.max_iter = iterations
+        igl.arap_precomputation(refs[0], F, 3, b, d)
+        U = refs[0]
+        for t in ts:
+            lin = (1 - t) * refs[0] + t * refs[-1]
+            U = igl.arap_solve(np.ascontiguousarray(lin[b]), d, np.ascontiguousarray(lin))
+
+    morph_repeats = max(5, repeats // 2)
+    ours, peer = side_by_side(ours_morph, peer_morph, morph_repeats)
+    rows.append(make_row(f"morph_{frames}_frames", name, n, ours,
+                         f"igl ARAP {frames} frames x {iterations} iter", peer))
+
+
+def run(out=None, quick=False, repeats=5, hooks=None):
+    """Run every benchmark, write the CSV to ``out`` (if given) and return the rows."""
+    rows = []
+    level = 4 if quick else 5
+    refs, F = twisted_sphere_references(level)
+    bench_mesh(f"icosphere({level}) twisted", refs, F, rows, repeats)
+    if not quick:
+        horse = horse_references()
+        if horse is not None:
+            bench_mesh("horse_gallop", horse[0], horse[1], rows, repeats)
+        else:
+            print("morphlib.bench: horse dataset absent, skipped", file=sys.stderr)
+    for hook in list(_HOOKS) + list(hooks or []):
+        hook(rows, quick)
+    if out is not None:
+        os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
+        with open(out, "w", newline="") as fh:
+            writer = csv.DictWriter(fh, fieldnames=COLUMNS)
+            writer.writeheader()
+            for r in rows:
+                writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v)
+                                 for k, v in r.items()})
+    return rows
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(prog="python -m morphlib.bench", description=__doc__.split("\n")[0])
+    parser.add_argument("--out", default="results/benchmarks/speed.csv")
+    parser.add_argument("--quick", action="store_true", help="smaller mesh, no horse")
+    parser.add_argument("--repeats", type=int, default=5)
+    args = parser.parse_args(argv)
+    if args.repeats < 5:
+        parser.error("--repeats must be at least 5")
+    rows = run(args.out, quick=args.quick, repeats=args.repeats)
+    width = max(len(r["step"]) for r in rows)
+    for r in rows:
+        print(f"{r['step']:<{width}}  {r['mesh']:<22} n={r['vertices']:>6}  ours {r['ours_s']:.4f}s"
+              f"  {r['peer']} {r['peer_s']:.4f}s  ratio {r['ratio']:.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,186 @@
+"""Basic triangle-mesh operators: edges, cotangent weights and Laplacian, areas, normals, volume.
+
+All functions take plain arrays ``V (n, 3) float64`` and ``F (m, 3) int64`` and never reorder
+vertices.
+"""
+
+import numpy as np
+import scipy.sparse as sp
+
+from morphlib.errors import MorphlibError
+
+_TINY = 1e-300
+
+
+def _check(V, F):
+    V = np.asarray(V, dtype=np.float64)
+    F = np.asarray(F, dtype=np.int64)
+    if V.ndim != 2 or V.shape[1] != 3:
+        raise MorphlibError(f"vertices must have shape (n, 3), got {V.shape}")
+    if F.ndim != 2 or F.shape[1] != 3:
+        raise MorphlibError(f"faces must have shape (m, 3), got {F.shape}")
+    if F.size and (F.min() < 0 or F.max() >= len(V)):
+        raise MorphlibError(f"face index out of range for {len(V)} vertices")
+    return V, F
+
+
+def edges(F):
+    """Unique undirected edges of a triangle mesh.
+
+    Parameters
+    ----------
+    F : (m, 3) int
+
+    Returns
+    -------
+    E : (e, 2) int64
+        Each edge once as ``(i, j)`` with ``i < j``, sorted lexicographically.
+    """
+    F = np.asarray(F, dtype=np.int64)
+    half = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    half.sort(axis=1)
+    return np.unique(half, axis=0)
+
+
+def corner_cotangents(V, F):
+    """Cotangent of the angle at each corner of each face.
+
+    Returns
+    -------
+    C : (m, 3) float64
+        ``C[f, k]`` is the cotangent of the angle at corner ``k`` of face ``f``, i.e. the angle
+        opposite the edge ``(F[f, k+1], F[f, k+2])``. Degenerate faces give huge finite values.
+    """
+    V, F = _check(V, F)
+    P = V[F]  # (m, 3, 3)
+    C = np.empty(F.shape)
+    for k in range(3):
+        u = P[:, (k + 1) % 3] - P[:, k]
+        v = P[:, (k + 2) % 3] - P[:, k]
+        cross = np.linalg.norm(np.cross(u, v), axis=1)
+        C[:, k] = np.einsum("ij,ij->i", u, v) / np.maximum(cross, _TINY)
+    return C
+
+
+def edge_weights(V, F, clamp=None):
+    """Cotangent weight ``w_ij = cot(alpha_ij) + cot(beta_ij)`` of every unique edge.
+
+    See :func:`cotangent_weights` for the handling of negative weights and ``clamp``.
+
+    Returns
+    -------
+    E : (e, 2) int64
+        As :func:`edges`.
+    w : (e,) float64
+    """
+    V, F = _check(V, F)
+    C = corner_cotangents(V, F)
+    # corner k is opposite the edge (k+1, k+2)
+    half = np.concatenate([F[:, [1, 2]], F[:, [2, 0]], F[:, [0, 1]]])
+    half.sort(axis=1)
+    E, inverse = np.unique(half, axis=0, return_inverse=True)
+    w = np.bincount(inverse.ravel(), weights=C.T.ravel(), minlength=len(E))
+    if clamp is not None:
+        w = np.maximum(w, float(clamp))
+    return E, w
+
+
+def cotangent_weights(V, F, clamp=None):
+    """Symmetric cotangent weight matrix ``w_ij = cot(alpha_ij) + cot(beta_ij)`` [MDSB03].
+
+    Boundary edges get the single cotangent of their one opposite angle. No factor 1/2.
+
+    Negative weights (an edge whose two opposite angles are so obtuse that their cotangents sum
+    below zero) are **kept** by default: the cotangent Laplacian built from them is the P1
+    finite-element stiffness matrix, which stays positive semi-definite, so every ARAP system in
+    morphlib (``2 L + gamma I``, ``2 L + lam I``) remains positive definite. Pass ``clamp=c`` to
+    replace every edge weight below ``c`` by ``c`` instead (e.g. ``clamp=1e-3``).
+
+    Parameters
+    ----------
+    V : (n, 3) float
+    F : (m, 3) int
+    clamp : float, optional
+        Lower bound applied to the weight of every mesh edge.
+
+    Returns
+    -------
+    W : (n, n) scipy.sparse.csr_matrix
+        Symmetric, zero diagonal, stored exactly on the mesh edges (both directions).
+    """
+    V = np.asarray(V, dtype=np.float64)
+    E, w = edge_weights(V, F, clamp=clamp)
+    n = len(V)
+    return sp.csr_matrix((np.concatenate([w, w]), (np.concatenate([E[:, 0], E[:, 1]]),
+                                                   np.concatenate([E[:, 1], E[:, 0]]))),
+                         shape=(n, n))
+
+
+def cotangent_laplacian(V, F, clamp=None):
+    """Cotangent Laplacian ``L = diag(W 1) - W`` (positive semi-definite sign convention).
+
+    ``L @ f`` vanishes for constant ``f``; ``x^T L x = sum_edges w_ij ||x_i - x_j||^2``.
+
+    Returns
+    -------
+    L : (n, n) scipy.sparse.csr_matrix
+    """
+    W = cotangent_weights(V, F, clamp=clamp)
+    d = np.asarray(W.sum(axis=1)).ravel()
+    return (sp.diags(d) - W).tocsr()
+
+
+def face_areas(V, F):
+    """Area of each face. Returns (m,) float64."""
+    V, F = _check(V, F)
+    P = V[F]
+    return 0.5 * np.linalg.norm(np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]), axis=1)
+
+
+def face_normals(V, F):
+    """Unit normal of each face (right-hand rule on the vertex order). Returns (m, 3).
+
+    Degenerate faces get a zero normal.
+    """
+    V, F = _check(V, F)
+    P = V[F]
+    N = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
+    norm = np.linalg.norm(N, axis=1, keepdims=True)
+    return np.divide(N, norm, out=np.zeros_like(N), where=norm > 0)
+
+
+def vertex_normals(V, F):
+    """Area-weighted unit vertex normals. Returns (n, 3); isolated vertices get zero."""
+    V, F = _check(V, F)
+    P = V[F]
+    N = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])  # 2 * area * unit normal
+    out = np.zeros_like(V)
+    for k in range(3):
+        np.add.at(out, F[:, k], N)
+    norm = np.linalg.norm(out, axis=1, keepdims=True)
+    return np.divide(out, norm, out=np.zeros_like(out), where=norm > 0)
+
+
+def mesh_volume(V, F):
+    """Signed enclosed volume (positive for a closed, outward-oriented mesh). Returns float."""
+    V, F = _check(V, F)
+    P = V[F]
+    return float(np.einsum("ij,ij->i", P[:, 0], np.cross(P[:, 1], P[:, 2])).sum() / 6.0)
+
+
+def bounding_box_diagonal(V):
+    """Length of the diagonal of the axis-aligned bounding box of ``V (n, 3)`` (or ``(N,n,3)``)."""
+    V = np.asarray(V, dtype=np.float64).reshape(-1, 3)
+    if len(V) == 0:
+        raise MorphlibError("bounding box of an empty vertex set")
+    return float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
+
+
+def edge_difference_operator(E, n):
+    """Sparse operator ``D (e, n)`` with ``(D @ V)[k] = V[E[k, 0]] - V[E[k, 1]]``."""
+    E = np.asarray(E, dtype=np.int64)
+    m = len(E)
+    rows = np.repeat(np.arange(m), 2)
+    cols = E.ravel()
+    vals = np.tile([1.0, -1.0], m)
+    return sp.csr_matrix((vals, (rows, cols)), shape=(m, n))

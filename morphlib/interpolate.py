@@ -1,0 +1,344 @@
+"""Reference-guided interpolation (Sec. 3.4, Eq. 5-6) and two-shape ARAP interpolation.
+
+Derivation of the linear system (the printed Eq. 7 has typos). With one set of cotangent weights
+``w_ij`` (taken from the mesh ``references[weights_from]``, by default the first reference, i.e.
+the source) and ``e^k_ij = S_k[i] - S_k[j]``, Eq. 5 reads
+
+    E_k = sum_i sum_{j in N_i} w_ij ||(X_i - X_j) - R_k[i] e^k_ij||^2 + gamma sum_i ||X_i - S_k[i]||^2
+
+and Eq. 6 is ``E(t) = sum_k omega_k(t) E_k``. Each undirected edge appears twice (once from each
+endpoint, with that endpoint's rotation), so for fixed rotations
+
+    dE/dX_i = sum_k omega_k { sum_j 2 w_ij [2 (X_i - X_j) - (R_k[i] + R_k[j]) e^k_ij]
+                              + 2 gamma (X_i - S_k[i]) }.
+
+Setting it to zero and using ``sum_k omega_k = 1``:
+
+    (2 L + gamma I) X = sum_k omega_k [ b_k + gamma S_k ],
+    b_k[i] = sum_{j in N_i} w_ij (R_k[i] + R_k[j]) e^k_ij,
+
+with ``L = diag(W 1) - W`` the cotangent Laplacian. The matrix is independent of ``t`` and of the
+rotations, so it is factorised once for all frames and iterations; the gamma term is per vertex.
+The rotations ``R_k[i]`` come from the SVD of ``P_k[i] = sum_j w_ij e^k_ij (X_i - X_j)^T``.
+"""
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from morphlib.arap import (ARAP_WEIGHT_CLAMP, ARAPSystem, ReferenceOperators,
+                           best_rotations_stacked, rms_displacement)
+from morphlib.errors import MorphlibError
+
+#: references whose normalised weight is below this are skipped (and the rest renormalised)
+WEIGHT_THRESHOLD = 1e-4
+
+
+@dataclass
+class FrameRecord:
+    """What one call of :meth:`ReferenceGuidedInterpolator.frame` did.
+
+    Attributes
+    ----------
+    t : float
+    active : (K',) int
+        Indices of the references used.
+    omega : (K',) float
+        Their normalised weights.
+    displacement : list of float
+        Eq. 1 form ``sqrt(mean ||X_new - X_old||^2)`` of each iteration.
+    energy : list of float
+        ``E(t)`` after each iteration (only when ``record_energy`` is set).
+    iteration_s : list of float
+        Wall-clock seconds of each iteration.
+    """
+
+    t: float
+    active: np.ndarray
+    omega: np.ndarray
+    displacement: list = field(default_factory=list)
+    energy: list = field(default_factory=list)
+    iteration_s: list = field(default_factory=list)
+
+
+def reference_times(references, time_spacing="uniform"):
+    """Times ``t_k`` of the references.
+
+    Parameters
+    ----------
+    references : (K, n, 3)
+    time_spacing : {"uniform", "distance"}
+        ``"uniform"``: ``t_k = (k - 1) / (K - 1)`` (Sec. 3.4). ``"distance"``: proportional to
+        the cumulative Eq. 1 distance between consecutive references, from 0 to 1.
+
+    Returns
+    -------
+    (K,) float64
+    """
+    K = len(references)
+    if K == 1:
+        return np.zeros(1)
+    if time_spacing == "uniform":
+        return np.linspace(0.0, 1.0, K)
+    if time_spacing == "distance":
+        refs = np.asarray(references, dtype=np.float64)
+        steps = np.sqrt(((refs[1:] - refs[:-1]) ** 2).sum(-1).mean(-1))
+        total = steps.sum()
+        if total <= 0:
+            return np.linspace(0.0, 1.0, K)
+        return np.concatenate([[0.0], np.cumsum(steps) / total])
+    raise MorphlibError(f"unknown time_spacing {time_spacing!r} (use 'uniform' or 'distance')")
+
+
+def reference_weights(t, times, eps=6.0, kind="gaussian", sharpen_endpoints=True,
+                      threshold=WEIGHT_THRESHOLD):
+    """Partition-of-unity weights ``omega_k(t)`` of Eq. 6, with small ones dropped.
+
+    Parameters
+    ----------
+    t : float
+    times : (K,) float, non-decreasing
+    eps : float
+        Gaussian width parameter: ``omega_k ~ exp(-eps |t - t_k|^2)``.
+    kind : {"gaussian", "linear"}
+        ``"linear"``: piecewise-linear hat functions on ``times`` (interpolating).
+    sharpen_endpoints : bool
+        With Gaussian weights the source and target keep only about half the weight at
+        ``t = 0`` and ``t = 1`` (for eps = 6 and several references), so the morph would not
+        start at the source. When set, ``eps`` is replaced by ``eps / (4 t (1 - t))``: equal to
+        ``eps`` at ``t = 1/2``, growing smoothly to infinity at the ends, so that
+        ``omega(0)`` and ``omega(1)`` select the first and last reference alone.
+    threshold : float
+        Normalised weights below it are dropped and the rest renormalised.
+
+    Returns
+    -------
+    active : (K',) int64
+    omega : (K',) float64
+        Sums to 1.
+    """
+    times = np.asarray(times, dtype=np.float64)
+    t = float(t)
+    if kind == "linear":
+        K = len(times)
+        if K == 1 or t <= times[0]:
+            w = np.eye(K)[0]
+        elif t >= times[-1]:
+            w = np.eye(K)[-1]
+        else:
+            j = int(np.searchsorted(times, t, side="right"))
+            a = (t - times[j - 1]) / max(times[j] - times[j - 1], 1e-300)
+            w = np.zeros(K)
+            w[j - 1], w[j] = 1.0 - a, a
+    elif kind == "gaussian":
+        e = float(eps)
+        if sharpen_endpoints:
+            s = 4.0 * t * (1.0 - t)
+            e = np.inf if s <= 0 else e / s
+        d2 = (t - times) ** 2
+        if np.isinf(e):
+            w = (d2 == d2.min()).astype(float)
+        else:
+            logits = -e * d2
+            w = np.exp(logits - logits.max())
+    else:
+        raise MorphlibError(f"unknown weight kind {kind!r} (use 'gaussian' or 'linear')")
+    w = w / w.sum()
+    active = np.nonzero(w >= threshold)[0]
+    omega = w[active] / w[active].sum()
+    return active, omega
+
+
+class ReferenceGuidedInterpolator:
+    """In-between frames guided by a sequence of reference models (Sec. 3.4).
+
+    Parameters
+    ----------
+    references : (K, n, 3) float
+        ``S_1`` (source) ... ``S_K`` (target), same connectivity.
+    F : (m, 3) int
+    times : (K,) float, optional
+        Reference times ``t_k``; default from ``time_spacing``.
+    eps : float
+        Gaussian weight parameter (paper: 6.0).
+    gamma : float
+        Per-vertex closeness weight of Eq. 5 (paper: 0.001).
+    iterations : int
+        Local/global iterations per frame (paper: 3 are enough).
+    tol : float, optional
+        Stop a frame early once an iteration moves the vertices by less than ``tol`` (Eq. 1
+        form, in model units).
+    time_spacing : {"uniform", "distance"}
+    weight_threshold : float
+        Normalised weights below it are skipped (default 1e-4).
+    weights : {"gaussian", "linear"}
+    sharpen_endpoints : bool
+        See :func:`reference_weights`; default True so that ``frame(0)`` is the source and
+        ``frame(1)`` the target.
+    weights_from : int
+        Index of the reference whose cotangent weights define the (single) system matrix.
+    clamp : float or None
+        Lower bound on cotangent weights, see :class:`morphlib.arap.ARAPSystem`.
+    record_energy : bool
+        Also record ``E(t)`` after each iteration (costs an extra evaluation).
+
+    Attributes
+    ----------
+    times : (K,) float64
+    factor_s : float
+        Seconds spent factorising ``2 L + gamma I``.
+    history : list of FrameRecord
+        One record per computed frame.
+    """
+
+    def __init__(self, references, F, times=None, eps=6.0, gamma=1e-3, iterations=3, tol=None,
+                 time_spacing="uniform", weight_threshold=WEIGHT_THRESHOLD, weights="gaussian",
+                 sharpen_endpoints=True, weights_from=0, clamp=ARAP_WEIGHT_CLAMP,
+                 record_energy=False, backend="auto"):
+        refs = np.asarray(references, dtype=np.float64)
+        if refs.ndim != 3 or refs.shape[2] != 3 or len(refs) < 1:
+            raise MorphlibError(f"references must have shape (K, n, 3), got {refs.shape}")
+        self.references = refs
+        self.K, self.n = refs.shape[:2]
+        if times is None:
+            self.times = reference_times(refs, time_spacing)
+        else:
+            self.times = np.asarray(times, dtype=np.float64)
+            if self.times.shape != (self.K,):
+                raise MorphlibError(f"times must have shape ({self.K},), got {self.times.shape}")
+            if np.any(np.diff(self.times) < 0):
+                raise MorphlibError("reference times must be non-decreasing")
+        self.eps, self.gamma = float(eps), float(gamma)
+        self.iterations, self.tol = int(iterations), tol
+        self.weight_threshold, self.weights = weight_threshold, weights
+        self.sharpen_endpoints = sharpen_endpoints
+        self.record_energy = record_energy
+        self.system = ARAPSystem(refs[weights_from], F, self.gamma, clamp=clamp, backend=backend)
+        self.factor_s = self.system.factor_s
+        start = time.perf_counter()
+        self.operators = ReferenceOperators(self.system, refs)
+        self.operator_s = time.perf_counter() - start
+        self.history = []
+
+    # ------------------------------------------------------------------ weights and start
+    def weights_at(self, t):
+        """``(active, omega)`` of :func:`reference_weights` at time ``t``."""
+        return reference_weights(t, self.times, self.eps, self.weights, self.sharpen_endpoints,
+                                 self.weight_threshold)
+
+    def linear_start(self, t):
+        """Linear interpolation between the two references bracketing ``t``. Returns (n, 3)."""
+        T = self.times
+        if self.K == 1 or t <= T[0]:
+            return self.references[0].copy()
+        if t >= T[-1]:
+            return self.references[-1].copy()
+        j = int(np.searchsorted(T, t, side="right"))
+        a = (t - T[j - 1]) / max(T[j] - T[j - 1], 1e-300)
+        return (1.0 - a) * self.references[j - 1] + a * self.references[j]
+
+    # ------------------------------------------------------------------ solving
+    def energy(self, X, R, active, omega):
+        """``E(t)`` of Eq. 6 for positions ``X`` and stacked rotations ``R (3, K' n, 3)``."""
+        Rk = R.reshape(3, len(active), self.n, 3).transpose(1, 2, 0, 3)
+        rest = self.system.edge_vectors(self.references[active])
+        return self.system.energy(X, Rk, rest, self.references[active], omega)
+
+    def frame(self, t, start=None):
+        """The interpolated model at time ``t`` in [0, 1].
+
+        Parameters
+        ----------
+        t : float
+        start : (n, 3), optional
+            Initial positions; default :meth:`linear_start`.
+
+        Returns
+        -------
+        X : (n, 3) float64
+            A :class:`FrameRecord` is appended to ``self.history``.
+        """
+        t = float(t)
+        active, omega = self.weights_at(t)
+        X = self.linear_start(t) if start is None else np.array(start, dtype=np.float64)
+        anchor = self.gamma * np.tensordot(omega, self.references[active], axes=1)
+        record = FrameRecord(t=t, active=active, omega=omega)
+        ks = list(active)
+        for _ in range(self.iterations):
+            tic = time.perf_counter()
+            R = best_rotations_stacked(self.operators.covariance_stack(X, ks))
+            b = self.operators.rotation_rhs(R, ks, omega) + anchor
+            X_new = self.system.solve(b)
+            record.iteration_s.append(time.perf_counter() - tic)
+            step = rms_displacement(X_new, X)
+            X = X_new
+            record.displacement.append(step)
+            if self.record_energy:
+                record.energy.append(self.energy(X, R, active, omega))
+            if self.tol is not None and step < self.tol:
+                break
+        self.history.append(record)
+        return X
+
+    def frames(self, ts, start=None):
+        """Frames at every time of ``ts`` (T,). Returns (T, n, 3) float64."""
+        ts = np.atleast_1d(np.asarray(ts, dtype=np.float64))
+        return np.stack([self.frame(t, start=start) for t in ts]) if len(ts) else \
+            np.zeros((0, self.n, 3))
+
+    @property
+    def mean_iteration_s(self):
+        """Mean wall-clock seconds of one local/global iteration over all recorded frames."""
+        s = [x for r in self.history for x in r.iteration_s]
+        return float(np.mean(s)) if s else float("nan")
+
+
+def interpolate_references(references, F, ts, **kw):
+    """One-call form: ``ReferenceGuidedInterpolator(references, F, **kw).frames(ts)``."""
+    return ReferenceGuidedInterpolator(references, F, **kw).frames(ts)
+
+
+def arap_interpolate_pair(V0, V1, F, t, weights="linear", **kw):
+    """As-rigid-as-possible interpolation between two shapes (Eq. 5-6 with K = 2).
+
+    Used for database upsampling (Sec. 3.2, step 1) and as the geometric ARAP baseline. By
+    default the two references get the linear weights ``1 - t`` and ``t`` (pass
+    ``weights="gaussian"`` for the Eq. 6 Gaussians); other keywords go to
+    :class:`ReferenceGuidedInterpolator`.
+
+    Parameters
+    ----------
+    V0, V1 : (n, 3) float
+    F : (m, 3) int
+    t : float or (T,) array
+
+    Returns
+    -------
+    (n, 3) for scalar ``t``, else (T, n, 3).
+    """
+    interp = ReferenceGuidedInterpolator(np.stack([V0, V1]), F, weights=weights, **kw)
+    if np.ndim(t) == 0:
+        return interp.frame(float(t))
+    return interp.frames(t)
+
+
+def arap_interpolate_pairs(pairs_V0, pairs_V1, F, t=0.5, **kw):
+    """Batch of pairwise interpolations (database upsampling): one frame per pair.
+
+    Parameters
+    ----------
+    pairs_V0, pairs_V1 : (P, n, 3)
+    F : (m, 3) int
+    t : float
+
+    Returns
+    -------
+    (P, n, 3) float64
+    """
+    A = np.asarray(pairs_V0, dtype=np.float64)
+    B = np.asarray(pairs_V1, dtype=np.float64)
+    if A.shape != B.shape:
+        raise MorphlibError(f"pair stacks differ in shape: {A.shape} vs {B.shape}")
+    return np.stack([arap_interpolate_pair(a, b, F, t, **kw) for a, b in zip(A, B)]) if len(A) \
+        else np.zeros_like(A)

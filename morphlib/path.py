@@ -1,0 +1,585 @@
+"""Path optimisation through local shape spaces (Sec. 3.3, Eqs. 2-4).
+
+Source and target are singleton clusters. Two steps alternate (the paper's EM-like scheme):
+
+(a) representatives fixed: shortest path (Dijkstra) over the complete cluster graph with edge
+    weights ``f_ij = d̄(cs_i, cs_j)²`` (Eq. 4);
+(b) path fixed: new convex weights of every cluster on the path. This module does one
+    block-coordinate (Gauss-Seidel) sweep along the path per iteration: cluster ``k`` at path
+    position ``p`` gets the exact minimiser of
+    ``(||sum_t w_t S_{k,t} - a||² + ||sum_t w_t S_{k,t} - b||²) / n`` over the simplex, where ``a``
+    and ``b`` are the *current* representatives of the previous and next node (already updated for
+    the previous one). Each block update is exact, and Dijkstra never returns a longer path than
+    the current one, so the total length is non-increasing.
+
+Two solvers for (b):
+
+* ``solver="fast"`` (default): everything from Gram matrices. The database Gram matrix is
+  computed once; a representative is a weight vector over database models, so
+  ``<S_{k,t}, a>`` is a product of a Gram block with the neighbour's weights. Each block is a
+  simplex-constrained QP solved exactly by :func:`simplex_qp` (Wolfe's active-set method).
+* ``solver="cvxpy"``: the paper's reference (CVX [CR12]), written on the 3n-dimensional vertex
+  arrays; representatives are explicit vertex arrays and ``f`` is computed from them.
+
+``local_spaces=False`` treats every database model as a discrete node (plain Dijkstra over all
+models; the paper's Figure 3, top row).
+"""
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import MorphlibError
+
+
+# --------------------------------------------------------------------------------------------
+# simplex-constrained QP
+# --------------------------------------------------------------------------------------------
+
+def _affine_minimiser(Q, c, scale):
+    """Minimiser of ``½ vᵀQv - cᵀv`` subject to ``sum v = 1`` (KKT system), or None."""
+    k = len(c)
+    if k == 1:
+        return np.ones(1)
+    A = np.zeros((k + 1, k + 1))
+    A[:k, :k] = Q
+    A[:k, k] = scale
+    A[k, :k] = scale
+    rhs = np.concatenate([c, [scale]])
+    try:
+        sol = np.linalg.solve(A, rhs)
+    except np.linalg.LinAlgError:
+        sol = np.linalg.lstsq(A, rhs, rcond=None)[0]
+    if not np.all(np.isfinite(sol)):
+        return None
+    return sol[:k]
+
+
+def simplex_qp(Q, c, tol=1e-13, max_iter=None):
+    """Exact minimiser of ``½ wᵀQw - cᵀw`` over the simplex ``w >= 0, sum w = 1``.
+
+    Wolfe's minimum-norm-point active-set method in Gram form: the support (a set of affinely
+    independent points, the "corral") grows by the most violating coordinate; an affine
+    minimiser with a negative weight triggers a step back to the simplex boundary and the
+    removal of a coordinate. Finite for positive semi-definite ``Q``; stops on the KKT test
+    ``wᵀg - min_j g_j <= tol * scale`` with ``g = Qw - c``.
+
+    Parameters
+    ----------
+    Q : (k, k) float64
+        Symmetric positive semi-definite.
+    c : (k,) float64
+    tol : float
+        Relative KKT tolerance.
+    max_iter : int, optional
+        Limit on major + minor cycles (default ``50 * k + 50``).
+
+    Returns
+    -------
+    w : (k,) float64
+    info : dict
+        ``iterations``, ``kkt`` (relative KKT residual, see :func:`kkt_residual`), ``support``.
+    """
+    Q = np.asarray(Q, dtype=np.float64)
+    c = np.asarray(c, dtype=np.float64)
+    k = len(c)
+    if Q.shape != (k, k) or k == 0:
+        raise MorphlibError(f"simplex_qp: Q must be (k, k) matching c (k,), got {Q.shape}, {c.shape}")
+    Q = 0.5 * (Q + Q.T)
+    scale = max(float(np.max(np.abs(np.diag(Q)))), float(np.max(np.abs(c))), 1e-300)
+    gap_tol = tol * scale
+    max_iter = 50 * k + 50 if max_iter is None else max_iter
+    w = np.zeros(k)
+    j = int(np.argmin(0.5 * np.diag(Q) - c))
+    w[j] = 1.0
+    support = [j]
+    iterations = 0
+    while iterations < max_iter:
+        iterations += 1
+        g = Q @ w - c
+        j = int(np.argmin(g))
+        if w @ g - g[j] <= gap_tol or j in support:
+            break
+        support.append(j)
+        while iterations < max_iter:  # minor cycles
+            iterations += 1
+            idx = np.array(support)
+            v = _affine_minimiser(Q[np.ix_(idx, idx)], c[idx], scale)
+            if v is None:
+                support.pop()
+                break
+            if np.all(v > 0.0):
+                w[:] = 0.0
+                w[idx] = v / v.sum()
+                break
+            lam = w[idx]
+            neg = v <= 0.0
+            ratios = lam[neg] / (lam[neg] - v[neg])
+            theta = float(np.min(ratios))
+            lam = lam + theta * (v - lam)
+            drop = np.flatnonzero(neg)[int(np.argmin(ratios))]
+            keep = lam > 0.0
+            keep[drop] = False
+            if not np.any(keep):  # cannot happen in exact arithmetic; keep the best vertex
+                keep[int(np.argmax(lam))] = True
+            w[:] = 0.0
+            w[idx[keep]] = lam[keep] / lam[keep].sum()
+            support = idx[keep].tolist()
+    w = np.maximum(w, 0.0)
+    w /= w.sum()
+    return w, {"iterations": iterations, "kkt": kkt_residual(Q, c, w), "support": support}
+
+
+def kkt_residual(Q, c, w):
+    """Relative KKT residual of ``w`` for the simplex QP of :func:`simplex_qp`.
+
+    With ``g = Qw - c`` and ``mu = wᵀg``: ``max(max_{w_i>0} |g_i - mu|, max(0, mu - min_i g_i))``
+    divided by ``max(|diag Q|, |c|)``; 0 at the exact optimum. Negative weights or a sum other than
+    one add their violation.
+    """
+    Q = np.asarray(Q, dtype=np.float64)
+    c = np.asarray(c, dtype=np.float64)
+    w = np.asarray(w, dtype=np.float64)
+    scale = max(float(np.max(np.abs(np.diag(Q)))), float(np.max(np.abs(c))), 1e-300)
+    g = Q @ w - c
+    mu = float(w @ g)
+    pos = w > 1e-12 * max(1.0, float(np.max(w)))
+    stat = float(np.max(np.abs(g[pos] - mu))) if np.any(pos) else 0.0
+    dual = max(0.0, mu - float(np.min(g)))
+    primal = max(0.0, -float(np.min(w))) * scale + abs(float(w.sum()) - 1.0) * scale
+    return (max(stat, dual) + primal) / scale
+
+
+# --------------------------------------------------------------------------------------------
+# Dijkstra on a dense complete graph
+# --------------------------------------------------------------------------------------------
+
+def dijkstra_dense(W, source, target):
+    """Shortest path on a dense graph with non-negative weights (O(V²), vectorised).
+
+    Parameters
+    ----------
+    W : (V, V) float64
+        ``W[i, j]`` weight of edge i→j, ``inf`` for no edge (the diagonal is ignored).
+    source, target : int
+
+    Returns
+    -------
+    path : list of int
+        Node sequence from ``source`` to ``target``.
+    length : float
+        Sum of its edge weights.
+
+    Ties are broken deterministically (lowest node index first, strict improvement only).
+    """
+    W = np.asarray(W, dtype=np.float64)
+    V = len(W)
+    if W.shape != (V, V):
+        raise MorphlibError(f"dijkstra: weight matrix must be square, got {W.shape}")
+    if np.any(W < 0):
+        raise MorphlibError("dijkstra: negative edge weight")
+    dist = np.full(V, np.inf)
+    prev = np.full(V, -1, dtype=np.int64)
+    done = np.zeros(V, dtype=bool)
+    dist[source] = 0.0
+    for _ in range(V):
+        u = int(np.argmin(np.where(done, np.inf, dist)))
+        if done[u] or not np.isfinite(dist[u]):
+            break
+        done[u] = True
+        if u == target:
+            break
+        cand = dist[u] + W[u]
+        better = (~done) & (cand < dist)
+        dist[better] = cand[better]
+        prev[better] = u
+    if not np.isfinite(dist[target]):
+        raise MorphlibError("dijkstra: target not reachable")
+    path = [int(target)]
+    while path[-1] != source:
+        path.append(int(prev[path[-1]]))
+    return path[::-1], float(dist[target])
+
+
+# --------------------------------------------------------------------------------------------
+# path optimisation
+# --------------------------------------------------------------------------------------------
+
+@dataclass
+class PathResult:
+    """Result of :func:`find_reference_path`.
+
+    Attributes
+    ----------
+    references : (K, n, 3) float64
+        Reference models, source first and target last.
+    clusters : (K-2,) int64
+        Cluster label of each intermediate reference.
+    members : list of (N_k,) int64
+        Database indices of the models combined into each intermediate reference.
+    weights : list of (N_k,) float64
+        Their convex weights (one-hot without local spaces).
+    lengths : (I+1,) float64
+        Total path length ``sum d̄(S_p, S_{p+1})²`` after the initial Dijkstra (equal weights) and
+        after every iteration; non-increasing.
+    paths : list of tuple
+        Cluster labels of the intermediate nodes after the initial step and every iteration.
+    iterations : int
+    converged : bool
+    time_s : float
+        Wall-clock time of the search (precomputation of the Gram matrix excluded when a
+        :class:`ReferencePathFinder` is reused).
+    solver : str
+    local_spaces : bool
+    """
+
+    references: np.ndarray = field(repr=False)
+    clusters: np.ndarray
+    members: list = field(repr=False)
+    weights: list = field(repr=False)
+    lengths: np.ndarray
+    paths: list = field(repr=False)
+    iterations: int
+    converged: bool
+    time_s: float
+    solver: str
+    local_spaces: bool
+
+    @property
+    def length(self):
+        """Final total path length."""
+        return float(self.lengths[-1])
+
+    @property
+    def n_references(self):
+        """Number of intermediate references (N_R without source and target)."""
+        return len(self.clusters)
+
+
+class ReferencePathFinder:
+    """Precomputed database (Gram matrix, cluster blocks) for repeated path searches.
+
+    Parameters
+    ----------
+    vertices : (N, n, 3) float64
+        The (upsampled) database, rigidly aligned.
+    labels : (N,) int
+        Cluster of every model (local shape spaces, :func:`morphlib.shape_space.cluster_shapes`).
+    gram : (N, N) float64, optional
+        ``X Xᵀ`` of the flattened models (e.g. :func:`morphlib.distance.gram_matrix`). When
+        omitted it is computed from mean-centred models (better conditioned distances).
+    """
+
+    def __init__(self, vertices, labels, gram=None):
+        vertices = np.asarray(vertices, dtype=np.float64)
+        if vertices.ndim != 3 or vertices.shape[2] != 3 or len(vertices) == 0:
+            raise MorphlibError(f"vertices must be a non-empty (N, n, 3) stack, got {vertices.shape}")
+        labels = np.asarray(labels)
+        if labels.shape != (len(vertices),):
+            raise MorphlibError(f"labels must have shape ({len(vertices)},), got {labels.shape}")
+        self.N, self.n = vertices.shape[:2]
+        self.vertices = vertices
+        self.X = vertices.reshape(self.N, -1)
+        if gram is None:
+            self.centre = self.X.mean(axis=0)
+            self._K = None
+        else:
+            K = np.asarray(gram, dtype=np.float64)
+            if K.shape != (self.N, self.N):
+                raise MorphlibError(f"gram must be ({self.N}, {self.N}), got {K.shape}")
+            self.centre = np.zeros(self.X.shape[1])
+            self._K = 0.5 * (K + K.T)
+        self.cluster_labels, inverse = np.unique(labels, return_inverse=True)
+        self.labels = inverse.astype(np.int64)
+        self.members = [np.flatnonzero(self.labels == k) for k in range(len(self.cluster_labels))]
+        self._blocks = None
+        self._cvx = {}
+
+    @property
+    def K(self):
+        """(N, N) Gram matrix of the (centred) flattened database, computed on first use."""
+        if self._K is None:
+            Xc = self.X - self.centre
+            K = Xc @ Xc.T
+            self._K = 0.5 * (K + K.T)
+        return self._K
+
+    @property
+    def blocks(self):
+        """Gram block ``G_k = X_k X_kᵀ`` of every cluster."""
+        if self._blocks is None:
+            self._blocks = [self.K[np.ix_(m, m)] for m in self.members]
+        return self._blocks
+
+    @property
+    def n_clusters(self):
+        return len(self.members)
+
+    # ---------------------------------------------------------------- helpers
+    def _augmented_gram(self, S, T):
+        """Gram matrix of [database; source; target] (N+2, N+2), centred like the database."""
+        N = self.N
+        K = np.empty((N + 2, N + 2))
+        K[:N, :N] = self.K
+        rows = []
+        for shape in (S, T):
+            hit = np.flatnonzero(np.all(self.X == shape, axis=1))
+            rows.append(int(hit[0]) if len(hit) else None)
+        ext = np.stack([S, T]) - self.centre
+        cross = None
+        if rows[0] is None or rows[1] is None:
+            cross = self.X @ ext.T - self.centre @ ext.T
+        for a, (shape, row) in enumerate(zip(ext, rows)):
+            # a database member reuses its own Gram row: bit-identical distances, no spurious
+            # zero-length detours through its copy
+            K[:N, N + a] = self.K[:, row] if row is not None else cross[:, a]
+            K[N + a, :N] = K[:N, N + a]
+        for a in range(2):
+            for b in range(2):
+                if rows[a] is not None and rows[b] is not None:
+                    K[N + a, N + b] = self.K[rows[a], rows[b]]
+                elif rows[a] is not None:
+                    K[N + a, N + b] = K[rows[a], N + b]
+                elif rows[b] is not None:
+                    K[N + a, N + b] = K[N + a, rows[b]]
+                else:
+                    K[N + a, N + b] = ext[a] @ ext[b]
+        K[N:, N:] = 0.5 * (K[N:, N:] + K[N:, N:].T)
+        return K
+
+    def _check_shape(self, V, name):
+        V = np.asarray(V, dtype=np.float64)
+        if V.shape != (self.n, 3):
+            raise MorphlibError(f"{name} must have shape ({self.n}, 3), got {V.shape}")
+        if not np.all(np.isfinite(V)):
+            raise MorphlibError(f"{name} has non-finite coordinates")
+        return V.reshape(-1)
+
+    @staticmethod
+    def _edge_weights(ip, n):
+        d = np.diag(ip)
+        f = np.maximum(d[:, None] + d[None, :] - 2.0 * ip, 0.0) / n
+        np.fill_diagonal(f, np.inf)
+        return f
+
+    # ---------------------------------------------------------------- search
+    def find(self, source, target, solver="fast", local_spaces=True, max_iterations=50,
+             tol=1e-9, qp_tol=1e-13):
+        """Reference models from ``source`` to ``target`` (see :func:`find_reference_path`)."""
+        if solver not in ("fast", "cvxpy"):
+            raise MorphlibError(f"unknown path solver {solver!r} (use 'fast' or 'cvxpy')")
+        start = time.perf_counter()
+        S = self._check_shape(source, "source")
+        T = self._check_shape(target, "target")
+        if not local_spaces:
+            return self._discrete(S, T, solver, start)
+        if solver == "fast":
+            return self._fast(S, T, max_iterations, tol, qp_tol, start)
+        return self._cvxpy(S, T, max_iterations, tol, start)
+
+    def _result(self, path_nodes, node_members, node_weights, refs, lengths, paths, iterations,
+                converged, solver, local_spaces, start):
+        inter = path_nodes[1:-1]
+        return PathResult(
+            references=np.stack(refs).reshape(len(refs), self.n, 3),
+            clusters=np.array([self.cluster_labels[self.labels[node_members[p][0]]] for p in inter]
+                              if inter else [], dtype=self.cluster_labels.dtype),
+            members=[np.asarray(node_members[p], dtype=np.int64) for p in inter],
+            weights=[np.asarray(node_weights[p], dtype=np.float64) for p in inter],
+            lengths=np.asarray(lengths, dtype=np.float64),
+            paths=paths, iterations=iterations, converged=converged,
+            time_s=time.perf_counter() - start, solver=solver, local_spaces=local_spaces)
+
+    def _discrete(self, S, T, solver, start):
+        """Every database model is a node; one Dijkstra (Figure 3, top)."""
+        N = self.N
+        K = self._augmented_gram(S, T)
+        path, length = dijkstra_dense(self._edge_weights(K, self.n), N, N + 1)
+        members = {p: np.array([p]) for p in path[1:-1]}
+        weights = {p: np.ones(1) for p in path[1:-1]}
+        refs = [S] + [self.X[p] for p in path[1:-1]] + [T]
+        labels = tuple(int(self.cluster_labels[self.labels[p]]) for p in path[1:-1])
+        return self._result(path, members, weights, refs, [length], [labels], 0, True, solver,
+                            False, start)
+
+    def _fast(self, S, T, max_iterations, tol, qp_tol, start):
+        import scipy.sparse as sp
+
+        N, m, n = self.N, self.n_clusters, self.n
+        K = self._augmented_gram(S, T)
+        # node 0 = source, 1..m = clusters, m+1 = target; members index the augmented Gram
+        node_idx = [np.array([N])] + self.members + [np.array([N + 1])]
+        blocks = [K[np.ix_(node_idx[0], node_idx[0])]] + self.blocks + [
+            K[np.ix_(node_idx[-1], node_idx[-1])]]
+        weights = [np.full(len(ix), 1.0 / len(ix)) for ix in node_idx]
+        rows = np.concatenate([np.full(len(ix), k) for k, ix in enumerate(node_idx)])
+        cols = np.concatenate(node_idx)
+
+        def edge_weights():
+            R = sp.csr_matrix((np.concatenate(weights), (rows, cols)), shape=(m + 2, N + 2))
+            RK = np.asarray(R @ K)
+            ip = np.asarray(R @ RK.T).T
+            return self._edge_weights(0.5 * (ip + ip.T), n)
+
+        def cross(p, q):  # <member_t of p, rep of q> for all members t of node p
+            return K[np.ix_(node_idx[p], node_idx[q])] @ weights[q]
+
+        def path_length(path):
+            total = 0.0
+            for p, q in zip(path[:-1], path[1:]):
+                wp, wq = weights[p], weights[q]
+                total += (wp @ blocks[p] @ wp + wq @ blocks[q] @ wq - 2.0 * wp @ cross(p, q))
+            return max(total, 0.0) / n
+
+        path, _ = dijkstra_dense(edge_weights(), 0, m + 1)
+        lengths = [path_length(path)]
+        paths = [self._labels_of(path)]
+        converged = False
+        it = 0
+        for it in range(1, max_iterations + 1):
+            for pos in range(1, len(path) - 1):
+                k, a, b = path[pos], path[pos - 1], path[pos + 1]
+                G = blocks[k]
+                h = cross(k, a) + cross(k, b)
+                # ||y-a||² + ||y-b||² = 2 wᵀGw - 2 wᵀh + const  (y = sum_t w_t S_{k,t})
+                w_new, info = simplex_qp(2.0 * G, h, tol=qp_tol)
+                if info["kkt"] > 1e-6:
+                    raise MorphlibError(f"path QP for cluster {k - 1} failed (KKT {info['kkt']:.2e})")
+                w_old = weights[k]
+                if w_new @ G @ w_new - w_new @ h <= w_old @ G @ w_old - w_old @ h:
+                    weights[k] = w_new
+            new_path, _ = dijkstra_dense(edge_weights(), 0, m + 1)
+            length = path_length(new_path)
+            if length > lengths[-1]:  # rounding: keep the old path when Dijkstra gains nothing
+                keep = path_length(path)
+                if keep <= length:
+                    new_path, length = path, keep
+            lengths.append(length)
+            paths.append(self._labels_of(new_path))
+            stalled = lengths[-2] - lengths[-1] <= tol * max(lengths[-2], 1e-300)
+            same = new_path == path
+            path = new_path
+            if same and stalled:
+                converged = True
+                break
+        refs = [self._node_shape(node_idx[p], weights[p], S, T) for p in path]
+        return self._result(path, node_idx, weights, refs, lengths, paths, it, converged, "fast",
+                            True, start)
+
+    def _node_shape(self, idx, w, S, T):
+        """Explicit (3n,) representative of augmented member indices ``idx`` with weights ``w``."""
+        if idx[0] == self.N:
+            return S
+        if idx[0] == self.N + 1:
+            return T
+        return w @ self.X[idx]
+
+    def _labels_of(self, path):
+        return tuple(int(self.cluster_labels[p - 1]) for p in path[1:-1])
+
+    # ---------------------------------------------------------------- cvxpy reference
+    def _cvx_problem(self, k):
+        """Cached CVX problem of cluster k: min ||Y w - a||² + ||Y w - b||², w in the simplex."""
+        import cvxpy as cp
+
+        if k not in self._cvx:
+            Y = (self.X[self.members[k]] - self.centre).T  # (3n, N_k) vertex arrays
+            w = cp.Variable(Y.shape[1], nonneg=True)
+            a = cp.Parameter(Y.shape[0])
+            b = cp.Parameter(Y.shape[0])
+            objective = cp.Minimize((cp.sum_squares(Y @ w - a) + cp.sum_squares(Y @ w - b)) / self.n)
+            self._cvx[k] = (cp.Problem(objective, [cp.sum(w) == 1]), w, a, b, Y)
+        return self._cvx[k]
+
+    def _cvxpy(self, S, T, max_iterations, tol, start):
+        m, n = self.n_clusters, self.n
+        Sc, Tc = S - self.centre, T - self.centre
+        weights = [np.ones(1)] + [np.full(len(ix), 1.0 / len(ix)) for ix in self.members] + [
+            np.ones(1)]
+        Xc = self.X - self.centre
+        reps = np.stack([Sc] + [w @ Xc[ix] for w, ix in zip(weights[1:-1], self.members)] + [Tc])
+
+        def edge_weights():
+            return self._edge_weights(reps @ reps.T, n)
+
+        def path_length(path):
+            return float(sum(np.sum((reps[p] - reps[q]) ** 2) for p, q in zip(path[:-1], path[1:]))
+                         / n)
+
+        path, _ = dijkstra_dense(edge_weights(), 0, m + 1)
+        lengths = [path_length(path)]
+        paths = [self._labels_of(path)]
+        converged = False
+        it = 0
+        for it in range(1, max_iterations + 1):
+            for pos in range(1, len(path) - 1):
+                k = path[pos]
+                prob, w, a, b, Y = self._cvx_problem(k - 1)
+                a.value, b.value = reps[path[pos - 1]], reps[path[pos + 1]]
+                solver = "CLARABEL" if "CLARABEL" in _installed_solvers() else None
+                prob.solve(solver=solver)
+                if w.value is None or prob.status not in ("optimal", "optimal_inaccurate"):
+                    raise MorphlibError(f"cvxpy path QP for cluster {k - 1} failed: {prob.status}")
+                w_new = np.maximum(np.asarray(w.value, dtype=np.float64), 0.0)
+                w_new /= w_new.sum()
+                y_new, y_old = Y @ w_new, reps[k]
+                local = lambda y: np.sum((y - a.value) ** 2) + np.sum((y - b.value) ** 2)  # noqa
+                if local(y_new) <= local(y_old):
+                    weights[k], reps[k] = w_new, y_new
+            new_path, _ = dijkstra_dense(edge_weights(), 0, m + 1)
+            length = path_length(new_path)
+            if length > lengths[-1] and path_length(path) <= length:
+                new_path, length = path, path_length(path)
+            lengths.append(length)
+            paths.append(self._labels_of(new_path))
+            stalled = lengths[-2] - lengths[-1] <= tol * max(lengths[-2], 1e-300)
+            same = new_path == path
+            path = new_path
+            if same and stalled:
+                converged = True
+                break
+        node_idx = [np.array([self.N])] + self.members + [np.array([self.N + 1])]
+        refs = [reps[p] + self.centre for p in path]
+        refs[0], refs[-1] = S, T
+        return self._result(path, node_idx, weights, refs, lengths, paths, it, converged, "cvxpy",
+                            True, start)
+
+
+def _installed_solvers():
+    import cvxpy as cp
+
+    return cp.installed_solvers()
+
+
+def find_reference_path(source, target, vertices, labels, solver="fast", local_spaces=True,
+                        max_iterations=50, tol=1e-9, gram=None):
+    """Reference models of the shortest path through local shape spaces (Sec. 3.3).
+
+    Parameters
+    ----------
+    source, target : (n, 3) float64
+        Source and target (database members or external shapes with the same connectivity,
+        rigidly aligned to the database). They become singleton clusters.
+    vertices : (N, n, 3) float64
+        The (upsampled) database.
+    labels : (N,) int
+        Local shape space (cluster) of every model.
+    solver : {"fast", "cvxpy"}
+        Weight step: exact Gram-matrix active-set QP, or the paper's CVX formulation.
+    local_spaces : bool
+        False: every model is a discrete node, one Dijkstra over all models (Figure 3, top).
+    max_iterations : int
+        Limit on (Dijkstra + weight sweep) iterations.
+    tol : float
+        Stop when the path is unchanged and the relative length decrease is at most ``tol``.
+    gram : (N, N) float64, optional
+        Precomputed ``X Xᵀ`` of the flattened database.
+
+    Returns
+    -------
+    PathResult
+    """
+    finder = ReferencePathFinder(vertices, labels, gram=gram)
+    return finder.find(source, target, solver=solver, local_spaces=local_spaces,
+                       max_iterations=max_iterations, tol=tol)

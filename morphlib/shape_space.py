@@ -1,0 +1,152 @@
+"""Local shape spaces (Sec. 3.2, step 2): Affinity Propagation clustering of a database.
+
+Each cluster ``C_k`` spans a local linear shape space of convex combinations
+``cs_k = sum_t w_{k,t} S_{k,t}`` with ``w >= 0`` and ``sum_t w_{k,t} = 1``.
+"""
+
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import MorphlibError
+
+
+@dataclass
+class ShapeSpaces:
+    """Result of :func:`cluster_shapes`.
+
+    Attributes
+    ----------
+    labels : (N,) int64
+        Cluster id ``0 .. m-1`` of every model.
+    members : list of (N_k,) int64
+        Sorted model indices of each cluster.
+    exemplars : (m,) int64
+        Index of the Affinity Propagation exemplar of each cluster.
+    preference : float
+        Preference (self-similarity) that was used.
+    n_iter : int
+        Affinity Propagation iterations.
+    """
+
+    labels: np.ndarray
+    members: list = field(repr=False)
+    exemplars: np.ndarray
+    preference: float
+    n_iter: int
+
+    @property
+    def n_clusters(self):
+        return len(self.members)
+
+    @property
+    def sizes(self):
+        """(m,) int64 number of models per cluster."""
+        return np.array([len(m) for m in self.members], dtype=np.int64)
+
+
+def squared_distances(vertices):
+    """d = d̄² (Sec. 3.1) for all pairs: (N, N) float64 from (N, n, 3) via the Gram matrix."""
+    try:
+        from .distance import distance_matrix
+    except ImportError:  # pragma: no cover - distance.py is part of the package
+        distance_matrix = None
+    if distance_matrix is not None:
+        return distance_matrix(vertices, squared=True)
+    vertices = np.asarray(vertices, dtype=np.float64)
+    X = vertices.reshape(len(vertices), -1)
+    X = X - X.mean(axis=0)
+    G = X @ X.T
+    g = np.diag(G)
+    d = np.maximum(g[:, None] + g[None, :] - 2.0 * G, 0.0) / vertices.shape[1]
+    d = 0.5 * (d + d.T)
+    np.fill_diagonal(d, 0.0)
+    return d
+
+
+def affinity_propagation(d, preference=None, damping=0.5, max_iter=200, convergence_iter=15,
+                         random_state=0):
+    """Affinity Propagation [FD07] on similarities ``-d``.
+
+    Parameters
+    ----------
+    d : (N, N) float64
+        Symmetric dissimilarities (the paper's d = d̄²).
+    preference : float, optional
+        Self-similarity; defaults to the median of the off-diagonal similarities (the default of
+        Frey and Dueck, "default parameter settings" in Sec. 3.2).
+    damping, max_iter, convergence_iter, random_state
+        Passed to :class:`sklearn.cluster.AffinityPropagation`.
+
+    Returns
+    -------
+    ShapeSpaces
+
+    Raises
+    ------
+    MorphlibError
+        When Affinity Propagation does not converge.
+    """
+    from sklearn.cluster import AffinityPropagation
+    from sklearn.exceptions import ConvergenceWarning
+
+    d = np.asarray(d, dtype=np.float64)
+    N = len(d)
+    if d.ndim != 2 or d.shape != (N, N) or N == 0:
+        raise MorphlibError(f"affinity propagation needs a square non-empty matrix, got {d.shape}")
+    if not np.all(np.isfinite(d)):
+        raise MorphlibError("affinity propagation: distance matrix has non-finite values")
+    S = -d
+    if preference is None:
+        off = S[~np.eye(N, dtype=bool)]
+        preference = float(np.median(off)) if off.size else 0.0
+    if N == 1:
+        return ShapeSpaces(np.zeros(1, np.int64), [np.zeros(1, np.int64)], np.zeros(1, np.int64),
+                           float(preference), 0)
+    ap = AffinityPropagation(affinity="precomputed", preference=preference, damping=damping,
+                             max_iter=max_iter, convergence_iter=convergence_iter,
+                             random_state=random_state)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", ConvergenceWarning)
+        ap.fit(S)
+    if any(issubclass(w.category, ConvergenceWarning) for w in caught):
+        raise MorphlibError(f"affinity propagation did not converge in {max_iter} iterations "
+                            f"(N={N}, damping={damping}); raise max_iter or damping")
+    raw = np.asarray(ap.labels_, dtype=np.int64)
+    centres = np.asarray(ap.cluster_centers_indices_, dtype=np.int64)
+    if np.any(raw < 0) or len(centres) == 0:
+        raise MorphlibError("affinity propagation found no clusters")
+    # relabel clusters in order of their smallest member (deterministic, compact ids)
+    order = np.unique(raw, return_index=True)
+    first = {lab: idx for lab, idx in zip(*order)}
+    ranked = sorted(first, key=lambda lab: first[lab])
+    remap = {lab: k for k, lab in enumerate(ranked)}
+    labels = np.array([remap[lab] for lab in raw], dtype=np.int64)
+    exemplars = np.array([centres[lab] for lab in ranked], dtype=np.int64)
+    members = [np.flatnonzero(labels == k).astype(np.int64) for k in range(len(ranked))]
+    return ShapeSpaces(labels, members, exemplars, float(preference), int(ap.n_iter_))
+
+
+def cluster_shapes(vertices, d=None, preference=None, random_state=0, **ap_kwargs):
+    """Local shape spaces of a (possibly upsampled) database (Sec. 3.2, step 2).
+
+    Parameters
+    ----------
+    vertices : (N, n, 3) float64
+        Rigidly aligned models.
+    d : (N, N) float64, optional
+        Precomputed d = d̄²; computed from ``vertices`` when omitted.
+    preference, random_state, **ap_kwargs
+        See :func:`affinity_propagation`.
+
+    Returns
+    -------
+    ShapeSpaces
+    """
+    if d is None:
+        vertices = np.asarray(vertices, dtype=np.float64)
+        if vertices.ndim != 3 or vertices.shape[2] != 3:
+            raise MorphlibError(f"vertices must be (N, n, 3), got {vertices.shape}")
+        d = squared_distances(vertices)
+    return affinity_propagation(d, preference=preference, random_state=random_state, **ap_kwargs)

@@ -1,0 +1,81 @@
+"""Shared helpers of the workflow stages: atomic outputs, logging, the script wrapper."""
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from morphlib.io import atomic_output
+
+
+def log(message):
+    """Progress line on standard error (redirected to the rule's log by the scripts)."""
+    print(message, file=sys.stderr, flush=True)
+
+
+def save_npz(path, **arrays):
+    """``numpy.savez_compressed`` written atomically."""
+    with atomic_output(path) as tmp:
+        with open(tmp, "wb") as handle:
+            np.savez_compressed(handle, **arrays)
+    return Path(path)
+
+
+def save_json(path, data):
+    """JSON written atomically (numpy scalars and arrays converted)."""
+    with atomic_output(path) as tmp:
+        Path(tmp).write_text(json.dumps(data, indent=2, default=_jsonable) + "\n")
+    return Path(path)
+
+
+def save_text(path, text):
+    with atomic_output(path) as tmp:
+        Path(tmp).write_text(text)
+    return Path(path)
+
+
+def _jsonable(value):
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+
+class logged:
+    """Context manager for Snakemake scripts: stderr (and stdout) go to the rule's log, and a
+    :class:`~morphlib.errors.MorphlibError` ends the script with its one-line message (also
+    printed to the console's stderr) and exit status 1."""
+
+    def __init__(self, snakemake):
+        self.log_path = snakemake.log[0] if len(snakemake.log) else None
+
+    def __enter__(self):
+        self.console = sys.__stderr__
+        if self.log_path:
+            Path(self.log_path).parent.mkdir(parents=True, exist_ok=True)
+            self.handle = open(self.log_path, "w", buffering=1)
+            sys.stderr = sys.stdout = self.handle
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        from morphlib.errors import MorphlibError
+
+        if self.log_path:
+            sys.stderr, sys.stdout = sys.__stderr__, sys.__stdout__
+            self.handle.close()
+        if exc_type is not None and issubclass(exc_type, MorphlibError):
+            message = f"morphlib: error: {exc}"
+            print(message, file=self.console)
+            if self.log_path:
+                with open(self.log_path, "a") as handle:
+                    handle.write(message + "\n")
+            raise SystemExit(1)
+        if exc_type is not None and self.log_path:
+            import traceback
+
+            with open(self.log_path, "a") as handle:
+                traceback.print_exception(exc_type, exc, tb, file=handle)
+        return False

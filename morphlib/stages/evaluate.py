@@ -1,0 +1,127 @@
+"""Evaluation stages: metrics of every morph, comparison figures and animations."""
+
+import json
+
+import numpy as np
+
+from morphlib.io import atomic_output
+from morphlib.stages.common import log, save_json
+from morphlib.stages.morph import load_experiment
+
+
+def load_frames(path):
+    with np.load(path) as data:
+        return data["frames"], data["faces"]
+
+
+def plausible_pool(database, experiment):
+    """Held-out plausible poses of an experiment: sequence frames it held out, or the database's
+    own held-out set (procedural), or None."""
+    if experiment.heldout:
+        return database.vertices[experiment.heldout]
+    if "heldout_vertices" in database.extras and len(database.extras["heldout_vertices"]):
+        return np.asarray(database.extras["heldout_vertices"], dtype=np.float64)
+    return None
+
+
+def evaluate_morph(morph, aligned, upsampled, experiments_json, experiment, method, output, frame_table):
+    """Every metric of one morph (see :mod:`morphlib.metrics`), per morph (JSON) and per frame (TSV)."""
+    from morphlib.database import load_database
+    from morphlib.metrics import frame_metrics, morph_metrics, sequence_distance
+
+    e = load_experiment(experiments_json, experiment)
+    database = load_database(aligned, validate=False)
+    frames, F = load_frames(morph)
+    with np.load(upsampled) as data:
+        kept = data["kept"]
+    source = database.vertices[e.source]
+    pool = database.vertices[kept]
+    heldout = plausible_pool(database, e)
+    table = frame_metrics(frames, F, source, database=pool, heldout=heldout)
+    metrics = morph_metrics(frames, F, source, database=pool, heldout=heldout, table=table)
+    if e.truth:
+        truth = database.vertices[[e.source, *e.truth, e.target]]
+        metrics["fidelity_distance"] = sequence_distance(frames, truth)
+    interior = table.iloc[1:-1] if len(table) > 2 else table
+    if "heldout_distance" in table:
+        metrics["heldout_distance_interior_mean"] = float(interior["heldout_distance"].mean())
+        metrics["heldout_distance_interior_max"] = float(interior["heldout_distance"].max())
+    log(f"{experiment} / {method}: " + ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
+                                                 for k, v in metrics.items()))
+    save_json(output, {"experiment": experiment, "protocol": e.protocol, "method": method,
+                       "source": e.source, "target": e.target, "variant": e.variant, **metrics})
+    with atomic_output(frame_table) as tmp:
+        table.to_csv(tmp, sep="\t", index=False, float_format="%.6g")
+
+
+def plot_experiment(morphs, methods, experiments_json, experiment, figure, gifs, up="y", n_columns=8):
+    """Figures 4/6-9 analogue (one row per method, self-intersecting faces in red) and one GIF
+    per method."""
+    from morphlib.figures import column_indices, plot_method_comparison, save_morph_gif
+    from morphlib.metrics import self_intersecting_faces
+    from morphlib.render import Camera
+
+    e = load_experiment(experiments_json, experiment)
+    rows, highlight, F = {}, {}, None
+    for method, path in zip(methods, morphs):
+        frames, F = load_frames(path)
+        rows[method] = frames
+    columns = column_indices(len(next(iter(rows.values()))), n_columns)
+    for method, frames in rows.items():
+        # masks only for the frames shown; the figure takes one per frame of the sequence
+        masks = [np.zeros(len(F), dtype=bool)] * len(frames)
+        for c in columns:
+            masks[c] = self_intersecting_faces(frames[c], F)[1]
+        highlight[method] = masks
+    camera = Camera.fit([f for frames in rows.values() for f in frames[columns]], up=up)
+    title = f"{experiment}: model {e.source} -> {e.target} ({e.protocol}); red = self-intersecting faces"
+    plot_method_comparison(rows, F, figure, columns=columns, face_highlight=highlight, camera=camera, title=title)
+    for (method, frames), gif in zip(rows.items(), gifs):
+        save_morph_gif(frames, F, gif, camera=camera, size=(240, 240))
+    log(f"wrote {figure} and {len(gifs)} GIFs")
+
+
+def plot_upsampling_cluster(upsampled, figure, up="y", max_models=5):
+    """Figure 2: the upsampling cluster with most members (at most ``max_models`` corners) and the
+    models interpolated between them."""
+    from morphlib.figures import plot_cluster
+
+    with np.load(upsampled) as data:
+        vertices, provenance, F = data["vertices"], data["provenance"], data["faces"]
+        upsample_labels, kept = data["upsample_labels"], data["kept"]
+    if (upsample_labels >= 0).any():
+        sizes = np.bincount(upsample_labels[upsample_labels >= 0])
+        members = np.flatnonzero(upsample_labels == np.argmax(sizes))[:max_models]
+    else:
+        members = np.arange(min(3, len(kept)))
+    member_set = set(members.tolist())
+    rows = [k for k in range(len(provenance))
+            if provenance[k, 1] >= 0 and {int(provenance[k, 0]), int(provenance[k, 1])} <= member_set]
+    local = {int(m): i for i, m in enumerate(members)}
+    pairs = [(local[int(provenance[k, 0])], local[int(provenance[k, 1])]) for k in rows]
+    interpolated = vertices[rows] if rows else np.zeros((0,) + vertices.shape[1:])
+    plot_cluster(vertices[members], interpolated, pairs, F, figure, names=[f"model {kept[m]}" for m in members],
+                 up=up, title=f"an upsampling cluster: {len(members)} models, {len(rows)} interpolated between them")
+    log(f"wrote {figure}")
+
+
+def plot_path_figures(path_npz, morph_summary, faces_from, experiment, references_figure, displacement_figure,
+                      up="y"):
+    """Figure 3 (references without and with local shape spaces) and Figure 5 (average vertex
+    displacement per iteration) for one experiment."""
+    from morphlib.figures import plot_displacement, plot_references
+    from morphlib.render import Camera
+
+    with np.load(path_npz) as data:
+        references, discrete = data["references"], data["discrete_references"]
+    with np.load(faces_from) as data:
+        F = data["faces"]
+    camera = Camera.fit(list(references) + list(discrete), up=up)
+    plot_references({f"without local spaces ({len(discrete) - 2} refs)": discrete,
+                     f"with local spaces ({len(references) - 2} refs)": references}, F, references_figure,
+                    camera=camera, up=up, title=f"{experiment}: reference models (source first, target last)")
+    with open(morph_summary) as handle:
+        history = json.load(handle)["displacement_per_iteration"]
+    plot_displacement({f"frame {k}": h for k, h in enumerate(history) if 0 < k < len(history) - 1},
+                      displacement_figure)
+    log(f"wrote {references_figure}, {displacement_figure}")

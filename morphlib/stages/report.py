@@ -1,0 +1,196 @@
+"""The comparative report: Table 1, the metric tables and an index that says who wins where."""
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from morphlib.io import atomic_output
+from morphlib.stages.common import log, save_text
+
+#: Table 1 of the paper (Intel Core2Quad 2.4 GHz), keyed by our dataset names.
+PAPER_TABLE1 = {
+    "scape_convmesh_2161": {"paper_dataset": "SCAPE", "paper_vertices": 12500, "paper_models": 71,
+                            "paper_models_after_interp": 225, "paper_finding_path_s": 32.22,
+                            "paper_cholesky_s": 1.27, "paper_iteration_s": 1.13},
+    "vlasic_samba": {"paper_dataset": "Dancer", "paper_vertices": 9971, "paper_models": 149,
+                     "paper_models_after_interp": 485, "paper_finding_path_s": 89.28,
+                     "paper_cholesky_s": 4.13, "paper_iteration_s": 0.86},
+    "sumner_horse_gallop": {"paper_dataset": "Horse", "paper_vertices": 8431, "paper_models": 49,
+                            "paper_models_after_interp": 173, "paper_finding_path_s": 45.50,
+                            "paper_cholesky_s": 1.41, "paper_iteration_s": 0.76},
+    "sumner_cat_poses": {"paper_dataset": "Cat", "paper_vertices": 7207, "paper_models": 57,
+                         "paper_models_after_interp": 162, "paper_finding_path_s": 21.18,
+                         "paper_cholesky_s": 1.38, "paper_iteration_s": 0.71},
+}
+
+#: Metrics the index discusses, whether lower is better, and what they mean.
+HEADLINE_METRICS = [
+    ("heldout_distance_interior_mean", "mean distance of the in-between frames to the nearest held-out real pose"),
+    ("fidelity_distance", "distance to the real in-between frames"),
+    ("db_distance_mean", "mean distance of the frames to the nearest database model"),
+    ("self_intersections_excess_max", "self-intersecting face pairs beyond those of the end shapes (worst frame)"),
+    ("arap_energy_max", "ARAP rigidity energy against the source (worst frame)"),
+    ("edge_distortion_max", "edge-length distortion (worst frame)"),
+    ("volume_change_max_abs", "volume change (worst frame)"),
+    ("smoothness", "roughness of vertex trajectories (second differences)"),
+]
+
+
+def read_json(path):
+    with open(path) as handle:
+        return json.load(handle)
+
+
+def table1(datasets, databases, upsampled, paths, morphs):
+    """Rows of the Table 1 reproduction.
+
+    Parameters
+    ----------
+    datasets : list of str
+    databases : list of str
+        ``results/database/{dataset}.npz`` per dataset.
+    upsampled : list of str
+        ``results/upsampled/{dataset}/full.json`` per dataset.
+    paths, morphs : list of list of str
+        Per dataset, the path and data-driven morph summaries of its showcase experiments.
+    """
+    rows = []
+    for name, database, up, path_files, morph_files in zip(datasets, databases, upsampled, paths, morphs):
+        with np.load(database) as data:
+            N, n = data["vertices"].shape[:2]
+        up = read_json(up)
+        finding = [read_json(p)["finding_path_s"] for p in path_files]
+        cholesky = [read_json(m)["cholesky_s"] for m in morph_files]
+        iteration = [read_json(m)["iteration_s"] for m in morph_files]
+        row = {"dataset": name, "vertices": n, "models": N, "models_after_interp": up["models_after_interp"],
+               "finding_path_s": float(np.mean(finding)) if finding else np.nan,
+               "cholesky_s": float(np.mean(cholesky)) if cholesky else np.nan,
+               "iteration_s": float(np.mean(iteration)) if iteration else np.nan,
+               "experiments": len(morph_files)}
+        paper = PAPER_TABLE1.get(name)
+        if paper:
+            row.update(paper)
+            for key in ("finding_path_s", "cholesky_s", "iteration_s"):
+                row[f"speedup_{key}"] = paper[f"paper_{key}"] / row[key] if row[key] > 0 else np.nan
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def metrics_table(metric_files, datasets_of):
+    """One row per experiment and method with every metric."""
+    rows = []
+    for path, dataset in zip(metric_files, datasets_of):
+        rows.append({"dataset": dataset, **read_json(path)})
+    frame = pd.DataFrame(rows)
+    first = ["dataset", "experiment", "protocol", "method", "source", "target", "variant"]
+    return frame[first + [c for c in frame.columns if c not in first]]
+
+
+def to_markdown(frame, float_format="{:.4g}"):
+    """A pandas DataFrame as a GitHub markdown table (no extra dependency)."""
+    cells = [[("" if (isinstance(v, float) and np.isnan(v)) else float_format.format(v)) if isinstance(v, float)
+              else str(v) for v in row] for row in frame.itertuples(index=False)]
+    header = "| " + " | ".join(map(str, frame.columns)) + " |"
+    rule = "|" + "|".join("---" for _ in frame.columns) + "|"
+    return "\n".join([header, rule] + ["| " + " | ".join(row) + " |" for row in cells]) + "\n"
+
+
+def verdicts(metrics):
+    """Plain-words comparison of the data-driven method with every baseline, from the numbers.
+
+    For every dataset, protocol and headline metric: the mean over experiments per method and in
+    how many experiments the data-driven morph is strictly better (lower) than each baseline.
+    """
+    lines = []
+    if "datadriven" not in set(metrics["method"]):
+        return ["The data-driven method was not run, so there is nothing to compare."]
+    for (dataset, protocol), group in metrics.groupby(["dataset", "protocol"], sort=False):
+        lines.append(f"\n### {dataset} — {protocol} ({group['experiment'].nunique()} experiments)\n")
+        pivot_cache = {}
+        for metric, meaning in HEADLINE_METRICS:
+            if metric not in group or group[metric].isna().all():
+                continue
+            pivot = group.pivot_table(index="experiment", columns="method", values=metric)
+            pivot_cache[metric] = pivot
+            if "datadriven" not in pivot:
+                continue
+            ours = pivot["datadriven"]
+            parts, wins_all, losses_all = [], [], []
+            for method in [m for m in pivot.columns if m != "datadriven"]:
+                wins = int((ours < pivot[method] - 1e-12).sum())
+                losses = int((ours > pivot[method] + 1e-12).sum())
+                parts.append(f"{method} {pivot[method].mean():.4g} (data-driven lower in {wins}/{len(pivot)})")
+                (wins_all if wins > losses else losses_all if losses > wins else []).append(method)
+            summary = (f"- **{meaning}** (`{metric}`, lower is better): data-driven {ours.mean():.4g}; "
+                       + "; ".join(parts) + ". ")
+            if losses_all and not wins_all:
+                summary += "The data-driven method does **not** win here: every baseline is better more often."
+            elif losses_all:
+                summary += (f"It beats {', '.join(wins_all) or 'no baseline'} more often than not, but "
+                            f"**loses to {', '.join(losses_all)}**.")
+            elif wins_all:
+                summary += f"It is better more often than not against {', '.join(wins_all)}."
+            else:
+                summary += "No clear winner."
+            lines.append(summary)
+    return lines
+
+
+def make_report(outdir, datasets, databases, upsampled, paths, morphs, metric_files, metric_datasets,
+                figures, figure_root="results/figures"):
+    """Write ``table1.csv/md``, ``metrics.csv/md``, ``index.md`` and copies of the figures."""
+    outdir = Path(outdir)
+    t1 = table1(datasets, databases, upsampled, paths, morphs)
+    metrics = metrics_table(metric_files, metric_datasets)
+    with atomic_output(outdir / "table1.csv") as tmp:
+        t1.to_csv(tmp, index=False, float_format="%.6g")
+    with atomic_output(outdir / "metrics.csv") as tmp:
+        metrics.to_csv(tmp, index=False, float_format="%.6g")
+
+    t1_cols = ["dataset", "vertices", "models", "models_after_interp", "finding_path_s", "cholesky_s", "iteration_s"]
+    paper_cols = [c for c in ("paper_dataset", "paper_vertices", "paper_models", "paper_models_after_interp",
+                              "paper_finding_path_s", "paper_cholesky_s", "paper_iteration_s",
+                              "speedup_finding_path_s", "speedup_cholesky_s", "speedup_iteration_s") if c in t1]
+    table1_md = ("# Table 1 reproduction\n\nOurs: this machine, mean over the showcase experiments of each dataset "
+                 "(`finding_path_s`: path optimisation, `cholesky_s`: factorisation of the interpolation "
+                 "matrix, `iteration_s`: one local/global iteration of one frame). Paper: Intel Core2Quad "
+                 "2.4 GHz. `speedup_*` = paper seconds / our seconds (different machines and, for SCAPE, a "
+                 "5.8x smaller mesh: read them as orders of magnitude).\n\n" + to_markdown(t1[t1_cols + paper_cols]))
+    save_text(outdir / "table1.md", table1_md)
+
+    summary_cols = [m for m, _ in HEADLINE_METRICS if m in metrics]
+    summary = metrics.groupby(["dataset", "protocol", "method"], sort=False)[summary_cols].mean().reset_index()
+    save_text(outdir / "metrics.md", "# Metrics\n\nDistances are in units of the source's bounding-box diagonal. "
+                                     "Means over the experiments of each dataset and protocol:\n\n"
+              + to_markdown(summary) + "\n## Every morph\n\n" + to_markdown(metrics))
+
+    copied = []
+    root = Path(figure_root)
+    for figure in figures:
+        figure = Path(figure)
+        relative = figure.relative_to(root) if figure.is_relative_to(root) else Path(figure.name)
+        target = outdir / "figures" / relative
+        target.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(figure, target)
+        copied.append(target.relative_to(outdir))
+
+    lines = ["# morphlib report", "",
+             "Data-driven shape morphing (Gao et al. 2013) against geometric interpolation "
+             "(linear, Poisson [XZWB06], ARAP with source and target only).", "",
+             "- [Table 1: timings](table1.md) ([csv](table1.csv))",
+             "- [Metrics per experiment and method](metrics.md) ([csv](metrics.csv))", "",
+             "## Where the data-driven method wins, and where it does not",
+             "Counted per experiment; a baseline that is better on a metric is named as such."]
+    lines += verdicts(metrics)
+    lines += ["", "## Figures", ""]
+    for path in copied:
+        suffix = "![](" if path.suffix == ".png" else "["
+        label = str(path.with_suffix("")).replace("figures/", "")
+        lines.append(f"- {label}: {suffix}{path.as_posix()})" if suffix == "![](" else
+                     f"- {label}: [animation]({path.as_posix()})")
+    save_text(outdir / "index.md", "\n".join(lines) + "\n")
+    log(to_markdown(t1[t1_cols]))
+    log("\n".join(verdicts(metrics)))

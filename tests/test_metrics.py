@@ -1,0 +1,178 @@
+"""Morph metrics on hand-built cases."""
+
+import numpy as np
+import pytest
+
+from morphlib.metrics import (DistortionMetrics, _aligned_sq_residuals, area_distortion,
+                              arap_energy, edge_length_distortion, frame_metrics, morph_metrics,
+                              nearest_distance, self_intersecting_faces, self_intersections,
+                              sequence_distance, trajectory_smoothness, volume_change)
+from morphlib.synthetic import (bend_cylinder, cylinder, icosphere, random_rotation,
+                                rotation_matrix, unit_cube)
+
+
+# --------------------------------------------------------------------------- self-intersections
+def test_two_crossing_triangles_count_one():
+    V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0],
+                  [0.2, 0.2, -0.5], [0.2, 0.2, 0.5], [0.8, 0.8, 0.0]], float)
+    F = np.array([[0, 1, 2], [3, 4, 5]])
+    count, mask = self_intersecting_faces(V, F)
+    assert count == 1 and mask.tolist() == [True, True]
+    V2 = V.copy()
+    V2[3:, 2] += 2.0  # lifted clear of the first triangle
+    assert self_intersections(V2, F) == 0
+
+
+def test_adjacent_triangles_count_none():
+    # sharing an edge, with a dihedral angle
+    V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, -1, 0.3]], float)
+    assert self_intersections(V, np.array([[0, 1, 2], [1, 0, 3]])) == 0
+    # sharing an edge, folded flat onto each other: libigl reports it, the default ignores it
+    V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0.5, 1, 0]], float)
+    F = np.array([[0, 1, 2], [1, 0, 3]])
+    assert self_intersections(V, F) == 0
+    assert self_intersections(V, F, adjacent=True) == 1
+    # sharing a vertex, the second piercing the first
+    V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0.3, 0.3, -0.5], [0.3, 0.3, 0.5]], float)
+    F = np.array([[0, 1, 2], [0, 3, 4]])
+    assert self_intersections(V, F) == 0
+    assert self_intersections(V, F, adjacent=True) == 1
+
+
+def test_closed_meshes_have_none_and_folded_cylinder_has_some():
+    for V, F in (unit_cube(), icosphere(2), cylinder()):
+        assert self_intersections(V, F) == 0
+    V, F = cylinder(n_around=12, n_along=16)
+    folded = bend_cylinder(V, np.deg2rad(200.0))  # right half folds back through the left
+    count, mask = self_intersecting_faces(folded, F)
+    assert count > 0 and 0 < mask.sum() < len(F)
+
+
+# --------------------------------------------------------------------------- distortion
+def test_unit_cube_volume_and_scaling():
+    V, F = unit_cube()
+    D = DistortionMetrics(V, F)
+    assert D.vol_ref == pytest.approx(1.0)
+    assert volume_change(2.0 * V, V, F) == pytest.approx(7.0)
+    assert edge_length_distortion(2.0 * V, V, F) == pytest.approx(1.0)
+    assert area_distortion(2.0 * V, V, F) == pytest.approx(3.0)
+    # squash z by half: volume halves, faces of the two z-caps keep their area
+    S = V * [1.0, 1.0, 0.5]
+    assert volume_change(S, V, F) == pytest.approx(-0.5)
+    assert area_distortion(S, V, F) == pytest.approx(8 * 0.5 / 12)
+
+
+def test_rigid_motion_has_zero_distortion():
+    rng = np.random.default_rng(7)
+    V, F = icosphere(2)
+    W = V @ random_rotation(rng).T + rng.normal(size=3) * 5
+    D = DistortionMetrics(V, F)
+    assert D.arap_energy(W) < 1e-20
+    assert D.edge_length_distortion(W) < 1e-12
+    assert D.area_distortion(W) < 1e-12
+    assert abs(D.volume_change(W)) < 1e-12
+
+
+def test_arap_energy_positive_and_scale_invariant():
+    V, F = cylinder(n_around=10, n_along=12)
+    W = bend_cylinder(V, 1.2) * [1.0, 1.3, 1.0]
+    e = arap_energy(W, V, F)
+    assert e > 1e-6
+    assert arap_energy(3.0 * W, 3.0 * V, F) == pytest.approx(e, rel=1e-10)
+    # more stretch, more energy
+    assert 0 < arap_energy(V * [1.0, 1.1, 1.0], V, F) < arap_energy(V * [1.0, 1.3, 1.0], V, F)
+    # a single triangle rotated per vertex rigidly: zero; stretched: positive
+    T = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], float)
+    FT = np.array([[0, 1, 2]])
+    assert arap_energy(T @ rotation_matrix([1, 1, 0], 0.7).T, T, FT) < 1e-20
+    assert arap_energy(T * [2.0, 1.0, 1.0], T, FT) > 1e-3
+
+
+# --------------------------------------------------------------------------- trajectories
+def test_trajectory_smoothness():
+    V, _ = unit_cube()
+    K = 6
+    lin = np.stack([V + k * np.array([0.3, 0.0, 0.1]) for k in range(K)])
+    assert trajectory_smoothness(lin) == pytest.approx(0.0, abs=1e-15)
+    quad = np.stack([V + k**2 * np.array([0.0, 0.5, 0.0]) for k in range(K)])
+    # second difference of k^2 is 2, times 0.5 -> 1; bbox diagonal of the cube is sqrt(3)
+    assert trajectory_smoothness(quad) == pytest.approx(1.0 / np.sqrt(3.0))
+    assert trajectory_smoothness(quad[:2]) == 0.0
+
+
+# --------------------------------------------------------------------------- plausibility distances
+@pytest.fixture(scope="module")
+def pool():
+    rng = np.random.default_rng(11)
+    V, F = cylinder(n_around=8, n_along=10)
+    shapes = np.stack([bend_cylinder(V, a) for a in np.linspace(0, 1.5, 6)])
+    return shapes + 0.01 * rng.normal(size=shapes.shape), F
+
+
+def test_nearest_distance_of_pool_members_is_zero_after_rigid_motion(pool):
+    shapes, _ = pool
+    rng = np.random.default_rng(5)
+    moved = np.stack([X @ random_rotation(rng).T + rng.normal(size=3) for X in shapes])
+    d, idx = nearest_distance(moved, shapes, return_index=True)
+    np.testing.assert_allclose(d, 0.0, atol=1e-12)
+    np.testing.assert_array_equal(idx, np.arange(len(shapes)))
+    # without alignment the rigid motion counts
+    assert (nearest_distance(moved, shapes, align=False) > 0.05).all()
+    np.testing.assert_allclose(nearest_distance(shapes, shapes, align=False), 0.0, atol=1e-12)
+
+
+def test_nearest_distance_matches_explicit_definition(pool):
+    from morphlib.align import rigid_align
+
+    shapes, _ = pool
+    frames, others = shapes[:2], shapes[2:]
+    scale = 0.7
+    d, idx = nearest_distance(frames, others, scale=scale, return_index=True)
+    for k, X in enumerate(frames):
+        explicit = [np.sqrt(np.mean(np.sum((X - rigid_align(Y, X)) ** 2, 1))) / scale
+                    for Y in others]
+        assert idx[k] == int(np.argmin(explicit))
+        assert d[k] == pytest.approx(min(explicit), rel=1e-9)
+    sq = _aligned_sq_residuals(frames, others, chunk=2)
+    for k, X in enumerate(frames):
+        for p, Y in enumerate(others):
+            assert sq[k, p] == pytest.approx(np.sum((X - rigid_align(Y, X)) ** 2), rel=1e-8)
+
+
+def test_sequence_distance(pool):
+    shapes, _ = pool
+    assert sequence_distance(shapes, shapes[::-1]) == pytest.approx(0.0, abs=1e-12)
+    a, b = shapes[:3], shapes[2:]
+    ab = sequence_distance(a, b, scale=1.0)
+    assert ab > 0 and ab == pytest.approx(sequence_distance(b, a, scale=1.0))
+
+
+# --------------------------------------------------------------------------- tables
+def test_frame_and_morph_metrics(pool):
+    shapes, F = pool
+    V, W = shapes[0], bend_cylinder(cylinder(n_around=8, n_along=10)[0], np.deg2rad(200))
+    frames = np.stack([(1 - t) * V + t * W for t in np.linspace(0, 1, 5)])
+    table = frame_metrics(frames, F, V, database=shapes, heldout=shapes[:3])
+    assert list(table.columns) == ["frame", "t", "self_intersections", "arap_energy",
+                                   "edge_distortion", "area_distortion", "volume_change",
+                                   "db_distance", "heldout_distance"]
+    assert len(table) == 5 and table["t"].iloc[-1] == 1.0
+    assert table["self_intersections"].iloc[0] == 0 and table["self_intersections"].iloc[-1] > 0
+    assert table["arap_energy"].iloc[0] < 1e-20 and table["db_distance"].iloc[0] < 1e-12
+    summary = morph_metrics(frames, F, V, database=shapes, heldout=shapes[:3], table=table)
+    assert summary["n_frames"] == 5
+    assert summary["source_self_intersections"] == 0
+    assert summary["frames_with_self_intersections"] == int((table["self_intersections"] > 0).sum())
+    assert summary["self_intersections_total"] == int(table["self_intersections"].sum())
+    assert summary["target_self_intersections"] == table["self_intersections"].iloc[-1]
+    assert summary["self_intersections_excess_max"] == 0  # the folded target has the most
+    assert summary["arap_energy_max"] == pytest.approx(table["arap_energy"].max())
+    assert summary["db_distance_mean"] == pytest.approx(table["db_distance"].mean())
+    edge = table["edge_distortion"].to_numpy()
+    assert summary["edge_distortion_excess_max"] == pytest.approx(
+        max(edge.max() - max(edge[0], edge[-1]), 0.0))
+    # straight vertex paths between a cylinder and its fold shrink the middle frames
+    assert summary["volume_change_excess_max_abs"] > 0
+    assert summary["heldout_sequence_distance"] > 0
+    plain = morph_metrics(frames, F, V)
+    assert "db_distance_max" not in plain and plain["smoothness"] >= 0

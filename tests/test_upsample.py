@@ -1,0 +1,133 @@
+"""Upsampling (Sec. 3.2 step 1) and local shape spaces (Sec. 3.2 step 2)."""
+
+from math import comb
+
+import numpy as np
+import pytest
+
+from morphlib.errors import MorphlibError
+from morphlib.shape_space import affinity_propagation, cluster_shapes, squared_distances
+from morphlib.synthetic import bent_cylinder_database
+from morphlib.upsample import upsample_database
+
+
+def linear(V0, V1, F, t):
+    return (1.0 - t) * V0 + t * V1
+
+
+def three_groups():
+    """Nine bent cylinders in three tight groups of bend angles."""
+    angles = np.concatenate([c + np.array([-0.03, 0.0, 0.03]) for c in (0.0, 0.8, 1.6)])
+    return bent_cylinder_database(angles=angles, n_around=8, n_along=10)
+
+
+def test_squared_distances_eq1_on_translation():
+    V, _ = bent_cylinder_database(angles=[0.0, 0.5], n_around=6, n_along=6)
+    shifted = np.stack([V[0], V[0] + [0.3, -0.4, 0.0], V[1]])
+    d = squared_distances(shifted)
+    assert d[0, 1] == pytest.approx(0.25, rel=1e-10)  # |(0.3, -0.4, 0)|² for every vertex
+    assert np.allclose(d, d.T) and np.all(np.diag(d) == 0)
+    brute = np.mean(np.sum((shifted[0] - shifted[2]) ** 2, axis=1))
+    assert d[0, 2] == pytest.approx(brute, rel=1e-10)
+
+
+def test_clusters_recover_tight_groups():
+    V, _ = three_groups()
+    ss = cluster_shapes(V)
+    assert ss.n_clusters == 3
+    assert np.array_equal(ss.labels, np.repeat([0, 1, 2], 3))
+    for k, members in enumerate(ss.members):
+        assert ss.exemplars[k] in members
+        assert np.array_equal(members, np.flatnonzero(ss.labels == k))
+    # the exemplar of a group of three evenly spaced models is the middle one
+    assert np.array_equal(ss.exemplars, [1, 4, 7])
+
+
+def test_default_preference_is_median_offdiagonal_similarity():
+    V, _ = three_groups()
+    d = squared_distances(V)
+    ss = affinity_propagation(d)
+    assert ss.preference == pytest.approx(np.median(-d[~np.eye(len(d), dtype=bool)]))
+
+
+def test_nonconvergence_raises():
+    d = np.random.default_rng(0).random((10, 10))
+    with pytest.raises(MorphlibError, match="did not converge"):
+        affinity_propagation(d + d.T, max_iter=3)
+
+
+def test_bad_distance_matrix_raises():
+    with pytest.raises(MorphlibError):
+        affinity_propagation(np.ones((3, 2)))
+    with pytest.raises(MorphlibError):
+        affinity_propagation(np.full((2, 2), np.nan))
+
+
+def test_single_model_is_one_cluster():
+    ss = affinity_propagation(np.zeros((1, 1)))
+    assert ss.n_clusters == 1 and ss.labels.tolist() == [0]
+
+
+def test_upsampled_count_and_provenance(capsys):
+    V, F = three_groups()
+    up = upsample_database(V, F, interpolate=linear)
+    sizes = np.bincount(up.labels)
+    assert len(up.vertices) == len(V) + sum(comb(int(s), 2) for s in sizes) == 18
+    assert np.array_equal(up.vertices[: len(V)], V)
+    assert np.array_equal(up.provenance[: len(V), 0], np.arange(len(V)))
+    assert np.all(up.provenance[: len(V), 1] == -1)
+    assert up.is_original.sum() == len(V)
+    for row, (i, j) in zip(up.vertices[len(V):], up.provenance[len(V):]):
+        assert i < j and up.labels[i] == up.labels[j]
+        assert np.allclose(row, 0.5 * (V[i] + V[j]))
+    pairs = {tuple(p) for p in up.provenance[len(V):].tolist()}
+    expected = {(i, j) for i in range(9) for j in range(i + 1, 9) if i // 3 == j // 3}
+    assert pairs == expected
+    assert "upsample" in capsys.readouterr().err
+
+
+def test_upsample_passes_t_and_kwargs():
+    V, F = three_groups()
+    seen = []
+
+    def stand_in(V0, V1, F_, t, scale=1.0):
+        seen.append((t, scale))
+        return scale * linear(V0, V1, F_, t)
+
+    up = upsample_database(V, F, interpolate=stand_in, t=0.25, scale=2.0, show_progress=False)
+    i, j = up.provenance[-1]
+    assert np.allclose(up.vertices[-1], 2.0 * (0.75 * V[i] + 0.25 * V[j]))
+    assert set(seen) == {(0.25, 2.0)} and up.t == 0.25
+
+
+def test_large_database_not_upsampled():
+    V, F = three_groups()
+    up = upsample_database(V, F, max_size=5, interpolate=linear)
+    assert np.array_equal(up.vertices, V) and up.labels is None and not up.upsampled
+
+
+def test_wrong_interpolator_output_raises():
+    V, F = three_groups()
+    with pytest.raises(MorphlibError, match="interpolator"):
+        upsample_database(V, F, interpolate=lambda a, b, F, t: a[:-1], show_progress=False)
+
+
+def test_upsample_deterministic():
+    V, F = three_groups()
+    a = upsample_database(V, F, interpolate=linear, show_progress=False)
+    b = upsample_database(V, F, interpolate=linear, show_progress=False)
+    assert np.array_equal(a.vertices, b.vertices) and np.array_equal(a.provenance, b.provenance)
+
+
+def test_upsample_with_real_arap_interpolation():
+    interpolate = pytest.importorskip("morphlib.interpolate",
+                                      reason="morphlib.interpolate not written yet")
+    if not hasattr(interpolate, "arap_interpolate_pair"):
+        pytest.skip("morphlib.interpolate has no arap_interpolate_pair yet")
+    V, F = bent_cylinder_database(angles=[0.0, 0.05, 1.5, 1.55], n_around=6, n_along=8)
+    up = upsample_database(V, F, show_progress=False)
+    assert len(up.vertices) == len(V) + sum(comb(int(s), 2) for s in np.bincount(up.labels))
+    d = squared_distances(up.vertices)
+    for k, (i, j) in enumerate(up.provenance):
+        if j >= 0:  # the half-way model lies between its two parents
+            assert max(d[k, i], d[k, j]) < d[i, j]

@@ -1,0 +1,105 @@
+# Evaluation: metrics of every morph, comparison figures (Figures 4, 6-9), animations, Figures 2, 3, 5.
+
+
+rule evaluate_morph:
+    input:
+        morph="results/morph/{dataset}/{experiment}/{method}.npz",
+        aligned="results/aligned/{dataset}.npz",
+        upsampled=lambda wildcards: f"results/upsampled/{wildcards.dataset}/{experiment_variant(wildcards)}.npz",
+        experiments="results/experiments/{dataset}.json",
+    output:
+        metrics="results/metrics/{dataset}/{experiment}/{method}.json",
+        frames="results/metrics/{dataset}/{experiment}/{method}.frames.tsv",
+    log:
+        "logs/evaluate_morph/{dataset}/{experiment}/{method}.log",
+    benchmark:
+        "benchmarks/evaluate_morph/{dataset}/{experiment}/{method}.tsv"
+    conda:
+        "../envs/morphlib.yaml"
+    script:
+        "../scripts/evaluate_morph.py"
+
+
+rule plot_comparison:
+    input:
+        morphs=expand(
+            "results/morph/{{dataset}}/{{experiment}}/{method}.npz",
+            method=config["evaluation"]["methods"],
+        ),
+        experiments="results/experiments/{dataset}.json",
+    output:
+        figure=report(
+            "results/figures/{dataset}/{experiment}/comparison.png",
+            category="Morph comparisons",
+            subcategory="{dataset}",
+            labels={"dataset": "{dataset}", "experiment": "{experiment}", "figure": "methods"},
+        ),
+        gifs=report(
+            expand(
+                "results/figures/{{dataset}}/{{experiment}}/{method}.gif",
+                method=config["evaluation"]["methods"],
+            ),
+            category="Morph animations",
+            subcategory="{dataset}",
+            labels={"dataset": "{dataset}", "experiment": "{experiment}", "figure": "animations"},
+        ),
+    params:
+        methods=config["evaluation"]["methods"],
+        up=lambda wildcards: spec(wildcards.dataset).get("up", "y"),
+    log:
+        "logs/plot_comparison/{dataset}/{experiment}.log",
+    benchmark:
+        "benchmarks/plot_comparison/{dataset}/{experiment}.tsv"
+    conda:
+        "../envs/morphlib.yaml"
+    script:
+        "../scripts/plot_comparison.py"
+
+
+rule plot_cluster:
+    input:
+        "results/upsampled/{dataset}/full.npz",
+    output:
+        report(
+            "results/figures/{dataset}/cluster.png",
+            category="Figure 2: upsampling cluster",
+            labels={"dataset": "{dataset}", "figure": "cluster"},
+        ),
+    params:
+        up=lambda wildcards: spec(wildcards.dataset).get("up", "y"),
+    log:
+        "logs/plot_cluster/{dataset}.log",
+    benchmark:
+        "benchmarks/plot_cluster/{dataset}.tsv"
+    conda:
+        "../envs/morphlib.yaml"
+    script:
+        "../scripts/plot_cluster.py"
+
+
+rule plot_path:
+    input:
+        path="results/path/{dataset}/{experiment}.npz",
+        morph="results/morph/{dataset}/{experiment}/datadriven.json",
+        aligned="results/aligned/{dataset}.npz",
+    output:
+        references=report(
+            "results/figures/{dataset}/{experiment}/references.png",
+            category="Figure 3: reference models",
+            labels={"dataset": "{dataset}", "experiment": "{experiment}", "figure": "references"},
+        ),
+        displacement=report(
+            "results/figures/{dataset}/{experiment}/displacement.png",
+            category="Figure 5: convergence",
+            labels={"dataset": "{dataset}", "experiment": "{experiment}", "figure": "displacement"},
+        ),
+    params:
+        up=lambda wildcards: spec(wildcards.dataset).get("up", "y"),
+    log:
+        "logs/plot_path/{dataset}/{experiment}.log",
+    benchmark:
+        "benchmarks/plot_path/{dataset}/{experiment}.tsv"
+    conda:
+        "../envs/morphlib.yaml"
+    script:
+        "../scripts/plot_path.py"

@@ -1,0 +1,42 @@
+# Online stage, part 2 (Sec. 3.4): reference-guided ARAP interpolation, and the geometric baselines.
+
+
+rule interpolate_morph:
+    input:
+        path="results/path/{dataset}/{experiment}.npz",
+        aligned="results/aligned/{dataset}.npz",
+    output:
+        morph="results/morph/{dataset}/{experiment}/datadriven.npz",
+        summary="results/morph/{dataset}/{experiment}/datadriven.json",
+    params:
+        frames=config["interpolation"]["frames"],
+        interpolation=interpolation_params(),
+    log:
+        "logs/interpolate_morph/{dataset}/{experiment}.log",
+    benchmark:
+        "benchmarks/interpolate_morph/{dataset}/{experiment}.tsv"
+    conda:
+        "../envs/morphlib.yaml"
+    script:
+        "../scripts/interpolate_morph.py"
+
+
+rule morph_baseline:
+    input:
+        aligned="results/aligned/{dataset}.npz",
+        experiments="results/experiments/{dataset}.json",
+    output:
+        morph="results/morph/{dataset}/{experiment}/{method}.npz",
+        summary="results/morph/{dataset}/{experiment}/{method}.json",
+    wildcard_constraints:
+        method="arap|poisson|linear",
+    params:
+        frames=config["interpolation"]["frames"],
+    log:
+        "logs/morph_baseline/{dataset}/{experiment}/{method}.log",
+    benchmark:
+        "benchmarks/morph_baseline/{dataset}/{experiment}/{method}.tsv"
+    conda:
+        "../envs/morphlib.yaml"
+    script:
+        "../scripts/morph_baseline.py"

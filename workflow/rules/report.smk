@@ -1,0 +1,39 @@
+# The comparative report: Table 1, metric tables, figures and a plain-words index.
+
+
+rule make_report:
+    input:
+        databases=expand("results/database/{dataset}.npz", dataset=DATASETS),
+        upsampled=expand("results/upsampled/{dataset}/full.json", dataset=DATASETS),
+        paths=[f"results/path/{d}/{e}.json" for d in DATASETS for e in showcase_of(d)],
+        morphs=[f"results/morph/{d}/{e}/datadriven.json" for d in DATASETS for e in showcase_of(d)]
+        if "datadriven" in config["evaluation"]["methods"]
+        else [],
+        metrics=metric_files(),
+        figures=figure_files(),
+    output:
+        index=report("results/report/index.md", category="Report"),
+        table1=report("results/report/table1.csv", category="Report"),
+        table1_md="results/report/table1.md",
+        metrics=report("results/report/metrics.csv", category="Report"),
+        metrics_md="results/report/metrics.md",
+    params:
+        datasets=DATASETS,
+        paths=[[f"results/path/{d}/{e}.json" for e in showcase_of(d)] for d in DATASETS],
+        morphs=[
+            [f"results/morph/{d}/{e}/datadriven.json" for e in showcase_of(d)]
+            if "datadriven" in config["evaluation"]["methods"]
+            else []
+            for d in DATASETS
+        ],
+        metric_datasets=[
+            d for d in DATASETS for e in experiments_of(d) for m in config["evaluation"]["methods"]
+        ],
+    log:
+        "logs/make_report/all.log",
+    benchmark:
+        "benchmarks/make_report/all.tsv"
+    conda:
+        "../envs/morphlib.yaml"
+    script:
+        "../scripts/make_report.py"

@@ -1,0 +1,61 @@
+# Offline stage (Sec. 3.2): experiments, upsampling of small databases, local shape spaces.
+
+
+rule resolve_experiments:
+    input:
+        aligned="results/aligned/{dataset}.npz",
+        distances="results/distances/{dataset}.npz",
+    output:
+        "results/experiments/{dataset}.json",
+    params:
+        spec=lambda wildcards: spec(wildcards.dataset),
+        evaluation=config["evaluation"],
+    log:
+        "logs/resolve_experiments/{dataset}.log",
+    benchmark:
+        "benchmarks/resolve_experiments/{dataset}.tsv"
+    conda:
+        "../envs/morphlib.yaml"
+    script:
+        "../scripts/resolve_experiments.py"
+
+
+rule upsample_database:
+    input:
+        aligned="results/aligned/{dataset}.npz",
+        experiments="results/experiments/{dataset}.json",
+    output:
+        database="results/upsampled/{dataset}/{variant}.npz",
+        summary="results/upsampled/{dataset}/{variant}.json",
+    params:
+        max_size=config["upsample"]["max_size"],
+        preference=config["upsample"]["preference"],
+        seed=config["seed"],
+        interpolation=interpolation_params(),
+    log:
+        "logs/upsample_database/{dataset}/{variant}.log",
+    benchmark:
+        "benchmarks/upsample_database/{dataset}/{variant}.tsv"
+    conda:
+        "../envs/morphlib.yaml"
+    script:
+        "../scripts/upsample_database.py"
+
+
+rule build_shape_spaces:
+    input:
+        "results/upsampled/{dataset}/{variant}.npz",
+    output:
+        spaces="results/shape_spaces/{dataset}/{variant}.npz",
+        summary="results/shape_spaces/{dataset}/{variant}.json",
+    params:
+        preference=config["upsample"]["preference"],
+        seed=config["seed"],
+    log:
+        "logs/build_shape_spaces/{dataset}/{variant}.log",
+    benchmark:
+        "benchmarks/build_shape_spaces/{dataset}/{variant}.tsv"
+    conda:
+        "../envs/morphlib.yaml"
+    script:
+        "../scripts/build_shape_spaces.py"

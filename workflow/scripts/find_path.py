@@ -1,0 +1,7 @@
+from morphlib.stages.common import logged
+from morphlib.stages.morph import find_path
+
+with logged(snakemake):
+    find_path(snakemake.input.aligned, snakemake.input.upsampled, snakemake.input.spaces,
+              snakemake.input.experiments, snakemake.wildcards.experiment, snakemake.output.path,
+              snakemake.output.summary, path_options=snakemake.params.path_options)

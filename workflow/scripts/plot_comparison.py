@@ -1,0 +1,7 @@
+from morphlib.stages.common import logged
+from morphlib.stages.evaluate import plot_experiment
+
+with logged(snakemake):
+    plot_experiment(snakemake.input.morphs, snakemake.params.methods, snakemake.input.experiments,
+                    snakemake.wildcards.experiment, snakemake.output.figure, snakemake.output.gifs,
+                    up=snakemake.params.up)
