@@ -67,9 +67,11 @@ catalogue:
     procedural: default
     up: "y"
     experiments:
-      - {name: arms_overhead}
-      - {name: stride_mirror}
-      - {name: twist}
+      - {name: arms_down_to_overhead}
+      - {name: arms_down_to_sideways_overhead}
+      - {name: stride_to_mirror}
+      - {name: twist_past_90}
+      - {name: stand_to_squat}
     protocols: [plausibility, fidelity]
   sumner_horse_gallop:
     path: sumner_horse_gallop/sumner_horse_gallop.npz

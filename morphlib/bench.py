@@ -149,7 +149,7 @@ def bench_mesh(name, refs, F, rows, repeats=5, frames=20, iterations=3):
         U = refs[0]
         for t in ts:
             lin = (1 - t) * refs[0] + t * refs[-1]
-            U = igl.arap_solve(np.ascontiguousarray(lin[b]), d, np.ascontiguousarray(lin))
+            igl.arap_solve(np.ascontiguousarray(lin[b]), d, np.ascontiguousarray(lin))
 
     morph_repeats = max(5, repeats // 2)
     ours, peer = side_by_side(ours_morph, peer_morph, morph_repeats)

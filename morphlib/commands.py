@@ -32,6 +32,8 @@ def add_subcommands(sub):
                    help="format of the per-frame meshes (default obj)")
     p.add_argument("--landmarks", help="JSON or CSV landmark pairs (database template index, input mesh index) "
                                        "for meshes outside the database")
+    p.add_argument("--target-landmarks", help="landmarks for the target mesh when its connectivity differs "
+                                              "from the source mesh's (default: --landmarks)")
     p.add_argument("--max-size", type=int, default=200, help="upsample databases smaller than this (default 200)")
     p.add_argument("--iterations", type=int, default=3, help="interpolation iterations (default 3)")
     p.add_argument("--time-spacing", choices=["uniform", "distance"], default="uniform",
@@ -81,7 +83,7 @@ def cmd_morph(args):
         from morphlib.foreign import morph_foreign
 
         result, summary_extra = morph_foreign(database, args.source, args.target, landmarks=args.landmarks,
-                                              exclude=parse_index_list(args.exclude), say=say, **options)
+                                              target_landmarks=args.target_landmarks, exclude=parse_index_list(args.exclude), say=say, **options)
         faces = summary_extra.pop("faces")
     else:
         result, space_db = morph(database, args.source, args.target, exclude=parse_index_list(args.exclude),

@@ -14,8 +14,15 @@ from morphlib.distance import rank_fit, rank_function
 from morphlib.errors import MorphlibError
 
 __all__ = [
-    "rank_fit", "plot_rank_fit", "plot_cluster", "plot_references", "plot_displacement",
-    "plot_morph_strip", "plot_method_comparison", "save_morph_gif", "column_indices",
+    "column_indices",
+    "plot_cluster",
+    "plot_displacement",
+    "plot_method_comparison",
+    "plot_morph_strip",
+    "plot_rank_fit",
+    "plot_references",
+    "rank_fit",
+    "save_morph_gif",
 ]
 
 BLUE = "#1f5fbf"
@@ -321,8 +328,8 @@ def plot_cluster(vertices_cluster, interpolated, pairs, F, path, names=None, can
             same = [r for r, s in enumerate(pairs) if {int(s[0]), int(s[1])} == {i, j}]
             params.append((same.index(q) + 1) / (len(same) + 1))
     S = int(canvas)
-    big = int(round(0.2 * S)) if k > 1 else int(round(0.5 * S))
-    small = int(round(0.13 * S))
+    big = round(0.2 * S) if k > 1 else round(0.5 * S)
+    small = round(0.13 * S)
     corners = _polygon(k, 1.0, (0.0, 0.0))
     extent = max(float((corners.max(axis=0) - corners.min(axis=0)).max()), 1e-9)
     corners *= (S - 1.15 * big) / extent if k > 1 else 0.0

@@ -191,6 +191,11 @@ def _rasterize(xy, depth, F, size):
     bary : (q, 3) float64  barycentric coordinates of the pixel centre in that face
     """
     H, W = size
+    finite = np.isfinite(xy[F]).all(axis=(1, 2))
+    if not finite.all():  # faces touching non-finite vertices are not drawn
+        faces0 = np.nonzero(finite)[0]
+        pix, face, bary = _rasterize(xy, depth, F[faces0], size)
+        return pix, faces0[face], bary
     T = xy[F]  # (m, 3, 2)
     x0, y0 = T[:, 0, 0], T[:, 0, 1]
     e1 = T[:, 1] - T[:, 0]
@@ -205,7 +210,6 @@ def _rasterize(xy, depth, F, size):
     bw = (cmax - cmin + 1).astype(np.int64)
     bh = (rmax - rmin + 1).astype(np.int64)
     keep = (bw > 0) & (bh > 0) & (np.abs(area) > 1e-12)
-    keep &= np.all(np.isfinite(T.reshape(len(F), -1)), axis=1)
     faces = np.nonzero(keep)[0]
     if len(faces) == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 3))
@@ -264,12 +268,13 @@ def _rasterize(xy, depth, F, size):
 def _orientation_sign(V, F):
     """+1 when the faces are wound outwards (positive signed volume), -1 otherwise."""
     T = V[F]
-    vol = np.einsum("ij,ij->", T[:, 0], np.cross(T[:, 1], T[:, 2]))
+    vol = np.nansum(np.einsum("ij,ij->i", T[:, 0], np.cross(T[:, 1], T[:, 2])))
     return 1.0 if vol >= 0 else -1.0
 
 
 def _normals(V, F, sign):
-    fn = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]) * sign
+    fn = np.nan_to_num(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]) * sign,
+                       nan=0.0, posinf=0.0, neginf=0.0)
     vn = np.zeros_like(V)
     for k in range(3):
         np.add.at(vn, F[:, k], fn)
@@ -375,7 +380,8 @@ def _shade(V, F, camera, pix, face, bary, color, back_color, light, vertex_color
     elif orientation in ("outward", "inward"):
         sign = 1.0 if orientation == "outward" else -1.0
     else:
-        raise MorphlibError(f"render: orientation must be auto, outward or inward, not {orientation!r}")
+        raise MorphlibError(
+            f"render: orientation must be auto, outward or inward, not {orientation!r}")
     fn, vn = _normals(V, F, sign)
     view = camera.rotation[2]
     facing = fn[face] @ view >= 0.0  # front face: outward normal points to the viewer
@@ -450,7 +456,7 @@ def _draw_text(image, text, box, font_px=13, color=(20, 20, 20), rotate=False):
 
 
 def _label_height(size):
-    return max(14, int(round(0.09 * size[0])))
+    return max(14, round(0.09 * size[0]))
 
 
 def render_strip(frames, F, camera=None, size=(200, 300), labels=None, **render_kw):
@@ -525,7 +531,7 @@ def render_grid(rows, F, camera=None, size=(200, 200), row_labels=None, col_labe
         elif value is not None:
             per_frame[key] = [[value] * len(r) for r in rows]
     bg = _as_color(background, "background")
-    bg8 = tuple(int(round(c * 255)) for c in bg)
+    bg8 = tuple(round(c * 255) for c in bg)
     left = _label_height(size) + 4 if row_labels else 0
     band = _label_height(size) if col_labels else 0
     top = band if (col_labels and not col_labels_below) else 0
@@ -596,7 +602,7 @@ def save_gif(path, images, fps=10, loop=0):
     if len({im.shape for im in images}) != 1:
         raise MorphlibError(f"{path}: GIF frames differ in size")
     frames = [Image.fromarray(im) for im in images]
-    duration = max(20, int(round(1000.0 / float(fps))))
+    duration = max(20, round(1000.0 / float(fps)))
 
     def write(tmp):
         frames[0].save(tmp, format="GIF", save_all=True, append_images=frames[1:],

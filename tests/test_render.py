@@ -40,7 +40,7 @@ def test_icosphere_covers_exactly_a_disc(azimuth, elevation, up):
 
 
 def test_fitted_camera_matches_the_sphere():
-    V, F = synthetic.icosphere(3)
+    V, _F = synthetic.icosphere(3)
     cam = render.Camera.fit([V], azimuth=10, elevation=5, margin=0.0)
     assert np.allclose(cam.center, 0.0, atol=0.02)
     assert np.allclose(cam.half_extent, 1.0, atol=0.02)
@@ -123,8 +123,8 @@ def test_reversed_winding_renders_the_same_and_open_mesh_shows_back_tint():
     b = render.render_mesh(V, F[:, ::-1], camera=cam, size=(48, 48))
     assert np.array_equal(a, b)
     open_faces = F[V[F].mean(axis=1) @ cam.rotation[2] < 0.3]  # cut the cap facing the viewer
-    kw = dict(camera=cam, size=(48, 48), color=(0.0, 0.0, 1.0), back_color=(1.0, 0.0, 0.0),
-              specular=0.0, orientation="outward")
+    kw = {"camera": cam, "size": (48, 48), "color": (0.0, 0.0, 1.0),
+          "back_color": (1.0, 0.0, 0.0), "specular": 0.0, "orientation": "outward"}
     closed = render.render_mesh(V, F, **kw).astype(int)
     opened = render.render_mesh(V, open_faces, **kw).astype(int)
     assert (closed[..., 0] > closed[..., 2]).sum() == 0
@@ -209,16 +209,30 @@ def test_bad_input_raises():
 HORSE = "/work/shared/datasets/sumner_horse_gallop/sumner_horse_gallop.npz"
 
 
+@pytest.mark.realdata
 @pytest.mark.skipif(not os.path.exists(HORSE), reason="sumner_horse_gallop dataset not present")
 def test_horse_is_y_up_and_faces_plus_z():
     data = np.load(HORSE)
     V, F = data["vertices"][0].astype(float), data["faces"].astype(np.int64)
     cam = render.Camera.fit([V], azimuth=90.0, elevation=0.0, up="y")
     mask = covered(render.render_mesh(V, F, camera=cam, size=(80, 80)))
-    rows, cols = np.nonzero(mask)
+    rows, _cols = np.nonzero(mask)
     head = V[:, 2] > np.quantile(V[:, 2], 0.97)  # the head is the front (+z) end
     xy, _ = cam.project(V[head], (80, 80))
     assert xy[:, 0].mean() < 40  # side view: head on the left at azimuth 90
     hoof = V[:, 1] < np.quantile(V[:, 1], 0.02)
     assert cam.project(V[hoof], (80, 80))[0][:, 1].mean() > 60  # hooves at the bottom
     assert rows.max() > 60 and rows.min() < 30
+
+
+def test_non_finite_vertices_skip_their_faces_only():
+    V, F = synthetic.icosphere(2)
+    cam = render.Camera.fit([V])
+    full = covered(render.render_mesh(V, F, camera=cam, size=(40, 40)))
+    W = V.copy()
+    W[0] = np.nan
+    part = covered(render.render_mesh(W, F, camera=cam, size=(40, 40), highlight=np.ones(len(F))))
+    assert 0 < full.sum() - part.sum() < 0.05 * full.sum() or np.array_equal(full, part)
+    assert not (part & ~full).any()
+    blank = render.render_mesh(np.full_like(V, np.nan), F, camera=cam, size=(10, 10))
+    assert np.all(blank == 255)

@@ -1,0 +1,212 @@
+"""Correspondence remeshing (Sec. 3.5) and landmark files."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from morphlib.errors import MorphlibError
+from morphlib.meshing import isotropic_remesh
+from morphlib.landmarks import LandmarkError, read_landmarks, validate_landmarks
+from morphlib.remesh import (MeshTopologyError, RegistrationError, mesh_topology,
+                             remesh_to_template, similarity_transform)
+from morphlib.synthetic import bent_cylinder_database, icosphere, random_rotation, unit_cube
+
+
+DATA = Path(__file__).resolve().parents[2] / "shared" / "datasets"
+LANDMARKS = Path(__file__).resolve().parents[1] / "config" / "landmarks" / "lion_to_cat.json"
+
+
+def nearest_landmarks(V_true, W, idx):
+    """Pairs [template vertex i, target vertex nearest to the true position of i]."""
+    return np.c_[idx, cKDTree(W).query(V_true[idx])[1]]
+
+
+def diag(V):
+    return float(np.linalg.norm(V.max(0) - V.min(0)))
+
+
+@pytest.fixture(scope="module")
+def cylinders():
+    return bent_cylinder_database(angles=[0.0, np.pi / 6], n_around=16, n_along=24)
+
+
+# ------------------------------------------------------------------ landmarks
+
+
+def test_validate_landmarks_errors():
+    ok = np.array([[0, 1], [2, 3], [4, 5], [6, 7]])
+    assert validate_landmarks(ok, 10, 10).dtype == np.int64
+    with pytest.raises(LandmarkError, match="too few landmarks: 3"):
+        validate_landmarks(ok[:3], 10, 10)
+    with pytest.raises(LandmarkError, match="target vertex index 7 out of range.*6 vertices"):
+        validate_landmarks(ok, 10, 6)
+    with pytest.raises(LandmarkError, match="template vertex index -1"):
+        validate_landmarks(np.r_[ok, [[-1, 8]]], 10, 10)
+    with pytest.raises(LandmarkError, match="duplicate template vertex index 2"):
+        validate_landmarks(np.r_[ok, [[2, 9]]], 10, 10)
+    with pytest.raises(LandmarkError, match="duplicate target vertex index 5"):
+        validate_landmarks(np.r_[ok, [[9, 5]]], 10, 10)
+    with pytest.raises(LandmarkError, match="integers"):
+        validate_landmarks(ok + 0.5, 10, 10)
+    with pytest.raises(LandmarkError, match=r"\(L, 2\)"):
+        validate_landmarks(np.arange(8), 10, 10)
+
+
+def test_read_landmarks_formats(tmp_path):
+    named = tmp_path / "named.json"
+    named.write_text(json.dumps({"_comment": "ignored", "a": [0, 9], "b": [1, 8], "c": [2, 7],
+                                 "d": [3, 6]}))
+    L, names = read_landmarks(named, 4, 10, return_names=True)
+    assert L.tolist() == [[0, 9], [1, 8], [2, 7], [3, 6]] and names == ["a", "b", "c", "d"]
+    pairs = tmp_path / "pairs.json"
+    pairs.write_text(json.dumps({"pairs": [[0, 9], [1, 8], [2, 7], [3, 6]]}))
+    assert read_landmarks(pairs, 4, 10).tolist() == L.tolist()
+    table = tmp_path / "lm.csv"
+    table.write_text("name,template,target\na,0,9\nb,1,8\nc,2,7\nd,3,6\n")
+    L2, names2 = read_landmarks(table, 4, 10, return_names=True)
+    assert L2.tolist() == L.tolist() and names2 == names
+
+
+def test_read_landmarks_errors_name_the_file(tmp_path):
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"nose": [0, 99], "b": [1, 8], "c": [2, 7], "d": [3, 6]}))
+    with pytest.raises(LandmarkError, match=r"bad\.json: landmark 'nose': target vertex index 99"):
+        read_landmarks(bad, 4, 10)
+    few = tmp_path / "few.csv"
+    few.write_text("template,target\n0,1\n1,2\n")
+    with pytest.raises(LandmarkError, match=r"few\.csv: too few landmarks: 2"):
+        read_landmarks(few, 4, 10)
+    broken = tmp_path / "broken.json"
+    broken.write_text("{not json")
+    with pytest.raises(LandmarkError, match=r"broken\.json: not valid JSON"):
+        read_landmarks(broken, 4, 10)
+    nocol = tmp_path / "nocol.csv"
+    nocol.write_text("a,b\n0,1\n")
+    with pytest.raises(LandmarkError, match=r"nocol\.csv:.*'template' and 'target'"):
+        read_landmarks(nocol, 4, 10)
+    with pytest.raises(LandmarkError, match=r"lm\.txt: unknown landmark file type"):
+        read_landmarks(tmp_path / "lm.txt", 4, 10)
+    with pytest.raises(LandmarkError, match="cannot read"):
+        read_landmarks(tmp_path / "missing.json", 4, 10)
+
+
+# ------------------------------------------------------------------ helpers
+
+
+def test_similarity_transform_recovers_known_similarity():
+    rng = np.random.default_rng(1)
+    P = rng.normal(size=(10, 3))
+    R = random_rotation(rng)
+    Q = 2.5 * P @ R.T + [1.0, -2.0, 3.0]
+    M = similarity_transform(P, Q)
+    assert np.allclose(P @ M[:3, :3].T + M[:3, 3], Q)
+    assert np.allclose(M[:3, :3], 2.5 * R)
+
+
+def test_mesh_topology_counts():
+    V, F = unit_cube()
+    topo = mesh_topology(len(V), F)
+    assert topo.closed_single_component
+    V2 = np.r_[V, V + 3.0]
+    topo2 = mesh_topology(len(V2), np.r_[F, F + 8])
+    assert topo2.n_components == 2 and topo2.n_boundary_edges == 0
+    topo3 = mesh_topology(len(V), F[1:])
+    assert topo3.n_components == 1 and topo3.n_boundary_edges == 3
+
+
+def test_input_mesh_must_be_single_closed_component():
+    V, F = icosphere(1)
+    lm = np.c_[np.arange(6), np.arange(6)]
+    two = (np.r_[V, V + 5.0], np.r_[F, F + len(V)])
+    with pytest.raises(MeshTopologyError, match="target mesh.*2 connected component"):
+        remesh_to_template(V, F, *two, lm)
+    with pytest.raises(MeshTopologyError, match="template mesh.*3 boundary edge"):
+        remesh_to_template(V, F[1:], V, F, lm)
+    with pytest.raises(LandmarkError, match="out of range"):
+        remesh_to_template(V, F, V, F, np.r_[lm, [[6, 10 ** 6]]])
+
+
+def test_registration_that_cannot_converge_reports_the_residual(cylinders):
+    db, F = cylinders
+    W, G = isotropic_remesh(db[1], F, 0.05)
+    lm = nearest_landmarks(db[1], W, np.linspace(0, len(db[0]) - 3, 12).astype(int))
+    # a single, nearly rigid stage cannot follow the bend
+    with pytest.raises(RegistrationError, match=r"residual 0\.\d+ .*> max_residual 0\.0050"):
+        remesh_to_template(db[0], F, W, G, lm, stiffness=[1e4], max_residual=0.005)
+
+
+# ------------------------------------------------------------------ round trips
+
+
+def test_round_trip_same_geometry_recovers_vertices(cylinders):
+    """Remesh a model to another connectivity and back: original positions come back."""
+    db, F = cylinders
+    V = db[1]
+    W, G = isotropic_remesh(V, F, 0.05)
+    assert len(W) != len(V)
+    lm = nearest_landmarks(V, W, np.linspace(0, len(V) - 3, 12).astype(int))
+    r = remesh_to_template(V, F, W, G, lm)
+    err = np.linalg.norm(r.V - V, axis=1) / diag(V)
+    assert err.max() < 0.01, err.max()
+    assert r.F is not F and np.array_equal(r.F, F)
+    assert r.mean_template_to_target < 2e-3 and r.mean_target_to_template < 2e-3
+    assert r.max_template_to_target < 0.01 and r.max_target_to_template < 0.01
+    assert r.n_flipped == 0 and r.n_degenerate == 0
+    assert r.residual < 0.005
+
+
+def test_round_trip_other_proportions_and_pose():
+    """Template: unit icosphere; target: a rotated, stretched, shifted and remeshed copy."""
+    V, F = icosphere(3)
+    rng = np.random.default_rng(3)
+    R = random_rotation(rng)
+    truth = (V * [1.6, 1.0, 0.7]) @ R.T + [2.0, -1.0, 0.5]
+    W, G = isotropic_remesh(truth, F, 0.08)
+    lm = nearest_landmarks(truth, W, np.arange(12))
+    r = remesh_to_template(V, F, W, G, lm)
+    err = np.linalg.norm(r.V - truth, axis=1) / diag(truth)
+    # residual tangential error comes from landmarks snapped to the nearest target vertex
+    assert err.mean() < 0.01 and err.max() < 0.03, (err.mean(), err.max())
+    assert r.mean_template_to_target < 2e-3 and r.mean_target_to_template < 2e-3
+    assert r.n_flipped == 0
+
+
+def test_round_trip_changed_pose(cylinders):
+    """Straight cylinder template onto a remeshed bent cylinder (30 degrees)."""
+    db, F = cylinders
+    W, G = isotropic_remesh(db[1], F, 0.05)
+    lm = nearest_landmarks(db[1], W, np.linspace(0, len(db[0]) - 3, 12).astype(int))
+    r = remesh_to_template(db[0], F, W, G, lm)
+    err = np.linalg.norm(r.V - db[1], axis=1) / diag(db[1])
+    assert err.mean() < 0.03, err.mean()
+    assert r.mean_template_to_target < 3e-3 and r.mean_target_to_template < 3e-3
+    assert r.n_flipped == 0
+    # the registration moved the template far from its initial alignment
+    assert np.linalg.norm(r.V - db[0], axis=1).max() > 0.2
+
+
+# ------------------------------------------------------------------ real data
+
+
+@pytest.mark.realdata
+def test_lion_to_cat_landmark_file_fits_the_meshes():
+    cat, lion = DATA / "sumner_cat_poses", DATA / "sumner_lion_poses"
+    if not (cat.is_dir() and lion.is_dir()):
+        pytest.skip(f"real datasets not found under {DATA}")
+    C = np.load(cat / "sumner_cat_poses.npz")["vertices"][0].astype(np.float64)
+    L = np.load(lion / "sumner_lion_poses.npz")["vertices"][0].astype(np.float64)
+    lm, names = read_landmarks(LANDMARKS, len(C), len(L), return_names=True)
+    assert len(lm) >= 8 and "nose_tip" in names and "tail_tip" in names
+    # after a similarity fit the landmark pairs agree to a few percent of the diagonal
+    M = similarity_transform(C[lm[:, 0]], L[lm[:, 1]])
+    moved = C[lm[:, 0]] @ M[:3, :3].T + M[:3, 3]
+    assert np.linalg.norm(moved - L[lm[:, 1]], axis=1).max() < 0.1 * diag(L)
+
+
+def test_errors_are_morphlib_errors():
+    assert issubclass(LandmarkError, MorphlibError)
+    assert issubclass(RegistrationError, MorphlibError)
+    assert issubclass(MeshTopologyError, MorphlibError)
