@@ -20,7 +20,9 @@ include: "workflow/rules/shape_space.smk"
 include: "workflow/rules/path.smk"
 include: "workflow/rules/interpolate.smk"
 include: "workflow/rules/evaluate.smk"
+include: "workflow/rules/transfer.smk"
 include: "workflow/rules/report.smk"
+include: "workflow/rules/bench.smk"
 
 
 rule all:

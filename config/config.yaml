@@ -57,8 +57,31 @@ evaluation:
     pairs: 3              # (a, a + gap) pairs per dataset, frames between them removed
     gap: 6
 
+# Inputs outside the database (Sec. 3.5): a source and a target pose of another character (own
+# connectivity) are remeshed to the guiding database's connectivity (landmark-guided non-rigid
+# registration), fitted by Eq. 8 (closeness weight `lambda`, paper: 0.2-1) and morphed with the
+# database's references transferred onto them. An experiment runs when its `database` is among
+# `datasets` and its `input` (a catalogue dataset or procedural:CHARACTER) is available. Poses are
+# an index, a name, or EXPERIMENT:source|target of the experiments stored with the input.
+transfer:
+  lambda: 0.5
+  methods: [datadriven, arap, poisson, linear]
+  experiments:
+    stocky_arms_overhead:
+      database: default
+      input: procedural:stocky
+      source: "arms_down_to_overhead:source"
+      target: "arms_down_to_overhead:target"
+      landmarks: procedural
+    lion_to_cat:
+      database: sumner_cat_poses
+      input: sumner_lion_poses
+      source: 0
+      target: 5
+      landmarks: config/landmarks/lion_to_cat.json
+
 # Catalogue of known datasets. `path` is relative to dataset_root; `procedural` names a character
-# of the embedded generator instead. `up` is the up axis for figures. `experiments` are showcase
+# of the embedded generator instead. `up` and `view` (degrees) set the camera of the figures. `experiments` are showcase
 # morphs (model index or name; for the procedural database the pairs stored with it, by name).
 # `sequence: [first, last]` marks models first..last as one ordered motion. `protocols` lists the
 # evaluation protocols to run on the dataset.
@@ -66,6 +89,7 @@ catalogue:
   default:
     procedural: default
     up: "y"
+    view: {azimuth: 30, elevation: 15}
     experiments:
       - {name: arms_down_to_overhead}
       - {name: arms_down_to_sideways_overhead}
@@ -76,6 +100,7 @@ catalogue:
   sumner_horse_gallop:
     path: sumner_horse_gallop/sumner_horse_gallop.npz
     up: "y"
+    view: {azimuth: 60, elevation: 15}
     sequence: [1, 48]
     experiments:
       - {name: gallop_06_30, source: 6, target: 30}
@@ -84,6 +109,7 @@ catalogue:
   vlasic_samba:
     path: vlasic_samba/vlasic_samba.npz
     up: "y"
+    view: {azimuth: 60, elevation: 10}
     sequence: [0, 174]
     experiments:
       - {name: samba_092_112, source: 92, target: 112}
@@ -92,6 +118,7 @@ catalogue:
   scape_convmesh_2161:
     path: scape_convmesh_2161/scape_convmesh_2161.npz
     up: "x"
+    view: {azimuth: 240, elevation: 10}
     experiments:
       - {name: scape_33_70, source: 33, target: 70}
       - {name: scape_14_33, source: 14, target: 33}
@@ -99,9 +126,14 @@ catalogue:
   sumner_horse_poses:
     path: sumner_horse_poses/sumner_horse_poses.npz
     up: "y"
+    view: {azimuth: 60, elevation: 15}
   sumner_cat_poses:
     path: sumner_cat_poses/sumner_cat_poses.npz
     up: "y"
+    experiments:
+      - {name: cat_5_7, source: 5, target: 7}
+    view: {azimuth: 60, elevation: 15}
   sumner_lion_poses:
     path: sumner_lion_poses/sumner_lion_poses.npz
     up: "y"
+    view: {azimuth: 60, elevation: 15}

@@ -173,6 +173,161 @@ def best_rotations_stacked(S, method="auto"):
     return best_rotations(S.transpose(1, 0, 2), method="svd").transpose(1, 0, 2)
 
 
+#: Newton steps (radians) at or below this count as converged in :func:`refine_rotations`
+ROTATION_TOL = 1e-7
+
+#: matrices per batch inside :func:`refine_rotations`: small enough that the ~60 temporaries of
+#: one Newton step stay in a core's L2 cache, large enough to amortise numpy's per-call overhead
+_ROTATION_CHUNK = 8192
+
+
+def _matmul3(A, B):
+    """Batched 3x3 products of C-contiguous component-major stacks ``(3, 3, m)``."""
+    return np.einsum("abm,bcm->acm", A, B)  # order="C" would be several times slower
+
+
+def _newton_chunk(P, R, tol, max_iter):
+    """Newton iterations for ``max_R tr(R P)`` on one chunk, component-major ``(3, 3, m)`` views.
+
+    ``P[a, b, r]`` and ``R[a, b, r]`` hold entry ``(a, b)`` of matrix ``r``. Writing the update
+    as ``R <- exp([w]x) R``, ``A = R P`` and ``f(w) = tr(exp([w]x) A)``:
+
+        f(w) = tr A + g . w - 1/2 w^T H w + O(|w|^3),
+        g = (A_12 - A_21, A_20 - A_02, A_01 - A_10),   H = tr(A) I - sym(A),
+
+    so a Newton step is ``w = H^{-1} g``. It is applied as the Cayley rotation of ``v = w / 2``,
+    ``Q = I + 2 ([v]x + [v]x^2) / (1 + |v|^2)``, which agrees with ``exp([w]x)`` to second
+    order (so convergence stays quadratic) and is exactly orthogonal. At a stationary point
+    ``A = R P`` is symmetric; it is the global maximum (the SVD answer) iff ``H`` is positive
+    definite, because H's eigenvalues are then the pairwise sums ``s_i + s_j`` of the signed
+    singular values.
+
+    Returns
+    -------
+    R : (3, 3, m) float64
+    ok : (m,) bool
+        Converged (last step <= ``tol``) to a point with positive-definite ``H``.
+    """
+    A = _matmul3(R, P)
+    half_tol2 = (0.5 * tol) ** 2  # compared with |v|^2 = |w|^2 / 4
+    straggle = P.shape[2] // 256
+    for _ in range(max_iter):
+        g0, g1, g2 = A[1, 2] - A[2, 1], A[2, 0] - A[0, 2], A[0, 1] - A[1, 0]
+        tr = A[0, 0] + A[1, 1] + A[2, 2]
+        h00, h11, h22 = tr - A[0, 0], tr - A[1, 1], tr - A[2, 2]
+        h01 = -0.5 * (A[0, 1] + A[1, 0])
+        h02 = -0.5 * (A[0, 2] + A[2, 0])
+        h12 = -0.5 * (A[1, 2] + A[2, 1])
+        # v = H^{-1} g / 2 through the cofactors of the symmetric H
+        c00, c01, c02 = h11 * h22 - h12 * h12, h02 * h12 - h01 * h22, h01 * h12 - h02 * h11
+        c11, c12, c22 = h00 * h22 - h02 * h02, h01 * h02 - h00 * h12, h00 * h11 - h01 * h01
+        det = h00 * c00 + h01 * c01 + h02 * c02
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = 0.5 / det
+            v0 = (c00 * g0 + c01 * g1 + c02 * g2) * inv
+            v1 = (c01 * g0 + c11 * g1 + c12 * g2) * inv
+            v2 = (c02 * g0 + c12 * g1 + c22 * g2) * inv
+            n2 = v0 * v0 + v1 * v1 + v2 * v2
+            s = 2.0 / (1.0 + n2)
+            sv0, sv1, sv2 = s * v0, s * v1, s * v2
+            Q = np.empty_like(A)
+            np.subtract(1.0 - sv1 * v1, sv2 * v2, out=Q[0, 0])
+            np.subtract(1.0 - sv0 * v0, sv2 * v2, out=Q[1, 1])
+            np.subtract(1.0 - sv0 * v0, sv1 * v1, out=Q[2, 2])
+            x = sv0 * v1
+            np.subtract(x, sv2, out=Q[0, 1])
+            np.add(x, sv2, out=Q[1, 0])
+            x = sv0 * v2
+            np.add(x, sv1, out=Q[0, 2])
+            np.subtract(x, sv1, out=Q[2, 0])
+            x = sv1 * v2
+            np.subtract(x, sv0, out=Q[1, 2])
+            np.add(x, sv0, out=Q[2, 1])
+        R = _matmul3(Q, R)
+        # stop once all but a few have converged: stragglers (slow or NaN) go to the SVD
+        if np.count_nonzero(n2 <= half_tol2) >= len(n2) - straggle:
+            break
+        A = _matmul3(Q, A)
+    ok = (n2 <= half_tol2) & (h00 > 0) & (c22 > 0) & (det > 0)  # Sylvester: H > 0
+    return R, ok
+
+
+def refine_rotations_stacked(P, T0, out=None, tol=ROTATION_TOL, max_iter=8):
+    """Warm-started optimal rotations (same answer as :func:`best_rotations`), stacked layouts.
+
+    Starting from rotations close to the optimum (those of the previous local/global
+    iteration or frame), a few vectorised Newton steps on SO(3) (see :func:`_newton_chunk`)
+    converge quadratically to the maximiser of ``tr(R P)``: 2-3 steps reach machine precision,
+    several times cheaper than a batched 3x3 SVD. Matrices whose iteration does not converge
+    to a maximum (a poor start, rank-deficient ``P``) are recomputed by :func:`best_rotations`.
+
+    Parameters
+    ----------
+    P : (3, M, 3) float64
+        Covariances, ``P[a, r, b] = P_r[a, b]`` (what :meth:`ReferenceOperators.covariance`
+        returns).
+    T0 : (3, M, 3) float64
+        Starting rotations, transposed: ``T0[c, r, a] = R_r[a, c]`` (the layout that
+        :meth:`ReferenceOperators.rotation_rhs_one` multiplies).
+    out : (3, M, 3) float64, optional
+        Where to write the result (may be ``T0`` itself).
+    tol : float
+        Convergence threshold on the Newton step (radians).
+    max_iter : int
+
+    Returns
+    -------
+    T : (3, M, 3) float64
+        Optimal rotations in the layout of ``T0``; ``det = +1``.
+    """
+    M = P.shape[1]
+    if out is None:
+        out = np.empty_like(T0)
+    bad = []
+    n_chunks = max(1, -(-M // _ROTATION_CHUNK))
+    bounds = np.linspace(0, M, n_chunks + 1).astype(int)
+    for lo, hi in zip(bounds[:-1], bounds[1:]):
+        R, ok = _newton_chunk(np.ascontiguousarray(P[:, lo:hi].transpose(0, 2, 1)),
+                              np.ascontiguousarray(T0[:, lo:hi].transpose(2, 0, 1)), tol, max_iter)
+        out[:, lo:hi] = R.transpose(1, 2, 0)
+        if not ok.all():
+            bad.append(lo + np.nonzero(~ok)[0])
+    if bad:
+        bad = np.concatenate(bad)
+        R = best_rotations_stacked(np.ascontiguousarray(P[:, bad]))  # R[a, r, b] = R_r[a, b]
+        out[:, bad] = R.transpose(2, 1, 0)
+    return out
+
+
+def refine_rotations(P, R0, tol=ROTATION_TOL, max_iter=8):
+    """:func:`best_rotations` warm-started from rotations ``R0`` near the answer.
+
+    Parameters
+    ----------
+    P : (..., 3, 3) float
+        Covariances.
+    R0 : (..., 3, 3) float
+        Proper rotations to start from (e.g. the previous iteration's).
+    tol, max_iter : see :func:`refine_rotations_stacked`.
+
+    Returns
+    -------
+    R : (..., 3, 3) float64
+        Equal to ``best_rotations(P)`` to ~1e-12 wherever the optimum is unique; ``det R = +1``.
+    """
+    P = np.asarray(P, dtype=np.float64)
+    R0 = np.asarray(R0, dtype=np.float64)
+    if P.shape[-2:] != (3, 3) or R0.shape != P.shape:
+        raise MorphlibError(f"covariances {P.shape} and start rotations {R0.shape} must both "
+                            "have shape (..., 3, 3)")
+    shape = P.shape
+    P, R0 = P.reshape(-1, 3, 3), R0.reshape(-1, 3, 3)
+    T = refine_rotations_stacked(np.ascontiguousarray(P.transpose(1, 0, 2)),
+                                 np.ascontiguousarray(R0.transpose(2, 0, 1)), tol=tol,
+                                 max_iter=max_iter)
+    return T.transpose(1, 2, 0).reshape(shape)
+
+
 class ARAPSystem:
     """Edge structure, cotangent weights and the factorised matrix ``2 L + c I``.
 
@@ -348,6 +503,21 @@ class ReferenceOperators:
                 (np.concatenate(vals_h), (np.concatenate(rows_h), np.concatenate(cols_h))),
                 shape=(n, 3 * n)))
 
+    def covariance(self, X, k):
+        """Covariances ``P_k[i]`` of ``X (n, 3)`` against rest shape ``k``, stacked layout.
+
+        Returns ``(3, n, 3)`` with ``[a, i, b] = P_k[i][a, b]`` (one sparse product).
+        """
+        return (self.cov[k] @ X).reshape(3, self.n, 3)
+
+    def rotation_rhs_one(self, T, k):
+        """``b_k(R)`` for rotations ``T (3, n, 3)`` in transposed layout ``T[c, i, a] = R[i][a, c]``.
+
+        This is the layout :func:`refine_rotations_stacked` returns, so no copy is made.
+        Returns ``(n, 3)``.
+        """
+        return self.rhs[k] @ T.reshape(3 * self.n, 3)
+
     def covariance_stack(self, X, ks):
         """Covariances of ``X (n, 3)`` against the rest shapes ``ks`` in stacked layout.
 
@@ -419,10 +589,14 @@ class ARAPFit:
             raise MorphlibError(f"target shape {T.shape} differs from rest shape {self.V_rest.shape}")
         X = T.copy() if V_init is None else np.asarray(V_init, dtype=np.float64).copy()
         self.history = []
-        one = np.ones(1)
+        R = None  # transposed stacked rotations, warm start of the next local step
         for _ in range(int(iterations)):
-            R = best_rotations_stacked(self.operators.covariance_stack(X, [0]))
-            b = self.operators.rotation_rhs(R, [0], one) + self.lam * T
+            P = self.operators.covariance(X, 0)
+            if R is None:
+                R = np.ascontiguousarray(best_rotations_stacked(P).transpose(2, 1, 0))
+            else:
+                refine_rotations_stacked(P, R, out=R)
+            b = self.operators.rotation_rhs_one(R, 0) + self.lam * T
             X_new = self.system.solve(b)
             step = rms_displacement(X_new, X)
             X = X_new

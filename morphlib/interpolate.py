@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from morphlib.arap import (ARAP_WEIGHT_CLAMP, ARAPSystem, ReferenceOperators,
-                           best_rotations_stacked, rms_displacement)
+                           best_rotations_stacked, refine_rotations_stacked, rms_displacement)
 from morphlib.errors import MorphlibError
 
 #: references whose normalised weight is below this are skipped (and the rest renormalised)
@@ -182,6 +182,13 @@ class ReferenceGuidedInterpolator:
         Lower bound on cotangent weights, see :class:`morphlib.arap.ARAPSystem`.
     record_energy : bool
         Also record ``E(t)`` after each iteration (costs an extra evaluation).
+    warm_start : bool
+        Keep each reference's rotations ``R_k`` from one local step to the next (across
+        iterations and frames) and refine them by a few Newton steps
+        (:func:`morphlib.arap.refine_rotations_stacked`) instead of a fresh SVD. The rotations
+        are the same optimal ones to ~1e-13, several times faster; a reference's first local
+        step, and any vertex where Newton does not converge, uses the SVD. Results then depend
+        on the order in which frames are computed only at round-off level.
 
     Attributes
     ----------
@@ -195,7 +202,7 @@ class ReferenceGuidedInterpolator:
     def __init__(self, references, F, times=None, eps=6.0, gamma=1e-3, iterations=3, tol=None,
                  time_spacing="uniform", weight_threshold=WEIGHT_THRESHOLD, weights="gaussian",
                  sharpen_endpoints=True, weights_from=0, clamp=ARAP_WEIGHT_CLAMP,
-                 record_energy=False, backend="auto"):
+                 record_energy=False, backend="auto", warm_start=True):
         refs = np.asarray(references, dtype=np.float64)
         if refs.ndim != 3 or refs.shape[2] != 3 or len(refs) < 1:
             raise MorphlibError(f"references must have shape (K, n, 3), got {refs.shape}")
@@ -214,6 +221,8 @@ class ReferenceGuidedInterpolator:
         self.weight_threshold, self.weights = weight_threshold, weights
         self.sharpen_endpoints = sharpen_endpoints
         self.record_energy = record_energy
+        self.warm_start = bool(warm_start)
+        self._rotations = {}  # reference index -> (3, n, 3) transposed stacked rotations
         self.system = ARAPSystem(refs[weights_from], F, self.gamma, clamp=clamp, backend=backend)
         self.factor_s = self.system.factor_s
         start = time.perf_counter()
@@ -245,6 +254,23 @@ class ReferenceGuidedInterpolator:
         rest = self.system.edge_vectors(self.references[active])
         return self.system.energy(X, Rk, rest, self.references[active], omega)
 
+    def local_step(self, X, k):
+        """Optimal rotations ``R_k[i]`` of reference ``k`` for positions ``X (n, 3)`` (Sec. 3.4).
+
+        Maximise ``tr(R P_k[i])`` for ``P_k[i] = sum_j w_ij e^k_ij (X_i - X_j)^T``. Returns the
+        ``(3, n, 3)`` transposed stacked layout ``[c, i, a] = R_k[i][a, c]`` (kept as the warm
+        start of the next call when ``warm_start`` is set).
+        """
+        P = self.operators.covariance(X, k)
+        R = self._rotations.get(k) if self.warm_start else None
+        if R is None:
+            R = np.ascontiguousarray(best_rotations_stacked(P).transpose(2, 1, 0))
+            if self.warm_start:
+                self._rotations[k] = R
+        else:
+            refine_rotations_stacked(P, R, out=R)
+        return R
+
     def frame(self, t, start=None):
         """The interpolated model at time ``t`` in [0, 1].
 
@@ -264,17 +290,18 @@ class ReferenceGuidedInterpolator:
         X = self.linear_start(t) if start is None else np.array(start, dtype=np.float64)
         anchor = self.gamma * np.tensordot(omega, self.references[active], axes=1)
         record = FrameRecord(t=t, active=active, omega=omega)
-        ks = list(active)
         for _ in range(self.iterations):
             tic = time.perf_counter()
-            R = best_rotations_stacked(self.operators.covariance_stack(X, ks))
-            b = self.operators.rotation_rhs(R, ks, omega) + anchor
+            b = anchor.copy()
+            for k, om in zip(active, omega):
+                b += om * self.operators.rotation_rhs_one(self.local_step(X, k), k)
             X_new = self.system.solve(b)
             record.iteration_s.append(time.perf_counter() - tic)
             step = rms_displacement(X_new, X)
             X = X_new
             record.displacement.append(step)
             if self.record_energy:
+                R = np.concatenate([self._rotations[k].transpose(2, 1, 0) for k in active], 1)
                 record.energy.append(self.energy(X, R, active, omega))
             if self.tol is not None and step < self.tol:
                 break

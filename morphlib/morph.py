@@ -199,9 +199,10 @@ class DataDrivenMorpher:
         """Reference models between ``source`` and ``target`` (Sec. 3.3): a PathResult."""
         return self.finder.find(source, target, **self.path_options)
 
-    def morph(self, source, target, n_frames=22, path=None):
+    def morph(self, source, target, n_frames=22, path=None, show_progress=False):
         """Morph ``source`` into ``target``; both (n, 3) in the database's aligned coordinates."""
         from morphlib.interpolate import ReferenceGuidedInterpolator
+        from morphlib.progress import progress
 
         start = time.perf_counter()
         if path is None:
@@ -210,7 +211,8 @@ class DataDrivenMorpher:
         tic = time.perf_counter()
         interpolator = ReferenceGuidedInterpolator(path.references, self.F, **self.interpolation)
         times = np.linspace(0.0, 1.0, int(n_frames))
-        frames = interpolator.frames(times)
+        steps = progress(times, desc="interpolating frames") if show_progress else times
+        frames = np.stack([interpolator.frame(t) for t in steps])
         interpolation_s = time.perf_counter() - tic
         return MorphResult(
             frames=frames,
@@ -290,7 +292,7 @@ def morph(database, source, target, n_frames=22, method="datadriven", exclude=No
         space_db = build_shape_spaces(aligned[keep], database.faces, max_size=max_size, preference=preference,
                                       seed=seed, interpolation=interpolation, show_progress=show_progress)
         morpher = DataDrivenMorpher(space_db, database.faces, path_options, interpolation)
-        result = morpher.morph(aligned[i], aligned[j], n_frames)
+        result = morpher.morph(aligned[i], aligned[j], n_frames, show_progress=show_progress)
         result.references = result.references @ R.T + t
     else:
         result = baseline_morph(method, aligned[i], aligned[j], database.faces, n_frames)

@@ -65,8 +65,15 @@ def squared_distances(vertices):
     return d
 
 
-def affinity_propagation(d, preference=None, damping=0.5, max_iter=200, convergence_iter=15,
-                         random_state=0):
+#: Frey & Dueck's reference settings of Affinity Propagation (their ``apcluster`` defaults: damping
+#: 0.9, at most 1000 iterations, stop after 100 unchanged ones). The paper runs AP "with the default
+#: parameter settings"; scikit-learn's own defaults (0.5, 200, 15) fail to converge on upsampled
+#: databases of a few hundred models.
+AP_DAMPING, AP_MAX_ITER, AP_CONVERGENCE_ITER = 0.9, 1000, 100
+
+
+def affinity_propagation(d, preference=None, damping=AP_DAMPING, max_iter=AP_MAX_ITER,
+                         convergence_iter=AP_CONVERGENCE_ITER, random_state=0):
     """Affinity Propagation [FD07] on similarities ``-d``.
 
     Parameters

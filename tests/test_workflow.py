@@ -43,30 +43,58 @@ def test_missing_real_dataset_is_reported_and_skipped(tmp_path):
     assert "dataset 'sumner_horse_gallop' unavailable" in result.stderr
 
 
-def tiny_workflow(tmp_path):
-    """A working directory with a seven-model bent-cylinder dataset and a config that runs it."""
+def tiny_workflow(tmp_path, n_models=8):
+    """A working directory with a bent-cylinder sequence dataset and a small config that runs it."""
     from morphlib.synthetic import bent_cylinder_database
 
-    vertices, faces = bent_cylinder_database()
+    vertices, faces = bent_cylinder_database(angles=np.linspace(0, 1.3, n_models))
     np.savez(tmp_path / "tiny.npz", vertices=vertices, faces=faces,
              names=np.array([f"bend{i}" for i in range(len(vertices))]))
     config = yaml.safe_load((REPO / "config" / "config.yaml").read_text())
     config["datasets"] = ["tiny"]
     config["dataset_root"] = str(tmp_path)
-    config["catalogue"]["tiny"] = {"path": "tiny.npz", "up": "y"}
+    config["interpolation"]["frames"] = 5
+    config["evaluation"]["plausibility"]["pairs"] = 1
+    config["evaluation"]["fidelity"] = {"pairs": 1, "gap": 3}
+    config["catalogue"]["tiny"] = {"path": "tiny.npz", "up": "y", "sequence": [0, n_models - 1],
+                                   "experiments": [{"name": "bend", "source": 0, "target": n_models - 1}],
+                                   "protocols": ["plausibility", "fidelity"]}
     (tmp_path / "config.yaml").write_text(yaml.safe_dump(config))
     return ["-s", str(REPO / "Snakefile"), "-d", str(tmp_path), "--configfile", str(tmp_path / "config.yaml")]
 
 
 @pytest.mark.slow
-def test_database_stages_end_to_end(tmp_path):
+def test_whole_workflow_end_to_end_on_a_tiny_database(tmp_path):
     args = tiny_workflow(tmp_path)
-    run_snakemake(*args, "--cores", "2", "results/distances/tiny.npz", "results/figures/rank_fit.tsv")
-    with np.load(tmp_path / "results" / "distances" / "tiny.npz") as data:
+    run_snakemake(*args, "--cores", "2")
+    results = tmp_path / "results"
+    with np.load(results / "distances" / "tiny.npz") as data:
         dbar = data["dbar"]
-    assert dbar.shape == (7, 7) and np.allclose(dbar, dbar.T) and np.all(np.diag(dbar) == 0)
-    assert (tmp_path / "results" / "figures" / "rank_fit.png").stat().st_size > 1000
-    assert "tiny" in Path(tmp_path / "results" / "figures" / "rank_fit.tsv").read_text()
+    assert dbar.shape == (8, 8) and np.allclose(dbar, dbar.T) and np.all(np.diag(dbar) == 0)
+    assert "tiny" in (results / "figures" / "rank_fit.tsv").read_text()
+    with np.load(results / "morph" / "tiny" / "bend" / "datadriven.npz") as data:
+        frames = data["frames"]
+    with np.load(results / "aligned" / "tiny.npz") as data:
+        aligned = data["vertices"]
+    assert frames.shape == (5,) + aligned.shape[1:]
+    np.testing.assert_allclose(frames[0], aligned[0], atol=1e-8)
+    np.testing.assert_allclose(frames[-1], aligned[-1], atol=1e-8)
+    report = results / "report"
+    for name in ("index.md", "table1.csv", "table1.md", "metrics.csv", "metrics.md"):
+        assert (report / name).stat().st_size > 0
+    import pandas as pd
+
+    metrics = pd.read_csv(report / "metrics.csv")
+    assert set(metrics["protocol"]) == {"showcase", "plausibility", "fidelity"}
+    assert set(metrics["method"]) == {"datadriven", "arap", "poisson", "linear"}
+    assert len(metrics) == 3 * 4
+    table1 = pd.read_csv(report / "table1.csv")
+    assert table1.loc[0, "models"] == 8 and table1.loc[0, "models_after_interp"] >= 8
+    assert (report / "figures" / "tiny" / "bend" / "comparison.png").stat().st_size > 1000
+    assert "Where the data-driven method wins" in (report / "index.md").read_text()
     for stage in ("build_database", "align_database", "distance_matrix"):
         assert (tmp_path / "logs" / stage / "tiny.log").is_file()
         assert (tmp_path / "benchmarks" / stage / "tiny.tsv").is_file()
+    # a second run has nothing to do
+    again = run_snakemake(*args, "--cores", "2", "-n")
+    assert "Nothing to be done" in again.stdout + again.stderr

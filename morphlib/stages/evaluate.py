@@ -54,10 +54,11 @@ def evaluate_morph(morph, aligned, upsampled, experiments_json, experiment, meth
         table.to_csv(tmp, sep="\t", index=False, float_format="%.6g")
 
 
-def plot_experiment(morphs, methods, experiments_json, experiment, figure, gifs, up="y", n_columns=8):
-    """Figures 4/6-9 analogue (one row per method, self-intersecting faces in red) and one GIF
-    per method."""
-    from morphlib.figures import column_indices, plot_method_comparison, save_morph_gif
+def plot_experiment(morphs, methods, experiments_json, experiment, figure, gifs, strip, up="y", azimuth=30.0,
+                    elevation=15.0, n_columns=8):
+    """Figures 4/6-9 analogue (one row per method, self-intersecting faces in red), a strip of the
+    first method's morph (every frame) and one GIF per method."""
+    from morphlib.figures import column_indices, plot_method_comparison, plot_morph_strip, save_morph_gif
     from morphlib.metrics import self_intersecting_faces
     from morphlib.render import Camera
 
@@ -73,15 +74,19 @@ def plot_experiment(morphs, methods, experiments_json, experiment, figure, gifs,
         for c in columns:
             masks[c] = self_intersecting_faces(frames[c], F)[1]
         highlight[method] = masks
-    camera = Camera.fit([f for frames in rows.values() for f in frames[columns]], up=up)
+    camera = Camera.fit([f for frames in rows.values() for f in frames[columns]], azimuth=azimuth,
+                        elevation=elevation, up=up)
     title = f"{experiment}: model {e.source} -> {e.target} ({e.protocol}); red = self-intersecting faces"
     plot_method_comparison(rows, F, figure, columns=columns, face_highlight=highlight, camera=camera, title=title)
     for (method, frames), gif in zip(rows.items(), gifs):
         save_morph_gif(frames, F, gif, camera=camera, size=(240, 240))
-    log(f"wrote {figure} and {len(gifs)} GIFs")
+    first = next(iter(rows))
+    plot_morph_strip(rows[first], F, strip, title=f"{experiment} ({first}), every frame", n_columns=len(rows[first]),
+                     camera=camera, tile=(120, 150))
+    log(f"wrote {figure}, {strip} and {len(gifs)} GIFs")
 
 
-def plot_upsampling_cluster(upsampled, figure, up="y", max_models=5):
+def plot_upsampling_cluster(upsampled, figure, up="y", azimuth=30.0, elevation=15.0, max_models=5):
     """Figure 2: the upsampling cluster with most members (at most ``max_models`` corners) and the
     models interpolated between them."""
     from morphlib.figures import plot_cluster
@@ -101,12 +106,13 @@ def plot_upsampling_cluster(upsampled, figure, up="y", max_models=5):
     pairs = [(local[int(provenance[k, 0])], local[int(provenance[k, 1])]) for k in rows]
     interpolated = vertices[rows] if rows else np.zeros((0,) + vertices.shape[1:])
     plot_cluster(vertices[members], interpolated, pairs, F, figure, names=[f"model {kept[m]}" for m in members],
-                 up=up, title=f"an upsampling cluster: {len(members)} models, {len(rows)} interpolated between them")
+                 up=up, azimuth=azimuth, elevation=elevation,
+                 title=f"an upsampling cluster: {len(members)} models, {len(rows)} interpolated between them")
     log(f"wrote {figure}")
 
 
 def plot_path_figures(path_npz, morph_summary, faces_from, experiment, references_figure, displacement_figure,
-                      up="y"):
+                      up="y", azimuth=30.0, elevation=15.0):
     """Figure 3 (references without and with local shape spaces) and Figure 5 (average vertex
     displacement per iteration) for one experiment."""
     from morphlib.figures import plot_displacement, plot_references
@@ -116,10 +122,10 @@ def plot_path_figures(path_npz, morph_summary, faces_from, experiment, reference
         references, discrete = data["references"], data["discrete_references"]
     with np.load(faces_from) as data:
         F = data["faces"]
-    camera = Camera.fit(list(references) + list(discrete), up=up)
+    camera = Camera.fit(list(references) + list(discrete), azimuth=azimuth, elevation=elevation, up=up)
     plot_references({f"without local spaces ({len(discrete) - 2} refs)": discrete,
                      f"with local spaces ({len(references) - 2} refs)": references}, F, references_figure,
-                    camera=camera, up=up, title=f"{experiment}: reference models (source first, target last)")
+                    camera=camera, title=f"{experiment}: reference models (source first, target last)")
     with open(morph_summary) as handle:
         history = json.load(handle)["displacement_per_iteration"]
     plot_displacement({f"frame {k}": h for k, h in enumerate(history) if 0 < k < len(history) - 1},

@@ -140,8 +140,9 @@ def verdicts(metrics):
 
 
 def make_report(outdir, datasets, databases, upsampled, paths, morphs, metric_files, metric_datasets,
-                figures, figure_root="results/figures"):
-    """Write ``table1.csv/md``, ``metrics.csv/md``, ``index.md`` and copies of the figures."""
+                figures, figure_root="results/figures", transfer=(), transfer_metrics=()):
+    """Write ``table1.csv/md``, ``metrics.csv/md``, ``transfer.md``, ``index.md`` and copies of the
+    figures."""
     outdir = Path(outdir)
     t1 = table1(datasets, databases, upsampled, paths, morphs)
     metrics = metrics_table(metric_files, metric_datasets)
@@ -167,6 +168,25 @@ def make_report(outdir, datasets, databases, upsampled, paths, morphs, metric_fi
                                      "Means over the experiments of each dataset and protocol:\n\n"
               + to_markdown(summary) + "\n## Every morph\n\n" + to_markdown(metrics))
 
+    transfer_md = None
+    if transfer:
+        from morphlib.stages.transfer import transfer_table
+
+        quality = pd.DataFrame(transfer_table(transfer))
+        rows = []
+        for path in transfer_metrics:
+            data = read_json(path)
+            rows.append({"experiment": Path(path).parent.name, "method": data["method"],
+                         **{k: data[k] for k in ("self_intersections_excess_max", "frames_with_self_intersections",
+                                                 "arap_energy_max", "edge_distortion_max", "volume_change_max_abs",
+                                                 "smoothness") if k in data}})
+        transfer_md = ("# Inputs outside the database (Sec. 3.5)\n\nRemeshing distances are in units of the input's "
+                       "bounding-box diagonal. `n_references`: references the path found in the guiding database "
+                       "(0 means the direct path was shortest: the database gave no guidance, and the morph is "
+                       "then the plain ARAP interpolation between the remeshed inputs).\n\n" + to_markdown(quality)
+                       + "\n## Metrics of the transferred morphs\n\n" + to_markdown(pd.DataFrame(rows)))
+        save_text(outdir / "transfer.md", transfer_md)
+
     copied = []
     root = Path(figure_root)
     for figure in figures:
@@ -181,7 +201,10 @@ def make_report(outdir, datasets, databases, upsampled, paths, morphs, metric_fi
              "Data-driven shape morphing (Gao et al. 2013) against geometric interpolation "
              "(linear, Poisson [XZWB06], ARAP with source and target only).", "",
              "- [Table 1: timings](table1.md) ([csv](table1.csv))",
-             "- [Metrics per experiment and method](metrics.md) ([csv](metrics.csv))", "",
+             "- [Metrics per experiment and method](metrics.md) ([csv](metrics.csv))"]
+    if transfer_md:
+        lines.append("- [Inputs outside the database: remeshing and deformation transfer](transfer.md)")
+    lines += ["",
              "## Where the data-driven method wins, and where it does not",
              "Counted per experiment; a baseline that is better on a metric is named as such."]
     lines += verdicts(metrics)

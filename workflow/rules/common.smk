@@ -30,7 +30,11 @@ def _resolve_datasets():
 
 
 DATASETS = _resolve_datasets()
-PROCEDURAL = sorted({e["procedural"] for e in config["catalogue"].values() if "procedural" in e})
+PROCEDURAL = sorted(
+    {e["procedural"] for e in config["catalogue"].values() if "procedural" in e}
+    | {e["input"].split(":", 1)[1] for e in config["transfer"]["experiments"].values()
+       if e["input"].startswith("procedural:")}
+)
 PROCEDURAL_USED = sorted({spec["procedural"] for d, spec in config["catalogue"].items()
                           if d in DATASETS and "procedural" in spec})
 
@@ -49,6 +53,46 @@ def dataset_source(wildcards):
     if "procedural" in entry:
         return f"results/generated/{entry['procedural']}.npz"
     return str(Path(config["dataset_root"]) / entry["path"])
+
+
+def dataset_file(name):
+    """The npz of a catalogue dataset or of procedural:CHARACTER (None if it is not available)."""
+    if name.startswith("procedural:"):
+        return f"results/generated/{name.split(':', 1)[1]}.npz"
+    entry = config["catalogue"].get(name)
+    if entry is None:
+        raise ValueError(f"config: transfer input {name!r} is not in the catalogue")
+    if "procedural" in entry:
+        return f"results/generated/{entry['procedural']}.npz"
+    path = Path(config["dataset_root"]) / entry["path"]
+    return str(path) if path.is_file() else None
+
+
+def _transfer_experiments():
+    runnable = {}
+    for name, entry in config["transfer"]["experiments"].items():
+        if entry["database"] not in DATASETS:
+            continue
+        if dataset_file(entry["input"]) is None:
+            print(f"morphlib: transfer experiment {name!r} skipped: input {entry['input']!r} unavailable",
+                  file=sys.stderr)
+            continue
+        runnable[name] = entry
+    return runnable
+
+
+TRANSFER = _transfer_experiments()
+# path optimisation is benchmarked on the upsampled horse when it runs, else on the first dataset
+BENCH_DATASET = "sumner_horse_gallop" if "sumner_horse_gallop" in DATASETS else DATASETS[0]
+
+
+wildcard_constraints:
+    name="|".join(TRANSFER) if TRANSFER else "no-transfer-experiment",
+
+
+def transfer_files(name):
+    prefix = f"results/transfer/{name}"
+    return [f"{prefix}/remeshed.json", f"{prefix}/fitted.json", f"{prefix}/references.json"]
 
 
 def spec(dataset):
@@ -98,16 +142,28 @@ def metric_files():
 
 def figure_files():
     figures = ["results/figures/rank_fit.png"]
+    figures += [f"results/figures/transfer/{name}/comparison.png" for name in TRANSFER]
     figures += [f"results/figures/{c}_database.png" for c in PROCEDURAL_USED]
     for d in DATASETS:
         figures.append(f"results/figures/{d}/cluster.png")
         for e in experiments_of(d):
-            figures.append(f"results/figures/{d}/{e}/comparison.png")
+            figures += [f"results/figures/{d}/{e}/comparison.png", f"results/figures/{d}/{e}/strip.png"]
             figures += [f"results/figures/{d}/{e}/{m}.gif" for m in config["evaluation"]["methods"]]
         if "datadriven" in config["evaluation"]["methods"]:
             for e in showcase_of(d):
                 figures += [f"results/figures/{d}/{e}/references.png", f"results/figures/{d}/{e}/displacement.png"]
     return figures
+
+
+def camera_params(wildcards):
+    """Up axis and view angles of a dataset's figures."""
+    return camera_of(wildcards.dataset)
+
+
+def camera_of(dataset):
+    entry = spec(dataset)
+    view = entry.get("view", {})
+    return {"up": entry.get("up", "y"), "azimuth": view.get("azimuth", 30.0), "elevation": view.get("elevation", 15.0)}
 
 
 def interpolation_params():

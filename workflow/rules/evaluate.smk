@@ -43,9 +43,15 @@ rule plot_comparison:
             subcategory="{dataset}",
             labels={"dataset": "{dataset}", "experiment": "{experiment}", "figure": "animations"},
         ),
+        strip=report(
+            "results/figures/{dataset}/{experiment}/strip.png",
+            category="Morph strips",
+            subcategory="{dataset}",
+            labels={"dataset": "{dataset}", "experiment": "{experiment}", "figure": "strip"},
+        ),
     params:
         methods=config["evaluation"]["methods"],
-        up=lambda wildcards: spec(wildcards.dataset).get("up", "y"),
+        camera=camera_params,
     log:
         "logs/plot_comparison/{dataset}/{experiment}.log",
     benchmark:
@@ -66,7 +72,7 @@ rule plot_cluster:
             labels={"dataset": "{dataset}", "figure": "cluster"},
         ),
     params:
-        up=lambda wildcards: spec(wildcards.dataset).get("up", "y"),
+        camera=camera_params,
     log:
         "logs/plot_cluster/{dataset}.log",
     benchmark:
@@ -94,7 +100,7 @@ rule plot_path:
             labels={"dataset": "{dataset}", "experiment": "{experiment}", "figure": "displacement"},
         ),
     params:
-        up=lambda wildcards: spec(wildcards.dataset).get("up", "y"),
+        camera=camera_params,
     log:
         "logs/plot_path/{dataset}/{experiment}.log",
     benchmark:

@@ -11,6 +11,10 @@ rule make_report:
         else [],
         metrics=metric_files(),
         figures=figure_files(),
+        transfer=[f for name in TRANSFER for f in transfer_files(name)],
+        transfer_metrics=[
+            f"results/transfer/{name}/{method}.json" for name in TRANSFER for method in config["transfer"]["methods"]
+        ],
     output:
         index=report("results/report/index.md", category="Report"),
         table1=report("results/report/table1.csv", category="Report"),
@@ -19,6 +23,7 @@ rule make_report:
         metrics_md="results/report/metrics.md",
     params:
         datasets=DATASETS,
+        transfer=[transfer_files(name) for name in TRANSFER],
         paths=[[f"results/path/{d}/{e}.json" for e in showcase_of(d)] for d in DATASETS],
         morphs=[
             [f"results/morph/{d}/{e}/datadriven.json" for e in showcase_of(d)]

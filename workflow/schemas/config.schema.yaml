@@ -77,6 +77,28 @@ properties:
           gap: {type: integer, minimum: 2}
         required: [pairs, gap]
     required: [methods, plausibility, fidelity]
+  transfer:
+    type: object
+    properties:
+      lambda: {type: number, exclusiveMinimum: 0}
+      methods:
+        type: array
+        items: {type: string, enum: [datadriven, arap, poisson, linear]}
+        uniqueItems: true
+      experiments:
+        type: object
+        propertyNames: {pattern: "^[A-Za-z0-9_.]+$"}
+        additionalProperties:
+          type: object
+          properties:
+            database: {type: string}
+            input: {type: string}
+            source: {type: ["integer", "string"]}
+            target: {type: ["integer", "string"]}
+            landmarks: {type: string}
+          required: [database, input, source, target, landmarks]
+          additionalProperties: false
+    required: [lambda, methods, experiments]
   catalogue:
     type: object
     additionalProperties:
@@ -85,6 +107,12 @@ properties:
         path: {type: string}
         procedural: {type: string}
         up: {type: string, enum: ["x", "y", "z", "-x", "-y", "-z"]}
+        view:
+          type: object
+          properties:
+            azimuth: {type: number}
+            elevation: {type: number}
+          additionalProperties: false
         sequence:
           type: array
           items: {type: integer, minimum: 0}
@@ -109,4 +137,4 @@ properties:
         - required: [path]
         - required: [procedural]
 required: [datasets, dataset_root, seed, procedural, align, rank_fit, upsample, path, interpolation, evaluation,
-           catalogue]
+           transfer, catalogue]

@@ -4,4 +4,4 @@ from morphlib.stages.evaluate import plot_experiment
 with logged(snakemake):
     plot_experiment(snakemake.input.morphs, snakemake.params.methods, snakemake.input.experiments,
                     snakemake.wildcards.experiment, snakemake.output.figure, snakemake.output.gifs,
-                    up=snakemake.params.up)
+                    snakemake.output.strip, **snakemake.params.camera)

@@ -1,0 +1,43 @@
+"""The speed benchmark stage: morphlib.bench plus path optimisation against cvxpy."""
+
+import json
+
+import numpy as np
+import pandas as pd
+
+from morphlib.io import atomic_output
+from morphlib.stages.common import log
+
+
+def benchmark_speed(output, path_checks, upsampled, spaces, experiments_json, dataset, quick=False, pairs=2):
+    """Write ``speed.csv`` (``step, mesh, vertices, ours_s, peer, peer_s, ratio``, ratio = ours / peer,
+    medians of >= 5 side-by-side runs) and the path checks (same path, length agreement)."""
+    from morphlib.bench import make_row, run
+    from morphlib.bench_path import benchmark_path
+
+    with np.load(upsampled) as data:
+        vertices, kept = data["vertices"], data["kept"]
+    with np.load(spaces) as data:
+        labels = data["labels"]
+    with open(experiments_json) as handle:
+        experiments = [e for e in json.load(handle)["experiments"].values() if e["protocol"] == "showcase"]
+    # experiment indices refer to the full database; the variant keeps models `kept` (all, for "full")
+    position = {int(k): i for i, k in enumerate(kept)}
+    chosen = [(position[e["source"]], position[e["target"]]) for e in experiments[:pairs]]
+    checks = []
+
+    def path_rows(rows, quick):
+        found = benchmark_path(vertices, labels, chosen, repeats=5, peer_repeats=1 if quick else 3,
+                               mesh=f"{dataset} (upsampled, {len(vertices)} models)")
+        for row in found:
+            rows.append(make_row("path optimisation", row["mesh"], row["vertices"], row["ours_s"], "cvxpy",
+                                 row["peer_s"]))
+            checks.append(row)
+
+    with atomic_output(output) as tmp:
+        rows = run(str(tmp), quick=quick, hooks=[path_rows])
+    with atomic_output(path_checks) as tmp:
+        pd.DataFrame(checks).to_csv(tmp, index=False, float_format="%.6g")
+    for row in rows:
+        log(f"{row['step']:<28} {row['mesh']:<40} n={row['vertices']:>6} ours {row['ours_s']:.4f} s  "
+            f"{row['peer']} {row['peer_s']:.4f} s  ratio {row['ratio']:.3f}")

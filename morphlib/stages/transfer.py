@@ -1,0 +1,196 @@
+"""Stages for inputs outside the database (Sec. 3.5): remeshing, Eq. 8 fit, transfer, morph."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from morphlib.stages.common import log, save_json, save_npz
+
+
+def input_landmarks(spec, input_npz, template_n, input_n):
+    """Landmark pairs (template vertex, input vertex) of a transfer experiment: a JSON/CSV file,
+    or ``procedural`` for the generator's own anatomical landmarks between its characters."""
+    from morphlib.landmarks import read_landmarks, validate_landmarks
+
+    if spec["landmarks"] == "procedural":
+        from morphlib.procedural import character_landmarks
+
+        with np.load(input_npz) as data:
+            character = str(data["character"])
+        pairs = character_landmarks("default", character)
+        landmarks = np.array(list(pairs.values()), dtype=np.int64)
+        validate_landmarks(landmarks, template_n, input_n, path="procedural landmarks", names=list(pairs))
+        return landmarks, list(pairs)
+    landmarks, names = read_landmarks(spec["landmarks"], template_n, input_n, return_names=True)
+    return landmarks, list(names) if names is not None else None
+
+
+def resolve_input_pose(data, key, path):
+    """Index of a pose of the input collection: an int, a name, or a stored experiment's end."""
+    from morphlib.errors import MorphlibError
+
+    names = [str(x) for x in data["names"]]
+    if isinstance(key, int) or str(key).lstrip("-").isdigit():
+        return int(key)
+    if key in names:
+        return names.index(key)
+    if ":" in str(key) and "experiments" in data:
+        experiment, end = str(key).rsplit(":", 1)
+        for e in json.loads(str(data["experiments"])):
+            if e["name"] == experiment and end in ("source", "target"):
+                return int(e[end])
+    raise MorphlibError(f"{path}: no pose {key!r} (give an index, a name, or EXPERIMENT:source|target)")
+
+
+def remesh_inputs(aligned, input_npz, spec, output, summary):
+    """Remesh the input's source and target poses to the guiding database's connectivity."""
+    from morphlib.align import rigid_align
+    from morphlib.database import load_database
+    from morphlib.foreign import remesh_inputs as remesh
+
+    database = load_database(aligned, validate=False)
+    template = database.vertices[0]
+    with np.load(input_npz) as data:
+        arrays = {key: data[key] for key in data.files}
+    source = resolve_input_pose(arrays, spec["source"], input_npz)
+    target = resolve_input_pose(arrays, spec["target"], input_npz)
+    V_in, F_in = arrays["vertices"].astype(np.float64), arrays["faces"].astype(np.int64)
+    landmarks, names = input_landmarks(spec, input_npz, len(template), V_in.shape[1])
+    remeshed, quality = remesh(template, database.faces, [(V_in[source], F_in), (V_in[target], F_in)],
+                               [landmarks, landmarks], say=log)
+    remeshed = np.stack([rigid_align(V, template) for V in remeshed])
+    save_npz(output, remeshed=remeshed, faces=database.faces, input_source=V_in[source], input_target=V_in[target],
+             input_faces=F_in, landmarks=landmarks)
+    save_json(summary, {"source": source, "target": target, "input_vertices": int(V_in.shape[1]),
+                        "template_vertices": int(len(template)), "landmarks": len(landmarks),
+                        "landmark_names": names, "quality": {"source": quality[0], "target": quality[1]}})
+
+
+def fit_closest_models(aligned, remeshed, output, summary, lam=0.5):
+    """Closest database models of the remeshed source and target, deformed by Eq. 8."""
+    from morphlib.database import load_database
+    from morphlib.transfer import fit_closest_model
+
+    database = load_database(aligned, validate=False)
+    with np.load(remeshed) as data:
+        R = data["remeshed"]
+    fits = [fit_closest_model(V, database.vertices, database.faces, lam=lam) for V in R]
+    indices = [int(i) for i, _ in fits]
+    fitted = np.stack([f for _, f in fits])
+    rms = np.sqrt(((fitted - R) ** 2).sum(-1).mean(-1))
+    log(f"closest models {database.names[indices].tolist()}; Eq. 8 fit (lambda {lam}) RMS to the input "
+        f"{rms.round(5).tolist()}")
+    save_npz(output, fitted=fitted, closest=np.array(indices))
+    save_json(summary, {"closest": indices, "closest_names": database.names[indices].tolist(), "lambda": lam,
+                        "fit_rms": rms.tolist()})
+
+
+def transfer_references(upsampled, spaces, remeshed, fitted, output, summary, path_options=None):
+    """Path between the fitted models (Sec. 3.3), references transferred onto the input [SP04]."""
+    from morphlib.align import rigid_align
+    from morphlib.distance import pairwise_sq_distance
+    from morphlib.path import ReferencePathFinder
+    from morphlib.transfer import DeformationTransfer
+
+    with np.load(upsampled) as data:
+        vertices, F = data["vertices"], data["faces"]
+    with np.load(spaces) as data:
+        labels = data["labels"]
+    with np.load(remeshed) as data:
+        N_s, N_t = data["remeshed"]
+    with np.load(fitted) as data:
+        S_s, S_t = data["fitted"]
+    S_t, N_t = rigid_align(S_t, S_s), rigid_align(N_t, N_s)
+    path = ReferencePathFinder(vertices, labels).find(S_s, S_t, **dict(path_options or {}))
+    inner = path.references[1:-1]
+    sides = []
+    transferred = [N_s]
+    if len(inner):
+        closer = pairwise_sq_distance(inner, np.stack([S_s, S_t]))
+        transfer = {"source": DeformationTransfer(S_s, N_s, F), "target": DeformationTransfer(S_t, N_t, F)}
+        for ref, (ds, dt) in zip(inner, closer):
+            side = "source" if ds <= dt else "target"
+            sides.append(side)
+            transferred.append(transfer[side].transfer(ref))
+    transferred.append(N_t)
+    log(f"{len(inner)} references in the database, transferred from {sides}; path length {path.length:.5g}")
+    save_npz(output, database_references=path.references, transferred=np.stack(transferred), faces=F)
+    save_json(summary, {"n_references": int(len(inner)), "transfer_from": sides,
+                        "path_length_per_iteration": path.lengths.tolist(), "finding_path_s": path.time_s,
+                        "references": [{"cluster": int(c), "members": np.asarray(m).tolist(),
+                                        "weights": np.asarray(w).tolist()}
+                                       for c, m, w in zip(path.clusters, path.members, path.weights)]})
+
+
+def morph_foreign(references, method, output, summary, n_frames=22, interpolation=None):
+    """Morph the remeshed input: guided by the transferred references, or a baseline."""
+    import time
+
+    from morphlib.metrics import morph_metrics
+
+    with np.load(references) as data:
+        transferred, F = data["transferred"], data["faces"]
+    start = time.perf_counter()
+    times = np.linspace(0.0, 1.0, int(n_frames))
+    if method == "datadriven":
+        from morphlib.interpolate import ReferenceGuidedInterpolator
+
+        frames = ReferenceGuidedInterpolator(transferred, F, **dict(interpolation or {})).frames(times)
+    else:
+        from morphlib.morph import baseline_morph
+
+        frames = baseline_morph(method, transferred[0], transferred[-1], F, n_frames=n_frames, align=False).frames
+    seconds = time.perf_counter() - start
+    metrics = morph_metrics(frames, F, transferred[0])
+    log(f"{method}: {len(frames)} frames in {seconds:.2f} s; worst excess self-intersections "
+        f"{metrics['self_intersections_excess_max']}")
+    save_npz(output, frames=frames, faces=F, times=times)
+    save_json(summary, {"method": method, "frames": int(len(frames)), "seconds": seconds, **metrics})
+
+
+def plot_transfer(references, morphs, methods, figure, gifs, title, up="y", azimuth=30.0, elevation=15.0):
+    """Figure 9/10 analogue: database references on the first row, the transferred morph on the
+    second, the baselines below; one camera. Plus one GIF per method."""
+    from morphlib.figures import column_indices, plot_method_comparison, save_morph_gif
+    from morphlib.render import Camera
+
+    with np.load(references) as data:
+        database_refs, F = data["database_references"], data["faces"]
+    rows = {}
+    for method, path in zip(methods, morphs):
+        with np.load(path) as data:
+            rows[method] = data["frames"]
+    K = len(next(iter(rows.values())))
+    columns = column_indices(K, 8)
+    # the references on the first row, placed at their (uniform) times
+    ref_row = np.full((K,) + database_refs.shape[1:], np.nan)
+    ref_times = np.linspace(0, 1, len(database_refs))
+    for r, t in zip(database_refs, ref_times):
+        ref_row[columns[np.argmin(np.abs(np.linspace(0, 1, K)[columns] - t))]] = r
+    all_rows = {"database references": ref_row, **rows}
+    shown = [f for frames in all_rows.values() for f in frames[columns] if np.isfinite(f).all()]
+    camera = Camera.fit(shown, azimuth=azimuth, elevation=elevation, up=up)
+    plot_method_comparison(all_rows, F, figure, columns=columns, camera=camera, title=title)
+    for (method, frames), gif in zip(rows.items(), gifs):
+        save_morph_gif(frames, F, gif, camera=camera, size=(240, 240))
+    log(f"wrote {figure}")
+
+
+def transfer_table(summaries):
+    """Rows for the report: one per transfer experiment (names from the summary paths)."""
+    rows = []
+    for remesh_json, fit_json, refs_json in summaries:
+        name = Path(remesh_json).parent.name
+        remesh = json.loads(Path(remesh_json).read_text())
+        fit = json.loads(Path(fit_json).read_text())
+        refs = json.loads(Path(refs_json).read_text())
+        q = remesh["quality"]
+        rows.append({"experiment": name, "input_vertices": remesh["input_vertices"],
+                     "template_vertices": remesh["template_vertices"], "landmarks": remesh["landmarks"],
+                     "remesh_mean_dist": max(q["source"]["mean_distance"], q["target"]["mean_distance"]),
+                     "remesh_max_dist": max(q["source"]["max_distance"], q["target"]["max_distance"]),
+                     "flipped_faces": q["source"]["flipped_faces"] + q["target"]["flipped_faces"],
+                     "closest_models": " / ".join(fit["closest_names"]),
+                     "n_references": refs["n_references"], "transfer_from": ",".join(refs["transfer_from"])})
+    return rows

@@ -1,0 +1,7 @@
+from morphlib.stages.common import logged
+from morphlib.stages.transfer import transfer_references
+
+with logged(snakemake):
+    transfer_references(snakemake.input.upsampled, snakemake.input.spaces, snakemake.input.remeshed,
+                        snakemake.input.fitted, snakemake.output.references, snakemake.output.summary,
+                        path_options=snakemake.params.path_options)
