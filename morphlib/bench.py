@@ -8,10 +8,11 @@ mesh and matrix:
   ``scipy.sparse.linalg.splu`` of the same matrix;
 * ``iteration_5refs``: one local/global iteration of reference-guided interpolation with 5
   references of non-negligible weight vs one iteration of libigl's ARAP
-  (``igl.arap_precomputation`` once, then ``igl.arap_solve`` with ``max_iter = 1``);
+  (``igl.arap_precomputation`` once, then ``igl.arap_solve`` with ``max_iter = 1``): medians
+  over the iterations of the morphs below (ours: those where all 5 references are active);
 * ``morph_20_frames``: a whole 20-frame morph (5 references, 3 iterations per frame, including
-  the factorisation) vs 20 frames of libigl ARAP (precomputation once, 3 iterations per frame,
-  handles at 2% of the vertices following the linear interpolation).
+  the factorisation) vs 20 frames of libigl ARAP (precomputation once, 3 single-iteration
+  solves per frame, handles at 2% of the vertices following the linear interpolation).
 
 Extra rows (e.g. path optimisation from another module) are added with :func:`add_rows_hook`:
 a hook is a callable ``hook(rows, quick)`` that appends rows built with :func:`make_row`.
@@ -119,40 +120,44 @@ def bench_mesh(name, refs, F, rows, repeats=5, frames=20, iterations=3):
     backend = SparseCholesky(A).backend
     rows.append(make_row(f"factorisation[{backend}]", name, n, ours, "scipy.splu", peer))
 
-    # (b) one iteration with 5 references of non-negligible weight (t = 0.5, uniform times)
-    interp = ReferenceGuidedInterpolator(refs, F, gamma=gamma, iterations=1)
-    active, _ = interp.weights_at(0.5)
-    assert len(active) == len(refs), "all references must carry weight at t = 0.5"
-    start = interp.linear_start(0.5)
+    # (b) and (c): whole morphs of `frames` frames (construction included), alternating ours and
+    # the peer; (b) is the median time of one local/global iteration inside those morphs, ours
+    # over the iterations where all 5 references carry weight (warm-started rotations, as in
+    # real use), the peer's over all its single-iteration solves.
+    ts = np.linspace(0.0, 1.0, frames)
     rng = np.random.default_rng(0)
     b = np.sort(rng.choice(n, size=max(3, n // 50), replace=False)).astype(np.int32)
-    target = 0.5 * (refs[0] + refs[-1])
-    data = igl.ARAPData()
-    data.max_iter = 1
-    igl.arap_precomputation(refs[0], F, 3, b, data)
-    bc = np.ascontiguousarray(target[b])
-    U0 = np.ascontiguousarray(refs[0])
-    ours, peer = side_by_side(lambda: interp.frame(0.5, start=start),
-                              lambda: igl.arap_solve(bc, data, U0), repeats)
-    rows.append(make_row("iteration_5refs", name, n, ours, "igl.arap_solve(max_iter=1)", peer))
-
-    # (c) a whole morph of `frames` frames, construction included
-    ts = np.linspace(0.0, 1.0, frames)
+    probe = ReferenceGuidedInterpolator(refs, F, gamma=gamma, iterations=1)
+    active, _ = probe.weights_at(0.5)
+    assert len(active) == len(refs), "all references must carry weight at t = 0.5"
+    ours_iter, peer_iter = [], []
 
     def ours_morph():
-        ReferenceGuidedInterpolator(refs, F, gamma=gamma, iterations=iterations).frames(ts)
+        interp = ReferenceGuidedInterpolator(refs, F, gamma=gamma, iterations=iterations)
+        interp.frames(ts)
+        ours_iter.extend(x for r in interp.history if len(r.active) == len(refs)
+                         for x in r.iteration_s)
 
     def peer_morph():
         d = igl.ARAPData()
-        d.max_iter = iterations
+        d.max_iter = 1
         igl.arap_precomputation(refs[0], F, 3, b, d)
-        U = refs[0]
+        U = np.ascontiguousarray(refs[0])
         for t in ts:
             lin = (1 - t) * refs[0] + t * refs[-1]
-            igl.arap_solve(np.ascontiguousarray(lin[b]), d, np.ascontiguousarray(lin))
+            bc = np.ascontiguousarray(lin[b])
+            U = np.ascontiguousarray(lin)
+            for _ in range(iterations):
+                tic = time.perf_counter()
+                U = igl.arap_solve(bc, d, U)
+                peer_iter.append(time.perf_counter() - tic)
 
+    ours_morph()  # warm-up: compiles the numba kernels (cached on disk afterwards)
+    ours_iter.clear()
     morph_repeats = max(5, repeats // 2)
     ours, peer = side_by_side(ours_morph, peer_morph, morph_repeats)
+    rows.append(make_row("iteration_5refs", name, n, float(np.median(ours_iter)),
+                         "igl.arap_solve(max_iter=1)", float(np.median(peer_iter))))
     rows.append(make_row(f"morph_{frames}_frames", name, n, ours,
                          f"igl ARAP {frames} frames x {iterations} iter", peer))
 

@@ -51,7 +51,38 @@ class ForeignMorph:
     quality: dict = field(default_factory=dict)
 
 
-def remesh_inputs(template_V, F, inputs, landmarks, say=print, **remesh_options):
+def closest_pose_by_landmarks(models, V, pairs):
+    """Index of the model whose landmarks best match the input's after a similarity alignment.
+
+    Parameters
+    ----------
+    models : (N, n, 3) float64
+        Candidate templates (database models, one connectivity).
+    V : (p, 3) float64
+        The input mesh's vertices.
+    pairs : (L, 2) int64
+        Landmark pairs (template vertex, input vertex).
+
+    Returns
+    -------
+    index : int
+    rms : (N,) float64
+        Landmark RMS residual of each model after the best similarity transform, in units of the
+        input's landmark spread.
+    """
+    from morphlib.remesh import similarity_transform
+
+    Q = np.asarray(V, dtype=np.float64)[pairs[:, 1]]
+    spread = np.sqrt(((Q - Q.mean(0)) ** 2).sum(1).mean())
+    rms = np.empty(len(models))
+    for i, model in enumerate(models):
+        P = model[pairs[:, 0]]
+        M = similarity_transform(P, Q, scale=True)
+        rms[i] = np.sqrt((((P @ M[:3, :3].T + M[:3, 3]) - Q) ** 2).sum(1).mean()) / max(spread, 1e-300)
+    return int(np.argmin(rms)), rms
+
+
+def remesh_inputs(template_V, F, inputs, landmarks, say=print, templates=None, **remesh_options):
     """Remesh each input mesh to the template connectivity.
 
     Parameters
@@ -62,21 +93,32 @@ def remesh_inputs(template_V, F, inputs, landmarks, say=print, **remesh_options)
     inputs : list of (V (p, 3), F_in (q, 3))
     landmarks : list of (L, 2) int64
         Per input, pairs (template vertex, input vertex).
+    templates : (N, n, 3) float64, optional
+        Database models to register from: each input starts from the one closest to it in pose
+        (:func:`closest_pose_by_landmarks`), so that the non-rigid registration only has to
+        bridge the change of proportions, not a large change of pose as well. Default: always
+        ``template_V``.
 
     Returns
     -------
     remeshed : (len(inputs), n, 3) float64
     quality : list of dict
+        Includes ``template``, the index in ``templates`` that was used (or None).
     """
     from morphlib.remesh import CorrespondenceRemesher
 
-    remesher = CorrespondenceRemesher(template_V, F, **remesh_options)
+    remeshers = {}
     out, quality = [], []
     for k, ((V, F_in), pairs) in enumerate(zip(inputs, landmarks)):
         start = time.perf_counter()
-        result = remesher.remesh(V, F_in, pairs)
+        choice = None if templates is None else closest_pose_by_landmarks(templates, V, pairs)[0]
+        if choice not in remeshers:
+            base = template_V if choice is None else templates[choice]
+            remeshers[choice] = CorrespondenceRemesher(base, F, **remesh_options)
+        result = remeshers[choice].remesh(V, F_in, pairs)
         out.append(result.V)
         quality.append({
+            "template": choice,
             "mean_distance": float(result.mean_template_to_target),
             "max_distance": float(result.max_template_to_target),
             "mean_distance_back": float(result.mean_target_to_template),
@@ -187,7 +229,8 @@ def morph_foreign(database, source, target, landmarks=None, target_landmarks=Non
             pairs.append(read_landmarks(lm, len(template), len(V)))
         else:
             ends[role] = aligned[database.index(item)]
-    remeshed, quality = (remesh_inputs(template, F, inputs, pairs, say=say) if inputs else (np.zeros((0,)), []))
+    remeshed, quality = (remesh_inputs(template, F, inputs, pairs, say=say, templates=aligned) if inputs
+                         else (np.zeros((0,)), []))
     k = 0
     for role in ("source", "target"):
         if role in files:

@@ -27,7 +27,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from morphlib.arap import (ARAP_WEIGHT_CLAMP, ARAPSystem, ReferenceOperators,
+from morphlib import kernels
+from morphlib.arap import (ARAP_WEIGHT_CLAMP, ROTATION_TOL, ARAPSystem, ReferenceOperators,
                            best_rotations_stacked, refine_rotations_stacked, rms_displacement)
 from morphlib.errors import MorphlibError
 
@@ -189,6 +190,11 @@ class ReferenceGuidedInterpolator:
         are the same optimal ones to ~1e-13, several times faster; a reference's first local
         step, and any vertex where Newton does not converge, uses the SVD. Results then depend
         on the order in which frames are computed only at round-off level.
+    compiled : bool or None
+        Run the local step (covariances, rotation refinement, right-hand side) with the numba
+        kernels of :mod:`morphlib.kernels` instead of sparse products and vectorised numpy.
+        Same results to round-off; several times faster. ``None`` (default): when numba is
+        installed.
 
     Attributes
     ----------
@@ -202,7 +208,7 @@ class ReferenceGuidedInterpolator:
     def __init__(self, references, F, times=None, eps=6.0, gamma=1e-3, iterations=3, tol=None,
                  time_spacing="uniform", weight_threshold=WEIGHT_THRESHOLD, weights="gaussian",
                  sharpen_endpoints=True, weights_from=0, clamp=ARAP_WEIGHT_CLAMP,
-                 record_energy=False, backend="auto", warm_start=True):
+                 record_energy=False, backend="auto", warm_start=True, compiled=None):
         refs = np.asarray(references, dtype=np.float64)
         if refs.ndim != 3 or refs.shape[2] != 3 or len(refs) < 1:
             raise MorphlibError(f"references must have shape (K, n, 3), got {refs.shape}")
@@ -225,8 +231,16 @@ class ReferenceGuidedInterpolator:
         self._rotations = {}  # reference index -> (3, n, 3) transposed stacked rotations
         self.system = ARAPSystem(refs[weights_from], F, self.gamma, clamp=clamp, backend=backend)
         self.factor_s = self.system.factor_s
+        self.compiled = kernels.AVAILABLE if compiled is None else bool(compiled)
+        if self.compiled and not kernels.AVAILABLE:
+            raise MorphlibError("compiled=True needs numba (pip install numba)")
         start = time.perf_counter()
-        self.operators = ReferenceOperators(self.system, refs)
+        if self.compiled:
+            self._ring = kernels.one_ring_csr(self.system.E, self.system.w, self.n)
+            self._rest = [kernels.weighted_rest_edges(*self._ring, S) for S in refs]
+            self.operators = None
+        else:
+            self.operators = ReferenceOperators(self.system, refs)
         self.operator_s = time.perf_counter() - start
         self.history = []
 
@@ -261,15 +275,31 @@ class ReferenceGuidedInterpolator:
         ``(3, n, 3)`` transposed stacked layout ``[c, i, a] = R_k[i][a, c]`` (kept as the warm
         start of the next call when ``warm_start`` is set).
         """
-        P = self.operators.covariance(X, k)
+        if self.compiled:
+            P = np.empty((3, self.n, 3))
+            kernels.covariances(self._ring[0], self._ring[1], self._rest[k], X, P)
+        else:
+            P = self.operators.covariance(X, k)
         R = self._rotations.get(k) if self.warm_start else None
         if R is None:
             R = np.ascontiguousarray(best_rotations_stacked(P).transpose(2, 1, 0))
-            if self.warm_start:
-                self._rotations[k] = R
+            self._rotations[k] = R
+        elif self.compiled:
+            ok = np.empty(self.n, dtype=np.bool_)
+            kernels.refine_rotations(P, R, ROTATION_TOL, 8, ok)
+            if not ok.all():
+                bad = np.nonzero(~ok)[0]
+                R[:, bad] = best_rotations_stacked(np.ascontiguousarray(P[:, bad])).transpose(2, 1, 0)
         else:
             refine_rotations_stacked(P, R, out=R)
         return R
+
+    def _add_rotation_rhs(self, b, R, k, omega):
+        """``b += omega * b_k(R)`` (Eq. 5-6 right-hand side of reference ``k``)."""
+        if self.compiled:
+            kernels.add_rotation_rhs(self._ring[0], self._ring[1], self._rest[k], R, omega, b)
+        else:
+            b += omega * self.operators.rotation_rhs_one(R, k)
 
     def frame(self, t, start=None):
         """The interpolated model at time ``t`` in [0, 1].
@@ -294,7 +324,7 @@ class ReferenceGuidedInterpolator:
             tic = time.perf_counter()
             b = anchor.copy()
             for k, om in zip(active, omega):
-                b += om * self.operators.rotation_rhs_one(self.local_step(X, k), k)
+                self._add_rotation_rhs(b, self.local_step(X, k), k, float(om))
             X_new = self.system.solve(b)
             record.iteration_s.append(time.perf_counter() - tic)
             step = rms_displacement(X_new, X)

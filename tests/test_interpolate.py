@@ -116,7 +116,7 @@ def test_tolerance_stops_early(bent):
 def test_solved_frame_is_stationary_for_its_rotations(bent):
     """Finite-difference gradient of E(t) at the solved frame (rotations fixed) is ~0."""
     refs, F = synthetic.bent_cylinder_database(np.linspace(0, 1.2, 4), n_around=6, n_along=6)
-    interp = ReferenceGuidedInterpolator(refs, F, gamma=1e-2)
+    interp = ReferenceGuidedInterpolator(refs, F, gamma=1e-2, compiled=False)
     from morphlib.arap import best_rotations_stacked
 
     active, omega = interp.weights_at(0.4)
@@ -137,6 +137,20 @@ def test_solved_frame_is_stationary_for_its_rotations(bent):
     # the first iteration of frame() lands on exactly this X
     np.testing.assert_allclose(ReferenceGuidedInterpolator(refs, F, gamma=1e-2,
                                                            iterations=1).frame(0.4), X, atol=1e-12)
+
+
+@pytest.mark.parametrize("warm_start", [True, False])
+def test_compiled_local_step_matches_numpy_path(warm_start):
+    pytest.importorskip("numba")
+    refs, F = synthetic.bent_cylinder_database(np.linspace(0, 2.0, 5), n_around=12, n_along=16)
+    ts = np.linspace(0, 1, 9)
+    kw = dict(iterations=4, warm_start=warm_start, record_energy=True)
+    fast = ReferenceGuidedInterpolator(refs, F, compiled=True, **kw)
+    slow = ReferenceGuidedInterpolator(refs, F, compiled=False, **kw)
+    np.testing.assert_allclose(fast.frames(ts), slow.frames(ts), atol=1e-10)
+    scale = max(max(r.energy) for r in slow.history)
+    for a, b in zip(fast.history, slow.history):
+        np.testing.assert_allclose(a.energy, b.energy, rtol=1e-9, atol=1e-12 * scale)
 
 
 def test_interpolation_is_more_rigid_than_linear(bent):

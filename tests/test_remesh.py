@@ -210,3 +210,16 @@ def test_errors_are_morphlib_errors():
     assert issubclass(LandmarkError, MorphlibError)
     assert issubclass(RegistrationError, MorphlibError)
     assert issubclass(MeshTopologyError, MorphlibError)
+
+
+def test_closest_pose_by_landmarks_picks_the_matching_pose():
+    from morphlib.foreign import closest_pose_by_landmarks
+
+    V, F = bent_cylinder_database(np.linspace(0, np.pi / 2, 6), n_around=8, n_along=10)
+    rng = np.random.default_rng(3)
+    pairs = np.stack([np.arange(0, V.shape[1], 7)] * 2, 1)
+    # the input: model 4, scaled, rotated and moved (a similarity must not change the choice)
+    moved = 1.7 * V[4] @ random_rotation(rng).T + np.array([3.0, -1.0, 2.0])
+    index, rms = closest_pose_by_landmarks(V, moved, pairs)
+    assert index == 4
+    assert rms[4] < 1e-12 and np.all(np.delete(rms, 4) > 1e-3)

@@ -32,9 +32,9 @@ HEADLINE_METRICS = [
     ("fidelity_distance", "distance to the real in-between frames"),
     ("db_distance_mean", "mean distance of the frames to the nearest database model"),
     ("self_intersections_excess_max", "self-intersecting face pairs beyond those of the end shapes (worst frame)"),
-    ("arap_energy_max", "ARAP rigidity energy against the source (worst frame)"),
-    ("edge_distortion_max", "edge-length distortion (worst frame)"),
-    ("volume_change_max_abs", "volume change (worst frame)"),
+    ("arap_energy_excess_max", "ARAP rigidity energy against the source, beyond that of the end shapes (worst frame)"),
+    ("edge_distortion_excess_max", "edge-length distortion beyond that of the end shapes (worst frame)"),
+    ("volume_change_excess_max_abs", "volume change beyond that of the end shapes (worst frame)"),
     ("smoothness", "roughness of vertex trajectories (second differences)"),
 ]
 
@@ -170,20 +170,22 @@ def make_report(outdir, datasets, databases, upsampled, paths, morphs, metric_fi
 
     transfer_md = None
     if transfer:
-        from morphlib.stages.transfer import transfer_table
+        from morphlib.stages.transfer import guidance_sentences, transfer_table
 
-        quality = pd.DataFrame(transfer_table(transfer))
+        transfer_rows = transfer_table(transfer)
+        quality = pd.DataFrame(transfer_rows)
         rows = []
         for path in transfer_metrics:
             data = read_json(path)
             rows.append({"experiment": Path(path).parent.name, "method": data["method"],
                          **{k: data[k] for k in ("self_intersections_excess_max", "frames_with_self_intersections",
-                                                 "arap_energy_max", "edge_distortion_max", "volume_change_max_abs",
+                                                 "arap_energy_excess_max", "edge_distortion_excess_max", "volume_change_excess_max_abs",
                                                  "smoothness") if k in data}})
         transfer_md = ("# Inputs outside the database (Sec. 3.5)\n\nRemeshing distances are in units of the input's "
                        "bounding-box diagonal. `n_references`: references the path found in the guiding database "
                        "(0 means the direct path was shortest: the database gave no guidance, and the morph is "
-                       "then the plain ARAP interpolation between the remeshed inputs).\n\n" + to_markdown(quality)
+                       "then the plain ARAP interpolation between the remeshed inputs).\n\n"
+                       + "\n".join(guidance_sentences(transfer_rows)) + "\n\n" + to_markdown(quality)
                        + "\n## Metrics of the transferred morphs\n\n" + to_markdown(pd.DataFrame(rows)))
         save_text(outdir / "transfer.md", transfer_md)
 
@@ -208,6 +210,8 @@ def make_report(outdir, datasets, databases, upsampled, paths, morphs, metric_fi
              "## Where the data-driven method wins, and where it does not",
              "Counted per experiment; a baseline that is better on a metric is named as such."]
     lines += verdicts(metrics)
+    if transfer_md:
+        lines += ["", "## Inputs outside the database", ""] + guidance_sentences(transfer_rows)
     lines += ["", "## Figures", ""]
     for path in copied:
         suffix = "![](" if path.suffix == ".png" else "["

@@ -58,7 +58,7 @@ def remesh_inputs(aligned, input_npz, spec, output, summary):
     V_in, F_in = arrays["vertices"].astype(np.float64), arrays["faces"].astype(np.int64)
     landmarks, names = input_landmarks(spec, input_npz, len(template), V_in.shape[1])
     remeshed, quality = remesh(template, database.faces, [(V_in[source], F_in), (V_in[target], F_in)],
-                               [landmarks, landmarks], say=log)
+                               [landmarks, landmarks], say=log, templates=database.vertices)
     remeshed = np.stack([rigid_align(V, template) for V in remeshed])
     save_npz(output, remeshed=remeshed, faces=database.faces, input_source=V_in[source], input_target=V_in[target],
              input_faces=F_in, landmarks=landmarks)
@@ -95,6 +95,7 @@ def transfer_references(upsampled, spaces, remeshed, fitted, output, summary, pa
 
     with np.load(upsampled) as data:
         vertices, F = data["vertices"], data["faces"]
+        models = int(len(data["kept"])) if "kept" in data.files else int(len(vertices))
     with np.load(spaces) as data:
         labels = data["labels"]
     with np.load(remeshed) as data:
@@ -117,6 +118,8 @@ def transfer_references(upsampled, spaces, remeshed, fitted, output, summary, pa
     log(f"{len(inner)} references in the database, transferred from {sides}; path length {path.length:.5g}")
     save_npz(output, database_references=path.references, transferred=np.stack(transferred), faces=F)
     save_json(summary, {"n_references": int(len(inner)), "transfer_from": sides,
+                        "database_models": models, "database_models_after_interp": int(len(vertices)),
+                        "local_spaces": int(labels.max()) + 1 if len(labels) else 0,
                         "path_length_per_iteration": path.lengths.tolist(), "finding_path_s": path.time_s,
                         "references": [{"cluster": int(c), "members": np.asarray(m).tolist(),
                                         "weights": np.asarray(w).tolist()}
@@ -192,5 +195,31 @@ def transfer_table(summaries):
                      "remesh_max_dist": max(q["source"]["max_distance"], q["target"]["max_distance"]),
                      "flipped_faces": q["source"]["flipped_faces"] + q["target"]["flipped_faces"],
                      "closest_models": " / ".join(fit["closest_names"]),
+                     "database_models": refs.get("database_models"), "local_spaces": refs.get("local_spaces"),
                      "n_references": refs["n_references"], "transfer_from": ",".join(refs["transfer_from"])})
     return rows
+
+
+#: a guiding database with fewer models than this is called small in the report
+SMALL_DATABASE = 30
+
+
+def guidance_sentences(rows):
+    """Plain-words statements of what the guiding database contributed to each transfer experiment."""
+    lines = []
+    for row in rows:
+        name, k, models = row["experiment"], row["n_references"], row.get("database_models")
+        size = f"{models} models, {row.get('local_spaces')} local shape spaces" if models is not None else "its models"
+        if k == 0:
+            text = (f"`{name}`: the guiding database ({size}) gave no guidance: the shortest path went straight "
+                    "from the source's closest model to the target's, so no reference was transferred and the "
+                    "morph equals plain ARAP interpolation between the remeshed inputs.")
+        else:
+            text = (f"`{name}`: the path through the guiding database ({size}) passed {k} reference "
+                    f"model{'s' if k != 1 else ''}, transferred onto the input and used as guidance.")
+        if models is not None and models < SMALL_DATABASE:
+            text += (f" With only {models} models the local shape spaces are few and far apart, so the path "
+                     "has little to choose from: the in-between poses can only be as natural as the few "
+                     "database poses that lie between source and target.")
+        lines.append("- " + text)
+    return lines

@@ -1,0 +1,195 @@
+"""Compiled (numba) kernels of the ARAP local step: one-ring covariances, warm-started rotations,
+rotation right-hand sides.
+
+These do exactly what :class:`morphlib.arap.ReferenceOperators` and
+:func:`morphlib.arap.refine_rotations_stacked` do with sparse products and vectorised numpy,
+in one pass over the one-rings and without temporaries; they read and write the same stacked
+layouts, so the two paths are interchangeable (the tests check they agree to round-off).
+numba is optional: :data:`AVAILABLE` is False when it cannot be imported, and callers fall back
+to the numpy path. Kernels are compiled on first use and cached on disk (``cache=True``).
+
+Layouts (``n`` vertices, one-ring in CSR form ``indptr (n+1,)``, ``indices (nnz,)``):
+
+* ``wE (nnz, 3)``: ``w_ij (S[i] - S[j])`` for the directed edge ``p`` from ``i`` to
+  ``j = indices[p]`` of one rest shape ``S``;
+* covariances ``P (3, n, 3)``: ``P[a, i, b] = P[i][a, b]``,
+  ``P[i] = sum_j w_ij (S[i] - S[j]) (X[i] - X[j])^T``;
+* rotations ``T (3, n, 3)``: transposed, ``T[c, i, a] = R[i][a, c]``.
+"""
+
+import numpy as np
+
+try:
+    import numba
+except ImportError:  # pragma: no cover - exercised only where numba is absent
+    numba = None
+
+#: True when the compiled kernels can be used
+AVAILABLE = numba is not None
+
+
+def one_ring_csr(E, w, n):
+    """Directed one-ring structure of an undirected weighted edge list.
+
+    Parameters
+    ----------
+    E : (e, 2) int
+        Unique undirected edges.
+    w : (e,) float
+        Their weights.
+    n : int
+        Number of vertices.
+
+    Returns
+    -------
+    indptr : (n + 1,) int64
+    indices : (2 e,) int64
+        Neighbour ``j`` of each directed edge, grouped by source vertex ``i``.
+    weights : (2 e,) float64
+        ``w_ij`` of each directed edge.
+    """
+    E = np.asarray(E, dtype=np.int64)
+    src = np.concatenate([E[:, 0], E[:, 1]])
+    dst = np.concatenate([E[:, 1], E[:, 0]])
+    ww = np.concatenate([w, w]).astype(np.float64)
+    order = np.lexsort((dst, src))
+    src, dst, ww = src[order], dst[order], ww[order]
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(np.bincount(src, minlength=n), out=indptr[1:])
+    return indptr, dst, ww
+
+
+def weighted_rest_edges(indptr, indices, weights, S):
+    """``wE (nnz, 3)`` of rest shape ``S (n, 3)``: ``w_ij (S[i] - S[j])`` per directed edge."""
+    src = np.repeat(np.arange(len(indptr) - 1), np.diff(indptr))
+    return np.ascontiguousarray(weights[:, None] * (S[src] - S[indices]))
+
+
+if AVAILABLE:
+    _jit = numba.njit(cache=True, nogil=True, fastmath=False)
+
+    @_jit
+    def covariances(indptr, indices, wE, X, P):  # pragma: no cover - compiled
+        """Fill ``P (3, n, 3)`` with the covariances of ``X (n, 3)`` (see the module layouts)."""
+        n = X.shape[0]
+        for i in range(n):
+            p00 = p01 = p02 = p10 = p11 = p12 = p20 = p21 = p22 = 0.0
+            xi0, xi1, xi2 = X[i, 0], X[i, 1], X[i, 2]
+            for p in range(indptr[i], indptr[i + 1]):
+                j = indices[p]
+                d0, d1, d2 = xi0 - X[j, 0], xi1 - X[j, 1], xi2 - X[j, 2]
+                e0, e1, e2 = wE[p, 0], wE[p, 1], wE[p, 2]
+                p00 += e0 * d0
+                p01 += e0 * d1
+                p02 += e0 * d2
+                p10 += e1 * d0
+                p11 += e1 * d1
+                p12 += e1 * d2
+                p20 += e2 * d0
+                p21 += e2 * d1
+                p22 += e2 * d2
+            P[0, i, 0], P[0, i, 1], P[0, i, 2] = p00, p01, p02
+            P[1, i, 0], P[1, i, 1], P[1, i, 2] = p10, p11, p12
+            P[2, i, 0], P[2, i, 1], P[2, i, 2] = p20, p21, p22
+
+    @_jit
+    def refine_rotations(P, T, tol, max_iter, ok):  # pragma: no cover - compiled
+        """Newton iterations on SO(3) for ``max_R tr(R P[i])``, warm-started from ``T`` (in place).
+
+        The same step as :func:`morphlib.arap._newton_chunk`: with ``A = R P``, gradient
+        ``g = (A12 - A21, A20 - A02, A01 - A10)`` and Hessian ``H = tr(A) I - sym(A)``, the
+        step ``w = H^{-1} g`` is applied as the Cayley rotation of ``v = w / 2``. ``ok[i]`` is
+        set when the step fell to ``tol`` at a point with positive-definite ``H`` (the global
+        maximum); the caller recomputes the others by SVD.
+        """
+        n = P.shape[1]
+        half_tol2 = 0.25 * tol * tol
+        for i in range(n):
+            # R[a, c] = T[c, i, a]
+            r00, r01, r02 = T[0, i, 0], T[1, i, 0], T[2, i, 0]
+            r10, r11, r12 = T[0, i, 1], T[1, i, 1], T[2, i, 1]
+            r20, r21, r22 = T[0, i, 2], T[1, i, 2], T[2, i, 2]
+            q00, q01, q02 = P[0, i, 0], P[0, i, 1], P[0, i, 2]
+            q10, q11, q12 = P[1, i, 0], P[1, i, 1], P[1, i, 2]
+            q20, q21, q22 = P[2, i, 0], P[2, i, 1], P[2, i, 2]
+            converged = False
+            pd = False
+            for _ in range(max_iter):
+                a00 = r00 * q00 + r01 * q10 + r02 * q20
+                a01 = r00 * q01 + r01 * q11 + r02 * q21
+                a02 = r00 * q02 + r01 * q12 + r02 * q22
+                a10 = r10 * q00 + r11 * q10 + r12 * q20
+                a11 = r10 * q01 + r11 * q11 + r12 * q21
+                a12 = r10 * q02 + r11 * q12 + r12 * q22
+                a20 = r20 * q00 + r21 * q10 + r22 * q20
+                a21 = r20 * q01 + r21 * q11 + r22 * q21
+                a22 = r20 * q02 + r21 * q12 + r22 * q22
+                g0, g1, g2 = a12 - a21, a20 - a02, a01 - a10
+                tr = a00 + a11 + a22
+                h00, h11, h22 = tr - a00, tr - a11, tr - a22
+                h01 = -0.5 * (a01 + a10)
+                h02 = -0.5 * (a02 + a20)
+                h12 = -0.5 * (a12 + a21)
+                c00 = h11 * h22 - h12 * h12
+                c01 = h02 * h12 - h01 * h22
+                c02 = h01 * h12 - h02 * h11
+                c11 = h00 * h22 - h02 * h02
+                c12 = h01 * h02 - h00 * h12
+                c22 = h00 * h11 - h01 * h01
+                det = h00 * c00 + h01 * c01 + h02 * c02
+                pd = h00 > 0.0 and c22 > 0.0 and det > 0.0
+                if not pd:
+                    break
+                inv = 0.5 / det
+                v0 = (c00 * g0 + c01 * g1 + c02 * g2) * inv
+                v1 = (c01 * g0 + c11 * g1 + c12 * g2) * inv
+                v2 = (c02 * g0 + c12 * g1 + c22 * g2) * inv
+                n2 = v0 * v0 + v1 * v1 + v2 * v2
+                s = 2.0 / (1.0 + n2)
+                sv0, sv1, sv2 = s * v0, s * v1, s * v2
+                m00 = 1.0 - sv1 * v1 - sv2 * v2
+                m11 = 1.0 - sv0 * v0 - sv2 * v2
+                m22 = 1.0 - sv0 * v0 - sv1 * v1
+                m01, m10 = sv0 * v1 - sv2, sv0 * v1 + sv2
+                m02, m20 = sv0 * v2 + sv1, sv0 * v2 - sv1
+                m12, m21 = sv1 * v2 - sv0, sv1 * v2 + sv0
+                # R <- M R
+                t00 = m00 * r00 + m01 * r10 + m02 * r20
+                t01 = m00 * r01 + m01 * r11 + m02 * r21
+                t02 = m00 * r02 + m01 * r12 + m02 * r22
+                t10 = m10 * r00 + m11 * r10 + m12 * r20
+                t11 = m10 * r01 + m11 * r11 + m12 * r21
+                t12 = m10 * r02 + m11 * r12 + m12 * r22
+                t20 = m20 * r00 + m21 * r10 + m22 * r20
+                t21 = m20 * r01 + m21 * r11 + m22 * r21
+                t22 = m20 * r02 + m21 * r12 + m22 * r22
+                r00, r01, r02 = t00, t01, t02
+                r10, r11, r12 = t10, t11, t12
+                r20, r21, r22 = t20, t21, t22
+                if n2 <= half_tol2:
+                    converged = True
+                    break
+            ok[i] = converged and pd
+            T[0, i, 0], T[1, i, 0], T[2, i, 0] = r00, r01, r02
+            T[0, i, 1], T[1, i, 1], T[2, i, 1] = r10, r11, r12
+            T[0, i, 2], T[1, i, 2], T[2, i, 2] = r20, r21, r22
+
+    @_jit
+    def add_rotation_rhs(indptr, indices, wE, T, omega, b):  # pragma: no cover - compiled
+        """``b[i] += omega * sum_j (R[i] + R[j]) wE_ij`` for rotations ``T (3, n, 3)``."""
+        n = b.shape[0]
+        for i in range(n):
+            s0 = s1 = s2 = 0.0
+            for p in range(indptr[i], indptr[i + 1]):
+                j = indices[p]
+                e0, e1, e2 = wE[p, 0], wE[p, 1], wE[p, 2]
+                # (R[i] + R[j])[a, c] = T[c, i, a] + T[c, j, a]
+                s0 += ((T[0, i, 0] + T[0, j, 0]) * e0 + (T[1, i, 0] + T[1, j, 0]) * e1
+                       + (T[2, i, 0] + T[2, j, 0]) * e2)
+                s1 += ((T[0, i, 1] + T[0, j, 1]) * e0 + (T[1, i, 1] + T[1, j, 1]) * e1
+                       + (T[2, i, 1] + T[2, j, 1]) * e2)
+                s2 += ((T[0, i, 2] + T[0, j, 2]) * e0 + (T[1, i, 2] + T[1, j, 2]) * e1
+                       + (T[2, i, 2] + T[2, j, 2]) * e2)
+            b[i, 0] += omega * s0
+            b[i, 1] += omega * s1
+            b[i, 2] += omega * s2
