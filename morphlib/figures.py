@@ -134,15 +134,23 @@ def plot_displacement(histories, path, log=False, dpi=100):
     """
     if not histories:
         raise MorphlibError("figures: plot_displacement needs at least one history")
+    import matplotlib
+    import matplotlib.cm
+    import matplotlib.colors
+
     fig = _new_figure(5.0, 3.4, dpi)
     ax = fig.add_subplot(1, 1, 1)
-    for label, values in histories.items():
+    # many curves (e.g. one per frame): colour them in order and show a colour bar, not a legend
+    many = len(histories) > 6
+    cmap = matplotlib.colormaps["viridis"]
+    for order, (label, values) in enumerate(histories.items()):
         rows = [np.atleast_1d(np.asarray(v, dtype=float)) for v in values]
         if not rows:
             continue
         it = np.arange(1, len(rows) + 1)
         mean = np.array([r.mean() for r in rows])
-        line, = ax.plot(it, mean, marker="o", ms=3, lw=1.5, label=str(label))
+        color = cmap(order / max(len(histories) - 1, 1)) if many else None
+        line, = ax.plot(it, mean, marker="o", ms=3, lw=1.5, label=str(label), color=color)
         if any(len(r) > 1 for r in rows):
             lo = np.array([r.min() for r in rows])
             hi = np.array([r.max() for r in rows])
@@ -155,7 +163,13 @@ def plot_displacement(histories, path, log=False, dpi=100):
         ax.set_ylim(bottom=0.0)
     ax.xaxis.get_major_locator().set_params(integer=True)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    if many:
+        labels = list(histories)
+        mappable = matplotlib.cm.ScalarMappable(cmap=cmap, norm=matplotlib.colors.Normalize(0, len(labels) - 1))
+        bar = fig.colorbar(mappable, ax=ax, ticks=[0, len(labels) - 1])
+        bar.ax.set_yticklabels([str(labels[0]), str(labels[-1])], fontsize=8)
+    else:
+        ax.legend(fontsize=8)
     fig.tight_layout()
     return _save_figure(fig, path)
 
