@@ -59,7 +59,8 @@ evaluation:
 
 # Inputs outside the database (Sec. 3.5): a source and a target pose of another character (own
 # connectivity) are remeshed to the guiding database's connectivity (landmark-guided non-rigid
-# registration), fitted by Eq. 8 (closeness weight `lambda`, paper: 0.2-1) and morphed with the
+# registration), fitted by Eq. 8 (closeness weight `lambda`, paper: 0.2-1, measured relative to the
+# mesh's edge length and size so that the fit keeps the database model's proportions) and morphed with the
 # database's references transferred onto them. An experiment runs when its `database` is among
 # `datasets` and its `input` (a catalogue dataset or procedural:CHARACTER) is available. Poses are
 # an index, a name, or EXPERIMENT:source|target of the experiments stored with the input.

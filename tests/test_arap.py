@@ -184,3 +184,17 @@ def test_arap_fit_bad_shape():
         arap.arap_fit(V, F, V[:-1])
     with pytest.raises(MorphlibError):
         arap.ARAPSystem(V, F, 0.0)
+
+
+def test_arap_fit_keeps_the_rest_proportions_of_a_fine_mesh():
+    """Relative lambda: a uniformly fattened target changes the pose-free fit only a little;
+    the raw weight lets closeness win on a fine mesh and copies the new proportions."""
+    V, F = synthetic.icosphere(4)
+    T = 1.2 * V  # 1.728 x the volume, no change of pose
+    vol = geometry.mesh_volume
+    relative = arap.arap_fit(V, F, T, lam=0.5, iterations=10)
+    raw = arap.arap_fit(V, F, T, lam=0.5, iterations=10, relative=False)
+    assert vol(relative, F) / vol(V, F) < 1.05
+    assert vol(raw, F) / vol(V, F) > 1.5
+    assert arap.relative_closeness_scale(V, F) == pytest.approx(
+        arap.relative_closeness_scale(7.0 * V, F))

@@ -149,7 +149,7 @@ def test_fit_closest_model_keeps_database_shape_for_small_lambda(database):
     radius = lambda X: np.linalg.norm(  # noqa: E731
         centred(X[:-2].reshape(16, 12, 3)), axis=2).mean()
     _, soft = fit_closest_model(remeshed, db, F, lam=0.2)
-    _, firm = fit_closest_model(remeshed, db, F, lam=100.0)
+    _, firm = fit_closest_model(remeshed, db, F, lam=1e5)
     r_db, r_in = radius(db[2]), radius(remeshed)
     assert abs(radius(soft) - r_db) < abs(radius(soft) - r_in)
     assert abs(radius(firm) - r_in) < 0.02 * r_in
