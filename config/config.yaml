@@ -102,10 +102,10 @@ catalogue:
     path: sumner_horse_gallop/sumner_horse_gallop.npz
     up: "y"
     view: {azimuth: 60, elevation: 15}
-    sequence: [1, 48]
+    sequence: [1, 48]     # two gallop cycles: frames 25-48 repeat frames 1-24 exactly
     experiments:
-      - {name: gallop_06_30, source: 6, target: 30}
-      - {name: gallop_12_36, source: 12, target: 36}
+      - {name: gallop_06_12, source: 6, target: 12}
+      - {name: gallop_15_23, source: 15, target: 23}
     protocols: [plausibility, fidelity]
   vlasic_samba:
     path: vlasic_samba/vlasic_samba.npz

@@ -94,12 +94,13 @@ def twisted_sphere_references(level=5, K=5, max_twist=np.pi / 2, bend=0.6):
 
 
 def horse_references(K=5):
-    """K frames of the horse gallop (every 6th frame), or None when the dataset is absent."""
+    """K frames of one horse gallop cycle (every 5th frame from frame 1; the cycle is 24 frames
+    long, so frame 25 would repeat frame 1), or None when the dataset is absent."""
     for path in (HORSE_ABS, HORSE):
         if os.path.exists(path):
             data = np.load(path)
             V = data["vertices"].astype(np.float64)
-            idx = np.linspace(1, min(len(V) - 1, 1 + 6 * (K - 1)), K).astype(int)
+            idx = np.linspace(1, min(len(V) - 1, 1 + 5 * (K - 1)), K).astype(int)
             return V[idx], data["faces"].astype(np.int64)
     return None
 

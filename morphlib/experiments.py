@@ -11,6 +11,12 @@ Three protocols:
   between them removed from the database (``variant="fidelity-k"``); the morph is compared with
   the real in-between frames.
 
+Near-duplicates (models within ``DUPLICATE_TOL`` times the largest Eq. 1 distance) are handled
+so that no real pose is both in the database and used as ground truth: a cyclic sequence such as
+the horse gallop, whose frames 25-48 repeat frames 1-24, would otherwise keep an exact copy of
+every "removed" fidelity frame in the database. Fidelity removes the copies of its in-between
+frames too; plausibility does not count a removed frame that repeats a kept one as held out.
+
 Experiment names are static (``plausibility-1``, ``fidelity-2``, ...) so that a workflow can name
 its outputs before the data exists; the indices are resolved here from the database itself.
 """
@@ -78,6 +84,24 @@ def sequences(database, spec):
     return []
 
 
+#: models closer than this fraction of the largest Eq. 1 distance count as the same pose
+DUPLICATE_TOL = 1e-3
+
+
+def near_duplicates(dbar, frames, candidates, keep=(), tol=DUPLICATE_TOL):
+    """Models of ``candidates`` (not in ``frames`` or ``keep``) that repeat a pose of ``frames``.
+
+    Returns a sorted list of indices ``c`` with ``dbar[c, f] <= tol * dbar.max()`` for some ``f``.
+    """
+    frames = np.asarray(sorted(frames), dtype=np.int64)
+    drop = np.concatenate([frames, np.asarray(list(keep), dtype=np.int64)])
+    candidates = np.setdiff1d(np.asarray(candidates, dtype=np.int64), drop)
+    if not len(frames) or not len(candidates):
+        return []
+    close = dbar[np.ix_(candidates, frames)].min(1) <= tol * dbar.max()
+    return sorted(int(c) for c in candidates[close])
+
+
 def farthest_pairs(dbar, candidates, count):
     """Greedy farthest pairs among ``candidates`` (each model used at most once)."""
     candidates = np.asarray(candidates)
@@ -111,15 +135,24 @@ def plausibility_experiments(database, spec, dbar, count, keep_every=2):
     for seq in seqs:
         kept += seq[::keep_every].tolist()
         heldout += [i for i in seq.tolist() if i not in set(seq[::keep_every].tolist())]
+    removed = sorted(heldout)
+    # a removed frame that repeats a kept pose is in the database after all: not held out
+    heldout = [i for i in removed if i not in set(near_duplicates(dbar, kept, removed))]
+    if not heldout:
+        raise MorphlibError(located(database.path, "plausibility: every held-out frame repeats a pose kept in the "
+                                                   "database"))
     pairs = farthest_pairs(dbar, kept, count)
     return [Experiment(f"plausibility-{k + 1}", "plausibility", i, j, variant="plausibility",
-                       exclude=sorted(heldout), heldout=sorted(heldout),
+                       exclude=removed, heldout=heldout,
                        description=f"far-apart pair; every {keep_every}nd sequence frame kept, the others held out")
             for k, (i, j) in enumerate(pairs)]
 
 
-def fidelity_experiments(database, spec, count, gap):
-    """``count`` fidelity experiments: pairs ``(a, a + gap)`` spread over the sequences."""
+def fidelity_experiments(database, spec, count, gap, dbar=None):
+    """``count`` fidelity experiments: pairs ``(a, a + gap)`` spread over the sequences.
+
+    With ``dbar``, near-duplicates of the in-between frames are removed from the database too.
+    """
     windows = []
     for seq in sequences(database, spec):
         starts = np.arange(0, len(seq) - gap)
@@ -135,10 +168,13 @@ def fidelity_experiments(database, spec, count, gap):
         a = int(starts[min(len(starts) - 1, (2 * round_ + 1) * len(starts) // (2 * per_seq))])
         source, target = int(seq[a]), int(seq[a + gap])
         between = seq[a + 1:a + gap].tolist()
+        copies = [] if dbar is None else near_duplicates(dbar, between, np.arange(database.n_models),
+                                                         keep=(source, target))
         experiments.append(Experiment(f"fidelity-{k + 1}", "fidelity", source, target, variant=f"fidelity-{k + 1}",
-                                      exclude=between, truth=between,
+                                      exclude=sorted(between + copies), truth=between,
                                       description=f"frames {source}..{target} of one sequence, the {gap - 1} "
-                                                  "between them removed from the database"))
+                                                  "between them removed from the database"
+                                                  + (f" (and {len(copies)} copies of them)" if copies else "")))
     return experiments
 
 
@@ -188,7 +224,7 @@ def resolve_experiments(database, spec, evaluation, dbar=None):
         experiments += plausibility_experiments(database, spec, dbar, p["pairs"], p.get("keep_every", 2))
     if "fidelity" in protocols:
         f = evaluation["fidelity"]
-        experiments += fidelity_experiments(database, spec, f["pairs"], f["gap"])
+        experiments += fidelity_experiments(database, spec, f["pairs"], f["gap"], dbar=dbar)
     return {e.name: e for e in experiments}
 
 

@@ -41,6 +41,29 @@ def test_sequence_protocols(sequence_db):
     assert variant_names(spec, EVALUATION) == ["full", "plausibility", "fidelity-1", "fidelity-2"]
 
 
+def test_cyclic_sequence_removes_copies_of_held_out_and_removed_frames():
+    """A motion that repeats (frames 6-11 copy frames 0-5, like the horse gallop): the copy of
+    a removed in-between frame, or of a held-out one, must not stay in the database."""
+    vertices, faces = bent_cylinder_database(angles=np.linspace(0, 1.4, 6))
+    vertices = np.concatenate([vertices, vertices])
+    db = MeshDatabase(vertices, faces, [f"f{i}" for i in range(12)])
+    spec = {"sequence": [0, 11], "protocols": ["plausibility", "fidelity"]}
+    evaluation = {"plausibility": {"pairs": 1, "keep_every": 2}, "fidelity": {"pairs": 1, "gap": 3}}
+    experiments = resolve_experiments(db, spec, evaluation, distance_matrix(db.vertices))
+    f = experiments["fidelity-1"]
+    copies = [c + 6 if c < 6 else c - 6 for c in f.truth]
+    assert set(f.exclude) == set(f.truth) | set(copies)
+    assert f.source not in f.exclude and f.target not in f.exclude
+    # frames 8, 9 repeat 1, 2: removed frame 1 repeats kept frame 8 (not held out), and removed
+    # frame 9 repeats kept frame 2
+    distinct, _ = bent_cylinder_database(angles=np.linspace(0, 1.4, 8))
+    db10 = MeshDatabase(distinct[np.r_[0:8, 1, 2]], faces, [f"f{i}" for i in range(10)])
+    spec10 = {"sequence": [0, 9], "protocols": ["plausibility"]}
+    p = resolve_experiments(db10, spec10, evaluation, distance_matrix(db10.vertices))["plausibility-1"]
+    assert p.exclude == [1, 3, 5, 7, 9]
+    assert p.heldout == [3, 5, 7]
+
+
 def test_procedural_style_actions_and_heldout(sequence_db):
     extras = {"action": np.array(["a"] * 5 + ["b"] * 5), "frame": np.r_[np.arange(5), np.arange(5)][::-1].copy(),
               "heldout_vertices": sequence_db.vertices[:2] + 0.01}
