@@ -517,8 +517,12 @@ class ReferencePathFinder:
                 k = path[pos]
                 prob, w, a, b, Y = self._cvx_problem(k - 1)
                 a.value, b.value = reps[path[pos - 1]], reps[path[pos + 1]]
-                solver = "CLARABEL" if "CLARABEL" in _installed_solvers() else None
-                prob.solve(solver=solver)
+                if "CLARABEL" in _installed_solvers():
+                    # tight tolerances: with the defaults the interior point stops ~1e-4 short
+                    # of the optimum on 25k-row problems (horse), enough to change path lengths
+                    prob.solve(solver="CLARABEL", **CLARABEL_TOLERANCES)
+                else:
+                    prob.solve()
                 if w.value is None or prob.status not in ("optimal", "optimal_inaccurate"):
                     raise MorphlibError(f"cvxpy path QP for cluster {k - 1} failed: {prob.status}")
                 w_new = np.maximum(np.asarray(w.value, dtype=np.float64), 0.0)
@@ -544,6 +548,10 @@ class ReferencePathFinder:
         refs[0], refs[-1] = S, T
         return self._result(path, node_idx, weights, refs, lengths, paths, it, converged, "cvxpy",
                             True, start)
+
+
+#: Clarabel settings of the cvxpy reference solve
+CLARABEL_TOLERANCES = {"tol_gap_abs": 1e-12, "tol_gap_rel": 1e-12, "tol_feas": 1e-12, "max_iter": 500}
 
 
 def _installed_solvers():
