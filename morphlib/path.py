@@ -488,7 +488,13 @@ class ReferencePathFinder:
             w = cp.Variable(Y.shape[1], nonneg=True)
             a = cp.Parameter(Y.shape[0])
             b = cp.Parameter(Y.shape[0])
-            objective = cp.Minimize((cp.sum_squares(Y @ w - a) + cp.sum_squares(Y @ w - b)) / self.n)
+            # Y w = (Y - ybar 1^T) w + ybar on the simplex: the same objective, but the columns of a
+            # cluster (similar shapes) are far from collinear once their mean is removed, which
+            # makes the interior point several times more accurate
+            ybar = Y.mean(axis=1)
+            Yc = Y - ybar[:, None]
+            objective = cp.Minimize((cp.sum_squares(Yc @ w - (a - ybar)) + cp.sum_squares(Yc @ w - (b - ybar)))
+                                    / self.n)
             self._cvx[k] = (cp.Problem(objective, [cp.sum(w) == 1]), w, a, b, Y)
         return self._cvx[k]
 
