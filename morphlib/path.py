@@ -488,9 +488,9 @@ class ReferencePathFinder:
             w = cp.Variable(Y.shape[1], nonneg=True)
             a = cp.Parameter(Y.shape[0])
             b = cp.Parameter(Y.shape[0])
-            # Y w = (Y - ybar 1^T) w + ybar on the simplex: the same objective, but the columns of a
-            # cluster (similar shapes) are far from collinear once their mean is removed, which
-            # makes the interior point several times more accurate
+            # Y w = (Y - ybar 1^T) w + ybar on the simplex: the same objective, better conditioned
+            # (the columns of a cluster are similar shapes). On one horse QP Clarabel ended 6.6e-7
+            # above the exact optimum this way and 2.8e-6 above it without centring
             ybar = Y.mean(axis=1)
             Yc = Y - ybar[:, None]
             objective = cp.Minimize((cp.sum_squares(Yc @ w - (a - ybar)) + cp.sum_squares(Yc @ w - (b - ybar)))
