@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from morphlib.errors import MorphlibError
-from morphlib.io import MESH_SUFFIXES
+from morphlib.io import MESH_SUFFIXES, json_default
 
 
 def add_subcommands(sub):
@@ -123,7 +123,7 @@ def write_morph_folder(out, frames, faces, summary, fmt="obj"):
         np.savez_compressed(tmp / "frames.npz", vertices=frames, faces=faces)
         for k, V in enumerate(frames):
             write_mesh(tmp / f"frame_{k:03d}.{fmt}", V, faces)
-        (tmp / "summary.json").write_text(json.dumps(summary, indent=2, default=_jsonable) + "\n")
+        (tmp / "summary.json").write_text(json.dumps(summary, indent=2, default=json_default) + "\n")
         if out.exists():
             shutil.rmtree(out)
         tmp.rename(out)
@@ -133,9 +133,3 @@ def write_morph_folder(out, frames, faces, summary, fmt="obj"):
     return out
 
 
-def _jsonable(value):
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, np.generic):
-        return value.item()
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")

@@ -12,9 +12,11 @@ from morphlib.errors import MorphlibError
 _TINY = 1e-300
 
 
-def _check(V, F):
-    V = np.asarray(V, dtype=np.float64)
-    F = np.asarray(F, dtype=np.int64)
+def as_mesh_arrays(V, F):
+    """``V (n, 3) float64`` and ``F (m, 3) int64`` as C-contiguous arrays; raises on bad shapes or
+    out-of-range face indices."""
+    V = np.ascontiguousarray(V, dtype=np.float64)
+    F = np.ascontiguousarray(F, dtype=np.int64)
     if V.ndim != 2 or V.shape[1] != 3:
         raise MorphlibError(f"vertices must have shape (n, 3), got {V.shape}")
     if F.ndim != 2 or F.shape[1] != 3:
@@ -51,7 +53,7 @@ def corner_cotangents(V, F):
         ``C[f, k]`` is the cotangent of the angle at corner ``k`` of face ``f``, i.e. the angle
         opposite the edge ``(F[f, k+1], F[f, k+2])``. Degenerate faces give huge finite values.
     """
-    V, F = _check(V, F)
+    V, F = as_mesh_arrays(V, F)
     P = V[F]  # (m, 3, 3)
     C = np.empty(F.shape)
     for k in range(3):
@@ -73,7 +75,7 @@ def edge_weights(V, F, clamp=None):
         As :func:`edges`.
     w : (e,) float64
     """
-    V, F = _check(V, F)
+    V, F = as_mesh_arrays(V, F)
     C = corner_cotangents(V, F)
     # corner k is opposite the edge (k+1, k+2)
     half = np.concatenate([F[:, [1, 2]], F[:, [2, 0]], F[:, [0, 1]]])
@@ -132,7 +134,7 @@ def cotangent_laplacian(V, F, clamp=None):
 
 def face_areas(V, F):
     """Area of each face. Returns (m,) float64."""
-    V, F = _check(V, F)
+    V, F = as_mesh_arrays(V, F)
     P = V[F]
     return 0.5 * np.linalg.norm(np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]), axis=1)
 
@@ -142,7 +144,7 @@ def face_normals(V, F):
 
     Degenerate faces get a zero normal.
     """
-    V, F = _check(V, F)
+    V, F = as_mesh_arrays(V, F)
     P = V[F]
     N = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
     norm = np.linalg.norm(N, axis=1, keepdims=True)
@@ -151,7 +153,7 @@ def face_normals(V, F):
 
 def vertex_normals(V, F):
     """Area-weighted unit vertex normals. Returns (n, 3); isolated vertices get zero."""
-    V, F = _check(V, F)
+    V, F = as_mesh_arrays(V, F)
     P = V[F]
     N = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])  # 2 * area * unit normal
     out = np.zeros_like(V)
@@ -163,7 +165,7 @@ def vertex_normals(V, F):
 
 def mesh_volume(V, F):
     """Signed enclosed volume (positive for a closed, outward-oriented mesh). Returns float."""
-    V, F = _check(V, F)
+    V, F = as_mesh_arrays(V, F)
     P = V[F]
     return float(np.einsum("ij,ij->i", P[:, 0], np.cross(P[:, 1], P[:, 2])).sum() / 6.0)
 

@@ -305,3 +305,12 @@ def _write_ply(path, V, F):
         handle.write(header.encode("ascii"))
         handle.write(np.ascontiguousarray(V, dtype="<f8").tobytes())
         handle.write(faces.tobytes())
+
+
+def json_default(value):
+    """``default=`` for :func:`json.dumps`: numpy arrays become lists, numpy scalars numbers."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")

@@ -8,21 +8,10 @@ per-morph summaries from :func:`morph_metrics` (a dict).
 import numpy as np
 
 from morphlib.errors import MorphlibError
+from morphlib.geometry import as_mesh_arrays
 
 
 # --------------------------------------------------------------------------- small helpers
-def _check_mesh(V, F):
-    V = np.ascontiguousarray(V, dtype=np.float64)
-    F = np.ascontiguousarray(F, dtype=np.int64)
-    if V.ndim != 2 or V.shape[1] != 3:
-        raise MorphlibError(f"vertices must have shape (n, 3), got {V.shape}")
-    if F.ndim != 2 or F.shape[1] != 3:
-        raise MorphlibError(f"faces must have shape (m, 3), got {F.shape}")
-    if F.size and (F.min() < 0 or F.max() >= len(V)):
-        raise MorphlibError(f"face index out of range for {len(V)} vertices")
-    return V, F
-
-
 def _check_stack(X, name):
     X = np.asarray(X, dtype=np.float64)
     if X.ndim != 3 or X.shape[2] != 3:
@@ -62,7 +51,7 @@ def self_intersecting_faces(V, F, adjacent=False):
     """
     import igl.predicates
 
-    V, F = _check_mesh(V, F)
+    V, F = as_mesh_arrays(V, F)
     mask = np.zeros(len(F), dtype=bool)
     if len(F) < 2:
         return 0, mask
@@ -97,7 +86,7 @@ class DistortionMetrics:
     def __init__(self, V_ref, F, clamp=0.0):
         from morphlib.geometry import edge_weights, face_areas, mesh_volume
 
-        self.V_ref, self.F = _check_mesh(V_ref, F)
+        self.V_ref, self.F = as_mesh_arrays(V_ref, F)
         self.scale = _diag(self.V_ref)
         self.E, w = edge_weights(self.V_ref, self.F, clamp=clamp)
         # Directed edges i -> j and j -> i, each weighted by w_ij (Eq. 8 rigidity term).

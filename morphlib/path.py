@@ -449,23 +449,30 @@ class ReferencePathFinder:
                 w_old = weights[k]
                 if w_new @ G @ w_new - w_new @ h <= w_old @ G @ w_old - w_old @ h:
                     weights[k] = w_new
-            new_path, _ = dijkstra_dense(edge_weights(), 0, m + 1)
-            length = path_length(new_path)
-            if length > lengths[-1]:  # rounding: keep the old path when Dijkstra gains nothing
-                keep = path_length(path)
-                if keep <= length:
-                    new_path, length = path, keep
-            lengths.append(length)
-            paths.append(self._labels_of(new_path))
-            stalled = lengths[-2] - lengths[-1] <= tol * max(lengths[-2], 1e-300)
-            same = new_path == path
-            path = new_path
-            if same and stalled:
-                converged = True
+            path, converged = self._next_path(path, edge_weights(), path_length, lengths, paths, tol)
+            if converged:
                 break
         refs = [self._node_shape(node_idx[p], weights[p], S, T) for p in path]
         return self._result(path, node_idx, weights, refs, lengths, paths, it, converged, "fast",
                             True, start)
+
+    def _next_path(self, path, f, path_length, lengths, paths, tol):
+        """Step (a) of Sec. 3.3 after a weight update: Dijkstra on edge weights ``f``.
+
+        Appends the new length and cluster path to ``lengths`` and ``paths``; returns the new
+        path and whether the alternation has converged (same path, length no longer falling by
+        more than ``tol`` relative).
+        """
+        new_path, _ = dijkstra_dense(f, 0, len(f) - 1)
+        length = path_length(new_path)
+        if length > lengths[-1]:  # rounding: keep the old path when Dijkstra gains nothing
+            keep = path_length(path)
+            if keep <= length:
+                new_path, length = path, keep
+        lengths.append(length)
+        paths.append(self._labels_of(new_path))
+        stalled = lengths[-2] - lengths[-1] <= tol * max(lengths[-2], 1e-300)
+        return new_path, new_path == path and stalled
 
     def _node_shape(self, idx, w, S, T):
         """Explicit (3n,) representative of augmented member indices ``idx`` with weights ``w``."""
@@ -537,17 +544,8 @@ class ReferencePathFinder:
                 local = lambda y: np.sum((y - a.value) ** 2) + np.sum((y - b.value) ** 2)  # noqa
                 if local(y_new) <= local(y_old):
                     weights[k], reps[k] = w_new, y_new
-            new_path, _ = dijkstra_dense(edge_weights(), 0, m + 1)
-            length = path_length(new_path)
-            if length > lengths[-1] and path_length(path) <= length:
-                new_path, length = path, path_length(path)
-            lengths.append(length)
-            paths.append(self._labels_of(new_path))
-            stalled = lengths[-2] - lengths[-1] <= tol * max(lengths[-2], 1e-300)
-            same = new_path == path
-            path = new_path
-            if same and stalled:
-                converged = True
+            path, converged = self._next_path(path, edge_weights(), path_length, lengths, paths, tol)
+            if converged:
                 break
         node_idx = [np.array([self.N])] + self.members + [np.array([self.N + 1])]
         refs = [reps[p] + self.centre for p in path]

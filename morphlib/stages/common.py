@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from morphlib.io import atomic_output
+from morphlib.io import atomic_output, json_default
 
 
 def log(message):
@@ -25,7 +25,7 @@ def save_npz(path, **arrays):
 def save_json(path, data):
     """JSON written atomically (numpy scalars and arrays converted)."""
     with atomic_output(path) as tmp:
-        Path(tmp).write_text(json.dumps(data, indent=2, default=_jsonable) + "\n")
+        Path(tmp).write_text(json.dumps(data, indent=2, default=json_default) + "\n")
     return Path(path)
 
 
@@ -33,15 +33,6 @@ def save_text(path, text):
     with atomic_output(path) as tmp:
         Path(tmp).write_text(text)
     return Path(path)
-
-
-def _jsonable(value):
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, np.generic):
-        return value.item()
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
-
 
 
 class logged:
