@@ -487,22 +487,27 @@ class ReferencePathFinder:
 
     # ---------------------------------------------------------------- cvxpy reference
     def _cvx_problem(self, k):
-        """Cached CVX problem of cluster k: min ||Y w - a||² + ||Y w - b||², w in the simplex."""
+        """Cached CVX problem of cluster k: min ||Y w - a||² + ||Y w - b||², w in the simplex.
+
+        Written, as CVX sees it, on the explicit (3n, N_k) vertex arrays ``Y`` of the members.
+        Two exact rewrites make it well conditioned without changing the minimiser:
+        ``||Yw - a||² + ||Yw - b||² = 2 ||Yw - m||² + ½||a - b||²`` with ``m = (a + b) / 2``, and
+        ``Yw - m = (Y - ȳ1ᵀ)w - (m - ȳ)`` on the simplex, divided by the RMS ``σ`` of ``Y - ȳ1ᵀ``.
+        On one horse QP (N_k = 64, 3n = 25293) Clarabel ends 1.7e-13 above the exact optimum this
+        way, and 6.6e-7 above it ("optimal_inaccurate") with the two-term objective.
+        """
         import cvxpy as cp
 
         if k not in self._cvx:
             Y = (self.X[self.members[k]] - self.centre).T  # (3n, N_k) vertex arrays
-            w = cp.Variable(Y.shape[1], nonneg=True)
-            a = cp.Parameter(Y.shape[0])
-            b = cp.Parameter(Y.shape[0])
-            # Y w = (Y - ybar 1^T) w + ybar on the simplex: the same objective, better conditioned
-            # (the columns of a cluster are similar shapes). On one horse QP Clarabel ended 6.6e-7
-            # above the exact optimum this way and 2.8e-6 above it without centring
             ybar = Y.mean(axis=1)
             Yc = Y - ybar[:, None]
-            objective = cp.Minimize((cp.sum_squares(Yc @ w - (a - ybar)) + cp.sum_squares(Yc @ w - (b - ybar)))
-                                    / self.n)
-            self._cvx[k] = (cp.Problem(objective, [cp.sum(w) == 1]), w, a, b, Y)
+            sigma = float(np.sqrt(np.mean(Yc ** 2)))
+            sigma = sigma if sigma > 0.0 else 1.0
+            w = cp.Variable(Y.shape[1], nonneg=True)
+            m = cp.Parameter(Y.shape[0])  # ((a + b) / 2 - ȳ) / σ
+            objective = cp.Minimize(cp.sum_squares((Yc / sigma) @ w - m))
+            self._cvx[k] = (cp.Problem(objective, [cp.sum(w) == 1]), w, m, ybar, sigma, Y)
         return self._cvx[k]
 
     def _cvxpy(self, S, T, max_iterations, tol, start):
@@ -528,11 +533,10 @@ class ReferencePathFinder:
         for it in range(1, max_iterations + 1):
             for pos in range(1, len(path) - 1):
                 k = path[pos]
-                prob, w, a, b, Y = self._cvx_problem(k - 1)
-                a.value, b.value = reps[path[pos - 1]], reps[path[pos + 1]]
+                prob, w, m, ybar, sigma, Y = self._cvx_problem(k - 1)
+                a, b = reps[path[pos - 1]], reps[path[pos + 1]]
+                m.value = (0.5 * (a + b) - ybar) / sigma
                 if "CLARABEL" in _installed_solvers():
-                    # tight tolerances: with the defaults the interior point stops ~1e-4 short
-                    # of the optimum on 25k-row problems (horse), enough to change path lengths
                     prob.solve(solver="CLARABEL", **CLARABEL_TOLERANCES)
                 else:
                     prob.solve()
@@ -541,8 +545,7 @@ class ReferencePathFinder:
                 w_new = np.maximum(np.asarray(w.value, dtype=np.float64), 0.0)
                 w_new /= w_new.sum()
                 y_new, y_old = Y @ w_new, reps[k]
-                local = lambda y: np.sum((y - a.value) ** 2) + np.sum((y - b.value) ** 2)  # noqa
-                if local(y_new) <= local(y_old):
+                if np.sum((y_new - 0.5 * (a + b)) ** 2) <= np.sum((y_old - 0.5 * (a + b)) ** 2):
                     weights[k], reps[k] = w_new, y_new
             path, converged = self._next_path(path, edge_weights(), path_length, lengths, paths, tol)
             if converged:

@@ -12,6 +12,7 @@ from morphlib.geometry import face_normals
 from morphlib.metrics import DistortionMetrics
 from morphlib.synthetic import (cylinder, icosphere, random_rotation, rotation_matrix,
                                 single_triangle, unit_cube)
+from tests.conftest import real_dataset
 
 
 def twist(V, angle):
@@ -227,12 +228,7 @@ def test_arap_baseline_rigid_motion_and_ends():
 # --------------------------------------------------------------------------- real data
 @pytest.mark.realdata
 def test_poisson_on_scape_pair():
-    import os
-
-    path = "/work/shared/datasets/scape_convmesh_2161/scape_convmesh_2161.npz"
-    if not os.path.exists(path):
-        pytest.skip("SCAPE dataset not present under /work/shared/datasets")
-    data = np.load(path)
+    data = np.load(real_dataset("scape_convmesh_2161"))
     V = data["vertices"].astype(np.float64)
     F = data["faces"].astype(np.int64)
     interp = PoissonInterpolator(V[0], V[35], F)

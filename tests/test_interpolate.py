@@ -1,5 +1,3 @@
-import os
-
 import numpy as np
 import pytest
 
@@ -8,8 +6,7 @@ from morphlib.errors import MorphlibError
 from morphlib.interpolate import (ReferenceGuidedInterpolator, arap_interpolate_pair,
                                   arap_interpolate_pairs, interpolate_references,
                                   reference_times, reference_weights)
-
-HORSE = "/work/shared/datasets/sumner_horse_gallop/sumner_horse_gallop.npz"
+from tests.conftest import real_dataset
 
 
 @pytest.fixture(scope="module")
@@ -196,9 +193,9 @@ def test_distance_spacing_and_given_times(bent):
         ReferenceGuidedInterpolator(refs[0], F)
 
 
-@pytest.mark.skipif(not os.path.exists(HORSE), reason="sumner_horse_gallop dataset not present")
+@pytest.mark.realdata
 def test_horse_gallop_endpoints_and_convergence():
-    data = np.load(HORSE)
+    data = np.load(real_dataset("sumner_horse_gallop"))
     refs = data["vertices"][[0, 12, 24, 36]].astype(np.float64)
     F = data["faces"].astype(np.int64)
     interp = ReferenceGuidedInterpolator(refs, F, iterations=3)

@@ -11,6 +11,7 @@ from morphlib.path import (ReferencePathFinder, dijkstra_dense, find_reference_p
 from morphlib.shape_space import cluster_shapes
 from morphlib.synthetic import bent_cylinder_database
 from morphlib.upsample import upsample_database
+from tests.conftest import real_dataset
 
 
 def cvxpy_simplex_qp(Q, c):
@@ -161,12 +162,14 @@ def test_references_are_convex_combinations_and_length_consistent(database):
 def test_fast_matches_cvxpy(database):
     V, U, labels = database
     finder = ReferencePathFinder(U, labels)
-    fast = finder.find(V[1], V[-2], solver="fast", max_iterations=8)
-    ref = finder.find(V[1], V[-2], solver="cvxpy", max_iterations=8)
-    assert fast.paths == ref.paths
-    assert np.allclose(fast.lengths, ref.lengths, rtol=1e-6)
-    assert np.all(np.diff(ref.lengths) <= 1e-12 * ref.lengths[0])
-    assert np.allclose(fast.references, ref.references, atol=1e-3)
+    for s, t in [(1, -2), (0, -1)]:
+        fast = finder.find(V[s], V[t], solver="fast")
+        ref = finder.find(V[s], V[t], solver="cvxpy")
+        assert fast.paths == ref.paths and fast.converged and ref.converged
+        # the same optimum, iteration by iteration (the bar is 1e-6 on the final length)
+        assert np.allclose(fast.lengths, ref.lengths, rtol=1e-9, atol=0.0)
+        assert np.all(np.diff(ref.lengths) <= 1e-12 * ref.lengths[0])
+        assert np.allclose(fast.references, ref.references, rtol=0.0, atol=1e-9)
 
 
 def test_optimal_weights_satisfy_block_optimality(database):
@@ -239,19 +242,28 @@ def test_bad_input_raises(database):
         find_reference_path(V[0], V[-1], U, labels[:-1])
 
 
-HORSE = "/work/shared/datasets/sumner_horse_gallop/sumner_horse_gallop.npz"
+@pytest.fixture(scope="module")
+def horse_finder():
+    V = np.load(real_dataset("sumner_horse_gallop"))["vertices"].astype(np.float64)
+    return V, ReferencePathFinder(V, cluster_shapes(V).labels)
 
 
 @pytest.mark.realdata
-def test_horse_path_fast():
-    import os
-
-    if not os.path.exists(HORSE):
-        pytest.skip(f"real dataset absent: {HORSE}")
-    V = np.load(HORSE)["vertices"].astype(np.float64)
-    labels = cluster_shapes(V).labels
-    finder = ReferencePathFinder(V, labels)
+def test_horse_path_fast(horse_finder):
+    V, finder = horse_finder
     r = finder.find(V[0], V[24])
     assert r.converged and np.all(np.diff(r.lengths) <= 1e-12 * r.lengths[0])
     discrete = finder.find(V[0], V[24], local_spaces=False)
     assert discrete.length <= np.mean(np.sum((V[0] - V[24]) ** 2, axis=1)) + 1e-15
+
+
+@pytest.mark.realdata
+def test_horse_path_cvxpy_reaches_the_same_optimum(horse_finder):
+    # 3n = 25293 rows: with the two-term objective, Clarabel stopped 9e-8 above one cluster's
+    # optimum, and the alternation ended 1.6e-5 (relative) longer than the exact solver's
+    V, finder = horse_finder
+    fast = finder.find(V[6], V[12])
+    ref = finder.find(V[6], V[12], solver="cvxpy")
+    assert fast.paths == ref.paths and fast.converged and ref.converged
+    assert np.allclose(fast.lengths, ref.lengths, rtol=1e-9, atol=0.0)
+    assert np.abs(fast.references - ref.references).max() < 1e-9

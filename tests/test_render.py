@@ -6,6 +6,7 @@ from PIL import Image
 
 from morphlib import render, synthetic
 from morphlib.errors import MorphlibError
+from tests.conftest import real_dataset
 
 WHITE = (255, 255, 255)
 
@@ -206,13 +207,9 @@ def test_bad_input_raises():
         render.save_gif("unused.gif", [])
 
 
-HORSE = "/work/shared/datasets/sumner_horse_gallop/sumner_horse_gallop.npz"
-
-
 @pytest.mark.realdata
-@pytest.mark.skipif(not os.path.exists(HORSE), reason="sumner_horse_gallop dataset not present")
 def test_horse_is_y_up_and_faces_plus_z():
-    data = np.load(HORSE)
+    data = np.load(real_dataset("sumner_horse_gallop"))
     V, F = data["vertices"][0].astype(float), data["faces"].astype(np.int64)
     cam = render.Camera.fit([V], azimuth=90.0, elevation=0.0, up="y")
     mask = covered(render.render_mesh(V, F, camera=cam, size=(80, 80)))
