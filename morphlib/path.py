@@ -534,8 +534,8 @@ class ReferencePathFinder:
             for pos in range(1, len(path) - 1):
                 k = path[pos]
                 prob, w, m, ybar, sigma, Y = self._cvx_problem(k - 1)
-                a, b = reps[path[pos - 1]], reps[path[pos + 1]]
-                m.value = (0.5 * (a + b) - ybar) / sigma
+                mid = 0.5 * (reps[path[pos - 1]] + reps[path[pos + 1]])
+                m.value = (mid - ybar) / sigma
                 if "CLARABEL" in _installed_solvers():
                     prob.solve(solver="CLARABEL", **CLARABEL_TOLERANCES)
                 else:
@@ -545,7 +545,7 @@ class ReferencePathFinder:
                 w_new = np.maximum(np.asarray(w.value, dtype=np.float64), 0.0)
                 w_new /= w_new.sum()
                 y_new, y_old = Y @ w_new, reps[k]
-                if np.sum((y_new - 0.5 * (a + b)) ** 2) <= np.sum((y_old - 0.5 * (a + b)) ** 2):
+                if np.sum((y_new - mid) ** 2) <= np.sum((y_old - mid) ** 2):
                     weights[k], reps[k] = w_new, y_new
             path, converged = self._next_path(path, edge_weights(), path_length, lengths, paths, tol)
             if converged:
