@@ -432,47 +432,63 @@ class ReferencePathFinder:
                 total += (wp @ blocks[p] @ wp + wq @ blocks[q] @ wq - 2.0 * wp @ cross(p, q))
             return max(total, 0.0) / n
 
-        path, _ = dijkstra_dense(edge_weights(), 0, m + 1)
+        def update_node(k, a, b):
+            G = blocks[k]
+            h = cross(k, a) + cross(k, b)
+            # ||y-a||² + ||y-b||² = 2 wᵀGw - 2 wᵀh + const  (y = sum_t w_t S_{k,t})
+            w_new, info = simplex_qp(2.0 * G, h, tol=qp_tol)
+            if info["kkt"] > 1e-6:
+                raise MorphlibError(f"path QP for cluster {k - 1} failed (KKT {info['kkt']:.2e})")
+            w_old = weights[k]
+            if w_new @ G @ w_new - w_new @ h <= w_old @ G @ w_old - w_old @ h:
+                weights[k] = w_new
+
+        path, lengths, paths, it, converged = self._alternate(edge_weights, path_length, update_node,
+                                                              max_iterations, tol)
+        refs = [self._node_shape(node_idx[p], weights[p], S, T) for p in path]
+        return self._result(path, node_idx, weights, refs, lengths, paths, it, converged, "fast",
+                            True, start)
+
+    def _alternate(self, edge_weights, path_length, update_node, max_iterations, tol):
+        """The alternation of Sec. 3.3, shared by both weight solvers.
+
+        Step (a): Dijkstra on ``edge_weights()`` ((m+2, m+2), node 0 the source, the last the
+        target). Step (b): ``update_node(k, a, b)`` for every interior node ``k`` of the path in
+        turn, ``a``/``b`` its neighbours (one Gauss-Seidel sweep). Stops when the path is unchanged
+        and the length ``path_length(path)`` no longer falls by more than ``tol`` relative.
+
+        Returns
+        -------
+        path : list of int
+        lengths : list of float
+            Length before the first sweep and after every iteration (non-increasing).
+        paths : list of tuple
+            Cluster labels of the path after every step (a).
+        iterations : int
+        converged : bool
+        """
+        path, _ = dijkstra_dense(edge_weights(), 0, self.n_clusters + 1)
         lengths = [path_length(path)]
         paths = [self._labels_of(path)]
         converged = False
         it = 0
         for it in range(1, max_iterations + 1):
             for pos in range(1, len(path) - 1):
-                k, a, b = path[pos], path[pos - 1], path[pos + 1]
-                G = blocks[k]
-                h = cross(k, a) + cross(k, b)
-                # ||y-a||² + ||y-b||² = 2 wᵀGw - 2 wᵀh + const  (y = sum_t w_t S_{k,t})
-                w_new, info = simplex_qp(2.0 * G, h, tol=qp_tol)
-                if info["kkt"] > 1e-6:
-                    raise MorphlibError(f"path QP for cluster {k - 1} failed (KKT {info['kkt']:.2e})")
-                w_old = weights[k]
-                if w_new @ G @ w_new - w_new @ h <= w_old @ G @ w_old - w_old @ h:
-                    weights[k] = w_new
-            path, converged = self._next_path(path, edge_weights(), path_length, lengths, paths, tol)
+                update_node(path[pos], path[pos - 1], path[pos + 1])
+            new_path, _ = dijkstra_dense(edge_weights(), 0, self.n_clusters + 1)
+            length = path_length(new_path)
+            if length > lengths[-1]:  # rounding: keep the old path when Dijkstra gains nothing
+                keep = path_length(path)
+                if keep <= length:
+                    new_path, length = path, keep
+            lengths.append(length)
+            paths.append(self._labels_of(new_path))
+            stalled = lengths[-2] - lengths[-1] <= tol * max(lengths[-2], 1e-300)
+            converged = new_path == path and stalled
+            path = new_path
             if converged:
                 break
-        refs = [self._node_shape(node_idx[p], weights[p], S, T) for p in path]
-        return self._result(path, node_idx, weights, refs, lengths, paths, it, converged, "fast",
-                            True, start)
-
-    def _next_path(self, path, f, path_length, lengths, paths, tol):
-        """Step (a) of Sec. 3.3 after a weight update: Dijkstra on edge weights ``f``.
-
-        Appends the new length and cluster path to ``lengths`` and ``paths``; returns the new
-        path and whether the alternation has converged (same path, length no longer falling by
-        more than ``tol`` relative).
-        """
-        new_path, _ = dijkstra_dense(f, 0, len(f) - 1)
-        length = path_length(new_path)
-        if length > lengths[-1]:  # rounding: keep the old path when Dijkstra gains nothing
-            keep = path_length(path)
-            if keep <= length:
-                new_path, length = path, keep
-        lengths.append(length)
-        paths.append(self._labels_of(new_path))
-        stalled = lengths[-2] - lengths[-1] <= tol * max(lengths[-2], 1e-300)
-        return new_path, new_path == path and stalled
+        return path, lengths, paths, it, converged
 
     def _node_shape(self, idx, w, S, T):
         """Explicit (3n,) representative of augmented member indices ``idx`` with weights ``w``."""
@@ -511,7 +527,7 @@ class ReferencePathFinder:
         return self._cvx[k]
 
     def _cvxpy(self, S, T, max_iterations, tol, start):
-        m, n = self.n_clusters, self.n
+        n = self.n
         Sc, Tc = S - self.centre, T - self.centre
         weights = [np.ones(1)] + [np.full(len(ix), 1.0 / len(ix)) for ix in self.members] + [
             np.ones(1)]
@@ -525,31 +541,24 @@ class ReferencePathFinder:
             return float(sum(np.sum((reps[p] - reps[q]) ** 2) for p, q in zip(path[:-1], path[1:]))
                          / n)
 
-        path, _ = dijkstra_dense(edge_weights(), 0, m + 1)
-        lengths = [path_length(path)]
-        paths = [self._labels_of(path)]
-        converged = False
-        it = 0
-        for it in range(1, max_iterations + 1):
-            for pos in range(1, len(path) - 1):
-                k = path[pos]
-                prob, w, m, ybar, sigma, Y = self._cvx_problem(k - 1)
-                mid = 0.5 * (reps[path[pos - 1]] + reps[path[pos + 1]])
-                m.value = (mid - ybar) / sigma
-                if "CLARABEL" in _installed_solvers():
-                    prob.solve(solver="CLARABEL", **CLARABEL_TOLERANCES)
-                else:
-                    prob.solve()
-                if w.value is None or prob.status not in ("optimal", "optimal_inaccurate"):
-                    raise MorphlibError(f"cvxpy path QP for cluster {k - 1} failed: {prob.status}")
-                w_new = np.maximum(np.asarray(w.value, dtype=np.float64), 0.0)
-                w_new /= w_new.sum()
-                y_new, y_old = Y @ w_new, reps[k]
-                if np.sum((y_new - mid) ** 2) <= np.sum((y_old - mid) ** 2):
-                    weights[k], reps[k] = w_new, y_new
-            path, converged = self._next_path(path, edge_weights(), path_length, lengths, paths, tol)
-            if converged:
-                break
+        def update_node(k, a, b):
+            prob, w, mid_param, ybar, sigma, Y = self._cvx_problem(k - 1)
+            mid = 0.5 * (reps[a] + reps[b])
+            mid_param.value = (mid - ybar) / sigma
+            if "CLARABEL" in _installed_solvers():
+                prob.solve(solver="CLARABEL", **CLARABEL_TOLERANCES)
+            else:
+                prob.solve()
+            if w.value is None or prob.status not in ("optimal", "optimal_inaccurate"):
+                raise MorphlibError(f"cvxpy path QP for cluster {k - 1} failed: {prob.status}")
+            w_new = np.maximum(np.asarray(w.value, dtype=np.float64), 0.0)
+            w_new /= w_new.sum()
+            y_new, y_old = Y @ w_new, reps[k]
+            if np.sum((y_new - mid) ** 2) <= np.sum((y_old - mid) ** 2):
+                weights[k], reps[k] = w_new, y_new
+
+        path, lengths, paths, it, converged = self._alternate(edge_weights, path_length, update_node,
+                                                              max_iterations, tol)
         node_idx = [np.array([self.N])] + self.members + [np.array([self.N + 1])]
         refs = [reps[p] + self.centre for p in path]
         refs[0], refs[-1] = S, T
