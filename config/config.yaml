@@ -1,4 +1,6 @@
 # morphlib workflow configuration. Validated against workflow/schemas/config.schema.yaml.
+# The values of the method below equal the library's defaults, defined once in
+# morphlib/defaults.py (the CLI and the Python API use those): change them here for a run.
 
 # Datasets to run. "default" is the embedded procedural database (generated, works anywhere).
 # Real datasets are read at run time from `dataset_root` (never copied into the repository);
@@ -19,7 +21,7 @@ procedural:
 
 # Rigid alignment of every model to one reference model (Sec. 3.1).
 align:
-  reference: 0
+  reference: 0            # defaults.ALIGN_REFERENCE
 
 # Figure 1: quadratic fit a·d̄² of the rank function on the lower `fit_fraction` of ranks.
 rank_fit:
@@ -29,23 +31,23 @@ rank_fit:
 # Affinity Propagation (preference null = median similarity, scikit-learn's default) and one model
 # is ARAP-interpolated half-way between every pair inside each cluster.
 upsample:
-  max_size: 200
+  max_size: 200           # defaults.UPSAMPLE_MAX_SIZE
   preference: null
 
 # Path optimisation (Sec. 3.3). solver: "fast" (exact active-set QP on Gram matrices) or "cvxpy"
 # (the paper's CVX formulation, slow, kept as the reference).
 path:
-  solver: fast
-  max_iterations: 50
-  tol: 1.0e-9
+  solver: fast            # defaults.PATH_SOLVER
+  max_iterations: 50      # defaults.PATH_MAX_ITERATIONS
+  tol: 1.0e-9             # defaults.PATH_TOL
 
 # Reference-guided interpolation (Sec. 3.4).
 interpolation:
-  frames: 22              # frames in all, source and target included (20 in-between)
-  eps: 6.0                # Gaussian weight width, omega_k(t) ~ exp(-eps |t - t_k|^2)
-  gamma: 0.001            # per-vertex closeness to the references (Eq. 5)
-  iterations: 3           # local/global iterations per frame
-  time_spacing: uniform   # reference times: uniform (paper) or distance (cumulative Eq. 1 distance)
+  frames: 22              # frames in all, source and target included (20 in-between); defaults.N_FRAMES
+  eps: 6.0                # Gaussian weight width, omega_k(t) ~ exp(-eps |t - t_k|^2); defaults.EPS
+  gamma: 0.001            # per-vertex closeness to the references (Eq. 5); defaults.GAMMA
+  iterations: 3           # local/global iterations per frame; defaults.ITERATIONS
+  time_spacing: uniform   # uniform (paper) or distance (cumulative Eq. 1); defaults.TIME_SPACING
 
 # Evaluation: methods compared on every experiment, and the two protocols on sequence data.
 evaluation:
@@ -65,7 +67,7 @@ evaluation:
 # `datasets` and its `input` (a catalogue dataset or procedural:CHARACTER) is available. Poses are
 # an index, a name, or EXPERIMENT:source|target of the experiments stored with the input.
 transfer:
-  lambda: 0.5
+  lambda: 0.5             # defaults.FIT_LAMBDA
   methods: [datadriven, arap, poisson, linear]
   experiments:
     stocky_arms_overhead:
@@ -80,6 +82,18 @@ transfer:
       source: 0
       target: 5
       landmarks: config/landmarks/lion_to_cat.json
+
+# Speed benchmark (`make bench`, rule benchmark_speed; not part of the default target; code in
+# workflow/benchmarks/). It runs on one dataset: the first of `datasets` below that is available
+# (catalogue entry, file under dataset_root); when none is, the first dataset of the run (top-level
+# `datasets`). Its log starts with the dataset used and, when a named one is missing, says so.
+# ARAP rows (vs scipy and libigl): a twisted icosphere and 5 models of that dataset's database;
+# path rows (vs cvxpy): its upsampled database and first two showcase experiments.
+# `quick`: smaller icosphere, no rows on the dataset's mesh, one cvxpy run per path; for a quick
+# run on the procedural database: --configfile config/bench_quick.yaml
+benchmark:
+  datasets: [sumner_horse_gallop]
+  quick: false
 
 # Catalogue of known datasets. `path` is relative to dataset_root; `procedural` names a character
 # of the embedded generator instead. `up` and `view` (degrees) set the camera of the figures. `experiments` are showcase

@@ -1,6 +1,25 @@
-"""Rigid alignment (Procrustes / Kabsch): rotation and translation, no scaling, no reflection."""
+"""Rigid and similarity alignment (Kabsch / Umeyama): rotation, translation and optionally one
+uniform scale; never a reflection."""
 
 import numpy as np
+
+
+def _proper_rotation(A, B):
+    """``R = A @ D @ B`` with ``D = diag(1, 1, ±1)`` chosen so that ``det R = +1``.
+
+    Parameters
+    ----------
+    A, B : (3, 3) float64
+        Orthogonal SVD factors whose product ``A @ B`` is the best orthogonal matrix.
+
+    Returns
+    -------
+    R : (3, 3) float64
+    D : (3, 3) float64
+    """
+    # Reflection fix: flip the singular vector of the smallest singular value.
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(A @ B)) or 1.0])
+    return A @ D @ B, D
 
 
 def procrustes(X, Y, weights=None):
@@ -27,10 +46,34 @@ def procrustes(X, Y, weights=None):
     cx, cy = w @ X, w @ Y
     H = (X - cx).T @ ((Y - cy) * w[:, None])
     U, _, Vt = np.linalg.svd(H)
-    # Reflection fix: flip the singular vector of the smallest singular value.
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T)) or 1.0])
-    R = Vt.T @ D @ U.T
+    R, _ = _proper_rotation(Vt.T, U.T)
     return R, cy - cx @ R.T
+
+
+def similarity_transform(P, Q, scale=True):
+    """Least-squares similarity ``Q ≈ s · P @ R.T + t`` (Umeyama 1991), no reflection.
+
+    Parameters
+    ----------
+    P, Q : (k, 3) float64
+        Corresponding points.
+    scale : bool
+        Estimate ``s``; otherwise ``s = 1`` (a rigid motion).
+
+    Returns
+    -------
+    M : (4, 4) float64
+        Homogeneous matrix with ``[Q, 1]^T ≈ M @ [P, 1]^T``.
+    """
+    mp, mq = P.mean(0), Q.mean(0)
+    X, Y = P - mp, Q - mq
+    U, S, Wt = np.linalg.svd(Y.T @ X)
+    R, D = _proper_rotation(U, Wt)
+    s = np.trace(np.diag(S) @ D) / max(np.sum(X * X), 1e-300) if scale else 1.0
+    M = np.eye(4)
+    M[:3, :3] = s * R
+    M[:3, 3] = mq - s * R @ mp
+    return M
 
 
 def rigid_align(X, Y, weights=None):

@@ -14,7 +14,8 @@ from morphlib.io import MESH_SUFFIXES, json_default
 
 def add_subcommands(sub):
     """Register ``morph`` on the argparse sub-parser collection ``sub``."""
-    from morphlib.morph import METHODS
+    from morphlib import defaults
+    from morphlib.pipeline import METHODS
 
     p = sub.add_parser(
         "morph", help="morph a source into a target guided by a database",
@@ -24,7 +25,8 @@ def add_subcommands(sub):
     p.add_argument("--database", required=True, help="folder of meshes, .npz, or procedural:NAME")
     p.add_argument("--source", required=True, help="model index or name, or a mesh file")
     p.add_argument("--target", required=True, help="model index or name, or a mesh file")
-    p.add_argument("--frames", type=int, default=22, help="frames in all, end points included (default 22)")
+    p.add_argument("--frames", type=int, default=defaults.N_FRAMES,
+                   help=f"frames in all, end points included (default {defaults.N_FRAMES})")
     p.add_argument("--out", required=True, help="output folder (frames.npz, one mesh per frame, summary.json)")
     p.add_argument("--method", choices=METHODS, default="datadriven", help="default: datadriven")
     p.add_argument("--exclude", default="", help="models to leave out of the database, e.g. 3,5-9")
@@ -34,12 +36,14 @@ def add_subcommands(sub):
                                        "for meshes outside the database")
     p.add_argument("--target-landmarks", help="landmarks for the target mesh when its connectivity differs "
                                               "from the source mesh's (default: --landmarks)")
-    p.add_argument("--max-size", type=int, default=200, help="upsample databases smaller than this (default 200)")
-    p.add_argument("--iterations", type=int, default=3, help="interpolation iterations (default 3)")
-    p.add_argument("--time-spacing", choices=["uniform", "distance"], default="uniform",
+    p.add_argument("--max-size", type=int, default=defaults.UPSAMPLE_MAX_SIZE,
+                   help=f"upsample databases smaller than this (default {defaults.UPSAMPLE_MAX_SIZE})")
+    p.add_argument("--iterations", type=int, default=defaults.ITERATIONS,
+                   help=f"interpolation iterations (default {defaults.ITERATIONS})")
+    p.add_argument("--time-spacing", choices=["uniform", "distance"], default=defaults.TIME_SPACING,
                    help="reference times: uniform (paper) or by distance along the path")
-    p.add_argument("--path-solver", choices=["fast", "cvxpy"], default="fast")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--path-solver", choices=["fast", "cvxpy"], default=defaults.PATH_SOLVER)
+    p.add_argument("--seed", type=int, default=defaults.SEED)
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(handler=cmd_morph)
     return sub
@@ -66,7 +70,7 @@ def is_mesh_file(text):
 
 def cmd_morph(args):
     from morphlib.database import load_database
-    from morphlib.morph import morph
+    from morphlib.pipeline import morph, morph_foreign
 
     if args.frames < 2:
         raise MorphlibError(f"--frames must be at least 2, got {args.frames}")
@@ -80,8 +84,6 @@ def cmd_morph(args):
                    path_options={"solver": args.path_solver}, interpolation=interpolation,
                    show_progress=not args.quiet)
     if is_mesh_file(args.source) or is_mesh_file(args.target):
-        from morphlib.foreign import morph_foreign
-
         result, summary_extra = morph_foreign(database, args.source, args.target, landmarks=args.landmarks,
                                               target_landmarks=args.target_landmarks, exclude=parse_index_list(args.exclude), say=say, **options)
         faces = summary_extra.pop("faces")
@@ -94,7 +96,8 @@ def cmd_morph(args):
         if space_db is not None:
             summary_extra.update(models=database.n_models, models_after_interp=space_db.n_models,
                                  local_spaces=int(len(space_db.exemplars)))
-    summary = {"database": str(args.database), **summary_extra, **result.summary()}
+    summary = {"database": str(args.database), **summary_extra,
+               **result.summary(space_db if not is_mesh_file(args.source) and not is_mesh_file(args.target) else None)}
     write_morph_folder(out, result.frames, faces, summary, fmt=args.format)
     say(f"wrote {len(result.frames)} frames to {out}/ ({args.method}; " +
         ", ".join(f"{k} {v:.3f}" for k, v in result.timings.items()) + ")")

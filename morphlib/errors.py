@@ -13,6 +13,26 @@ class DatabaseError(MorphlibError):
     """A mesh database is malformed (inconsistent connectivity, bad values, ...)."""
 
 
+class LandmarkError(MorphlibError):
+    """A landmark set does not fit the meshes or its file cannot be read."""
+
+
+class RemeshError(MorphlibError):
+    """Correspondence remeshing failed."""
+
+
+class MeshTopologyError(RemeshError):
+    """An input mesh is not a single closed (watertight, edge-manifold) component."""
+
+
+class RegistrationError(RemeshError):
+    """The non-rigid registration did not converge to the target surface."""
+
+
+class TransferError(MorphlibError):
+    """Deformation transfer or closest-model fitting got inconsistent input."""
+
+
 def located(path, message):
     """Return ``"<path>: <message>"``, or the message alone when ``path`` is None."""
     return f"{path}: {message}" if path is not None else str(message)

@@ -7,11 +7,14 @@ comparable; ``azimuth``, ``elevation`` and ``up`` choose the view (datasets diff
 axis: see the dataset section of the configuration).
 """
 
+import os
+
 import numpy as np
 
 from morphlib import render
 from morphlib.distance import rank_fit, rank_function
 from morphlib.errors import MorphlibError
+from morphlib.io import atomic_output
 
 __all__ = [
     "column_indices",
@@ -39,7 +42,9 @@ def _new_figure(width_in, height_in, dpi):
 
 
 def _save_figure(fig, path):
-    return render._atomic_write(path, lambda tmp: fig.savefig(tmp, format="png"))
+    with atomic_output(path) as tmp:
+        fig.savefig(tmp, format="png")
+    return os.fspath(path)
 
 
 def _stack(frames, name):

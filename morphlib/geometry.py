@@ -12,17 +12,33 @@ from morphlib.errors import MorphlibError
 _TINY = 1e-300
 
 
-def as_mesh_arrays(V, F):
+def as_mesh_arrays(V, F, what=None, error=MorphlibError):
     """``V (n, 3) float64`` and ``F (m, 3) int64`` as C-contiguous arrays; raises on bad shapes or
-    out-of-range face indices."""
+    out-of-range face indices.
+
+    Parameters
+    ----------
+    V : (n, 3) array_like
+    F : (m, 3) array_like of int
+    what : str, optional
+        Name of the mesh in the messages ("template", "target rest shape", ...).
+    error : type
+        The :class:`~morphlib.errors.MorphlibError` subclass raised.
+
+    Returns
+    -------
+    V : (n, 3) float64
+    F : (m, 3) int64
+    """
     V = np.ascontiguousarray(V, dtype=np.float64)
     F = np.ascontiguousarray(F, dtype=np.int64)
+    name = f"{what} " if what else ""
     if V.ndim != 2 or V.shape[1] != 3:
-        raise MorphlibError(f"vertices must have shape (n, 3), got {V.shape}")
+        raise error(f"{name}vertices must have shape (n, 3), got {V.shape}")
     if F.ndim != 2 or F.shape[1] != 3:
-        raise MorphlibError(f"faces must have shape (m, 3), got {F.shape}")
+        raise error(f"{name}faces must have shape (m, 3), got {F.shape}")
     if F.size and (F.min() < 0 or F.max() >= len(V)):
-        raise MorphlibError(f"face index out of range for {len(V)} vertices")
+        raise error(f"{name}face index out of range for {len(V)} vertices")
     return V, F
 
 
@@ -42,6 +58,37 @@ def edges(F):
     half = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
     half.sort(axis=1)
     return np.unique(half, axis=0)
+
+
+def directed_edges(F):
+    """All directed half-edges of the faces: (3m, 2) int64, face f contributes rows 3f..3f+2."""
+    return np.stack([F, np.roll(F, -1, axis=1)], axis=2).reshape(-1, 2)
+
+
+def edge_face_counts(F, n_vertices):
+    """Undirected edges with how many faces use them and how many use them in each direction.
+
+    Parameters
+    ----------
+    F : (m, 3) int
+    n_vertices : int
+
+    Returns
+    -------
+    E : (e, 2) int64
+        Unique undirected edges ``(i, j)``, ``i < j``, sorted lexicographically (as :func:`edges`).
+    counts : (e,) int64
+        Number of faces containing each edge.
+    forward : (e,) int64
+        Number of faces traversing the edge as ``i -> j``.
+    """
+    half = directed_edges(np.asarray(F, dtype=np.int64))
+    lo, hi = half.min(axis=1), half.max(axis=1)
+    key = lo * np.int64(n_vertices) + hi
+    unique, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+    forward = np.bincount(inverse, weights=(half[:, 0] < half[:, 1]),
+                          minlength=len(unique)).astype(np.int64)
+    return np.stack([unique // n_vertices, unique % n_vertices], axis=1), counts, forward
 
 
 def corner_cotangents(V, F):

@@ -27,10 +27,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from morphlib import kernels
-from morphlib.arap import (ARAP_WEIGHT_CLAMP, ROTATION_TOL, ARAPSystem, ReferenceOperators,
-                           best_rotations_stacked, refine_rotations_stacked, rms_displacement)
+from morphlib import defaults, kernels
+from morphlib.arap import ARAP_WEIGHT_CLAMP, ARAPSystem, rms_displacement
 from morphlib.errors import MorphlibError
+from morphlib.operators import ReferenceOperators
+from morphlib.rotations import ROTATION_TOL, best_rotations_stacked, refine_rotations_stacked
 
 #: references whose normalised weight is below this are skipped (and the rest renormalised)
 WEIGHT_THRESHOLD = 1e-4
@@ -92,7 +93,7 @@ def reference_times(references, time_spacing="uniform"):
     raise MorphlibError(f"unknown time_spacing {time_spacing!r} (use 'uniform' or 'distance')")
 
 
-def reference_weights(t, times, eps=6.0, kind="gaussian", sharpen_endpoints=True,
+def reference_weights(t, times, eps=defaults.EPS, kind="gaussian", sharpen_endpoints=True,
                       threshold=WEIGHT_THRESHOLD):
     """Partition-of-unity weights ``omega_k(t)`` of Eq. 6, with small ones dropped.
 
@@ -186,7 +187,7 @@ class ReferenceGuidedInterpolator:
     warm_start : bool
         Keep each reference's rotations ``R_k`` from one local step to the next (across
         iterations and frames) and refine them by a few Newton steps
-        (:func:`morphlib.arap.refine_rotations_stacked`) instead of a fresh SVD. The rotations
+        (:func:`morphlib.rotations.refine_rotations_stacked`) instead of a fresh SVD. The rotations
         are the same optimal ones to ~1e-13, several times faster; a reference's first local
         step, and any vertex where Newton does not converge, uses the SVD. Results then depend
         on the order in which frames are computed only at round-off level.
@@ -205,10 +206,10 @@ class ReferenceGuidedInterpolator:
         One record per computed frame.
     """
 
-    def __init__(self, references, F, times=None, eps=6.0, gamma=1e-3, iterations=3, tol=None,
-                 time_spacing="uniform", weight_threshold=WEIGHT_THRESHOLD, weights="gaussian",
-                 sharpen_endpoints=True, weights_from=0, clamp=ARAP_WEIGHT_CLAMP,
-                 record_energy=False, backend="auto", warm_start=True, compiled=None):
+    def __init__(self, references, F, times=None, eps=defaults.EPS, gamma=defaults.GAMMA,
+                 iterations=defaults.ITERATIONS, tol=None, time_spacing=defaults.TIME_SPACING,
+                 weight_threshold=WEIGHT_THRESHOLD, weights="gaussian", sharpen_endpoints=True, weights_from=0,
+                 clamp=ARAP_WEIGHT_CLAMP, record_energy=False, backend="auto", warm_start=True, compiled=None):
         refs = np.asarray(references, dtype=np.float64)
         if refs.ndim != 3 or refs.shape[2] != 3 or len(refs) < 1:
             raise MorphlibError(f"references must have shape (K, n, 3), got {refs.shape}")

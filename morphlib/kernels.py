@@ -1,8 +1,8 @@
 """Compiled (numba) kernels of the ARAP local step: one-ring covariances, warm-started rotations,
 rotation right-hand sides.
 
-These do exactly what :class:`morphlib.arap.ReferenceOperators` and
-:func:`morphlib.arap.refine_rotations_stacked` do with sparse products and vectorised numpy,
+These do exactly what :class:`morphlib.operators.ReferenceOperators` and
+:func:`morphlib.rotations.refine_rotations_stacked` do with sparse products and vectorised numpy,
 in one pass over the one-rings and without temporaries; they read and write the same stacked
 layouts, so the two paths are interchangeable (the tests check they agree to round-off).
 numba is optional: :data:`AVAILABLE` is False when it cannot be imported, and callers fall back
@@ -15,6 +15,12 @@ Layouts (``n`` vertices, one-ring in CSR form ``indptr (n+1,)``, ``indices (nnz,
 * covariances ``P (3, n, 3)``: ``P[a, i, b] = P[i][a, b]``,
   ``P[i] = sum_j w_ij (S[i] - S[j]) (X[i] - X[j])^T``;
 * rotations ``T (3, n, 3)``: transposed, ``T[c, i, a] = R[i][a, c]``.
+
+The arithmetic of one Newton step on SO(3) (:func:`newton_system`, :func:`cayley_step`) is plain
+Python on nine-entry sequences, shared by the compiled :func:`refine_rotations` (on scalars) and
+:func:`morphlib.rotations._newton_chunk` (on arrays), so both run the same floating-point
+operations. It lives in this file because numba's on-disk cache of a kernel is invalidated only
+by edits to the kernel's own source file.
 """
 
 import numpy as np
@@ -65,8 +71,91 @@ def weighted_rest_edges(indptr, indices, weights, S):
     return np.ascontiguousarray(weights[:, None] * (S[src] - S[indices]))
 
 
+
+def mul3(x, y):
+    """Product ``X Y`` of two 3x3 matrices given as row-major nine-entry sequences."""
+    return (x[0] * y[0] + x[1] * y[3] + x[2] * y[6],
+            x[0] * y[1] + x[1] * y[4] + x[2] * y[7],
+            x[0] * y[2] + x[1] * y[5] + x[2] * y[8],
+            x[3] * y[0] + x[4] * y[3] + x[5] * y[6],
+            x[3] * y[1] + x[4] * y[4] + x[5] * y[7],
+            x[3] * y[2] + x[4] * y[5] + x[5] * y[8],
+            x[6] * y[0] + x[7] * y[3] + x[8] * y[6],
+            x[6] * y[1] + x[7] * y[4] + x[8] * y[7],
+            x[6] * y[2] + x[7] * y[5] + x[8] * y[8])
+
+
+def newton_system(a):
+    """Gradient and Hessian of one Newton step for ``max_R tr(R P)`` on SO(3).
+
+    With ``A = R P`` and ``f(w) = tr(exp([w]x) A) = tr A + g . w - 1/2 w^T H w + O(|w|^3)``:
+    ``g = (A_12 - A_21, A_20 - A_02, A_01 - A_10)`` and ``H = tr(A) I - sym(A)``.
+
+    Parameters
+    ----------
+    a : nine-entry sequence
+        ``A`` row-major, ``a[3 r + c] = A[r, c]``: floats, or ``(9, m)`` float64 for ``m``
+        matrices at once.
+
+    Returns
+    -------
+    g : (g0, g1, g2)
+    h00 : ``H[0, 0]``
+    c : (c00, c01, c02, c11, c12, c22)
+        Cofactors of the symmetric ``H``; ``c22 = H00 H11 - H01^2`` is its leading 2x2 minor.
+    det : ``det H``
+        ``H`` is positive definite iff ``h00 > 0``, ``c22 > 0`` and ``det > 0`` (Sylvester).
+    """
+    a00, a01, a02, a10, a11, a12, a20, a21, a22 = a
+    g0, g1, g2 = a12 - a21, a20 - a02, a01 - a10
+    tr = a00 + a11 + a22
+    h00, h11, h22 = tr - a00, tr - a11, tr - a22
+    h01 = -0.5 * (a01 + a10)
+    h02 = -0.5 * (a02 + a20)
+    h12 = -0.5 * (a12 + a21)
+    c00, c01, c02 = h11 * h22 - h12 * h12, h02 * h12 - h01 * h22, h01 * h12 - h02 * h11
+    c11, c12, c22 = h00 * h22 - h02 * h02, h01 * h02 - h00 * h12, h00 * h11 - h01 * h01
+    det = h00 * c00 + h01 * c01 + h02 * c02
+    return (g0, g1, g2), h00, (c00, c01, c02, c11, c12, c22), det
+
+
+def cayley_step(g, c, det):
+    """The Newton step ``w = H^{-1} g`` as the Cayley rotation of ``v = w / 2``.
+
+    ``Q = I + 2 ([v]x + [v]x^2) / (1 + |v|^2)`` agrees with ``exp([w]x)`` to second order (so
+    convergence stays quadratic) and is exactly orthogonal.
+
+    Parameters
+    ----------
+    g, c, det
+        What :func:`newton_system` returns (floats or ``(m,)`` arrays).
+
+    Returns
+    -------
+    q : nine-entry tuple
+        ``Q`` row-major.
+    n2 : ``|v|^2``
+    """
+    g0, g1, g2 = g
+    c00, c01, c02, c11, c12, c22 = c
+    inv = 0.5 / det
+    v0 = (c00 * g0 + c01 * g1 + c02 * g2) * inv
+    v1 = (c01 * g0 + c11 * g1 + c12 * g2) * inv
+    v2 = (c02 * g0 + c12 * g1 + c22 * g2) * inv
+    n2 = v0 * v0 + v1 * v1 + v2 * v2
+    s = 2.0 / (1.0 + n2)
+    sv0, sv1, sv2 = s * v0, s * v1, s * v2
+    q = (1.0 - sv1 * v1 - sv2 * v2, sv0 * v1 - sv2, sv0 * v2 + sv1,
+         sv0 * v1 + sv2, 1.0 - sv0 * v0 - sv2 * v2, sv1 * v2 - sv0,
+         sv0 * v2 - sv1, sv1 * v2 + sv0, 1.0 - sv0 * v0 - sv1 * v1)
+    return q, n2
+
+
 if AVAILABLE:
     _jit = numba.njit(cache=True, nogil=True, fastmath=False)
+    _inline = numba.njit(inline="always", nogil=True, fastmath=False)
+    _mul3, _newton_system, _cayley_step = (_inline(mul3), _inline(newton_system),
+                                           _inline(cayley_step))
 
     @_jit
     def covariances(indptr, indices, wE, X, P):  # pragma: no cover - compiled
@@ -96,83 +185,37 @@ if AVAILABLE:
     def refine_rotations(P, T, tol, max_iter, ok):  # pragma: no cover - compiled
         """Newton iterations on SO(3) for ``max_R tr(R P[i])``, warm-started from ``T`` (in place).
 
-        The same step as :func:`morphlib.arap._newton_chunk`: with ``A = R P``, gradient
-        ``g = (A12 - A21, A20 - A02, A01 - A10)`` and Hessian ``H = tr(A) I - sym(A)``, the
-        step ``w = H^{-1} g`` is applied as the Cayley rotation of ``v = w / 2``. ``ok[i]`` is
-        set when the step fell to ``tol`` at a point with positive-definite ``H`` (the global
-        maximum); the caller recomputes the others by SVD.
+        The same step as :func:`morphlib.rotations._newton_chunk` (:func:`newton_system`, then
+        :func:`cayley_step`, then ``R <- Q R``). ``ok[i]`` is set when the step fell to ``tol``
+        at a point with positive-definite ``H`` (the global maximum); the caller recomputes the
+        others by SVD.
         """
         n = P.shape[1]
         half_tol2 = 0.25 * tol * tol
         for i in range(n):
-            # R[a, c] = T[c, i, a]
-            r00, r01, r02 = T[0, i, 0], T[1, i, 0], T[2, i, 0]
-            r10, r11, r12 = T[0, i, 1], T[1, i, 1], T[2, i, 1]
-            r20, r21, r22 = T[0, i, 2], T[1, i, 2], T[2, i, 2]
-            q00, q01, q02 = P[0, i, 0], P[0, i, 1], P[0, i, 2]
-            q10, q11, q12 = P[1, i, 0], P[1, i, 1], P[1, i, 2]
-            q20, q21, q22 = P[2, i, 0], P[2, i, 1], P[2, i, 2]
+            # row-major R[a, c] = T[c, i, a] and P[i][a, b] = P[a, i, b]
+            r = (T[0, i, 0], T[1, i, 0], T[2, i, 0],
+                 T[0, i, 1], T[1, i, 1], T[2, i, 1],
+                 T[0, i, 2], T[1, i, 2], T[2, i, 2])
+            q = (P[0, i, 0], P[0, i, 1], P[0, i, 2],
+                 P[1, i, 0], P[1, i, 1], P[1, i, 2],
+                 P[2, i, 0], P[2, i, 1], P[2, i, 2])
             converged = False
             pd = False
             for _ in range(max_iter):
-                a00 = r00 * q00 + r01 * q10 + r02 * q20
-                a01 = r00 * q01 + r01 * q11 + r02 * q21
-                a02 = r00 * q02 + r01 * q12 + r02 * q22
-                a10 = r10 * q00 + r11 * q10 + r12 * q20
-                a11 = r10 * q01 + r11 * q11 + r12 * q21
-                a12 = r10 * q02 + r11 * q12 + r12 * q22
-                a20 = r20 * q00 + r21 * q10 + r22 * q20
-                a21 = r20 * q01 + r21 * q11 + r22 * q21
-                a22 = r20 * q02 + r21 * q12 + r22 * q22
-                g0, g1, g2 = a12 - a21, a20 - a02, a01 - a10
-                tr = a00 + a11 + a22
-                h00, h11, h22 = tr - a00, tr - a11, tr - a22
-                h01 = -0.5 * (a01 + a10)
-                h02 = -0.5 * (a02 + a20)
-                h12 = -0.5 * (a12 + a21)
-                c00 = h11 * h22 - h12 * h12
-                c01 = h02 * h12 - h01 * h22
-                c02 = h01 * h12 - h02 * h11
-                c11 = h00 * h22 - h02 * h02
-                c12 = h01 * h02 - h00 * h12
-                c22 = h00 * h11 - h01 * h01
-                det = h00 * c00 + h01 * c01 + h02 * c02
-                pd = h00 > 0.0 and c22 > 0.0 and det > 0.0
+                g, h00, c, det = _newton_system(_mul3(r, q))
+                pd = h00 > 0.0 and c[5] > 0.0 and det > 0.0
                 if not pd:
                     break
-                inv = 0.5 / det
-                v0 = (c00 * g0 + c01 * g1 + c02 * g2) * inv
-                v1 = (c01 * g0 + c11 * g1 + c12 * g2) * inv
-                v2 = (c02 * g0 + c12 * g1 + c22 * g2) * inv
-                n2 = v0 * v0 + v1 * v1 + v2 * v2
-                s = 2.0 / (1.0 + n2)
-                sv0, sv1, sv2 = s * v0, s * v1, s * v2
-                m00 = 1.0 - sv1 * v1 - sv2 * v2
-                m11 = 1.0 - sv0 * v0 - sv2 * v2
-                m22 = 1.0 - sv0 * v0 - sv1 * v1
-                m01, m10 = sv0 * v1 - sv2, sv0 * v1 + sv2
-                m02, m20 = sv0 * v2 + sv1, sv0 * v2 - sv1
-                m12, m21 = sv1 * v2 - sv0, sv1 * v2 + sv0
-                # R <- M R
-                t00 = m00 * r00 + m01 * r10 + m02 * r20
-                t01 = m00 * r01 + m01 * r11 + m02 * r21
-                t02 = m00 * r02 + m01 * r12 + m02 * r22
-                t10 = m10 * r00 + m11 * r10 + m12 * r20
-                t11 = m10 * r01 + m11 * r11 + m12 * r21
-                t12 = m10 * r02 + m11 * r12 + m12 * r22
-                t20 = m20 * r00 + m21 * r10 + m22 * r20
-                t21 = m20 * r01 + m21 * r11 + m22 * r21
-                t22 = m20 * r02 + m21 * r12 + m22 * r22
-                r00, r01, r02 = t00, t01, t02
-                r10, r11, r12 = t10, t11, t12
-                r20, r21, r22 = t20, t21, t22
+                m, n2 = _cayley_step(g, c, det)
+                r = _mul3(m, r)  # R <- Q R
                 if n2 <= half_tol2:
                     converged = True
                     break
             ok[i] = converged and pd
-            T[0, i, 0], T[1, i, 0], T[2, i, 0] = r00, r01, r02
-            T[0, i, 1], T[1, i, 1], T[2, i, 1] = r10, r11, r12
-            T[0, i, 2], T[1, i, 2], T[2, i, 2] = r20, r21, r22
+            T[0, i, 0], T[1, i, 0], T[2, i, 0] = r[0], r[1], r[2]
+            T[0, i, 1], T[1, i, 1], T[2, i, 1] = r[3], r[4], r[5]
+            T[0, i, 2], T[1, i, 2], T[2, i, 2] = r[6], r[7], r[8]
 
     @_jit
     def add_rotation_rhs(indptr, indices, wE, T, omega, b):  # pragma: no cover - compiled

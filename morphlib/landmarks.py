@@ -15,14 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
-from morphlib.errors import MorphlibError, located
+from morphlib.errors import LandmarkError, located
 
 #: Fewest landmarks accepted: a similarity/affine alignment needs at least 4 points.
 MIN_LANDMARKS = 4
-
-
-class LandmarkError(MorphlibError):
-    """A landmark set does not fit the meshes or its file cannot be read."""
 
 
 def validate_landmarks(landmarks, n_template, n_target, path=None, names=None):

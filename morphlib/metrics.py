@@ -112,7 +112,7 @@ class DistortionMetrics:
         Normalised by ``scale^2 * sum |w_ij|`` (a mean squared edge misfit in bounding-box units).
         Returns float (0 for a rigid motion).
         """
-        from morphlib.arap import best_rotations
+        from morphlib.rotations import best_rotations
 
         V = self._as_mesh(V)
         e_def = V[self._i] - V[self._j]

@@ -17,9 +17,15 @@ Two solvers for (b):
 * ``solver="fast"`` (default): everything from Gram matrices. The database Gram matrix is
   computed once; a representative is a weight vector over database models, so
   ``<S_{k,t}, a>`` is a product of a Gram block with the neighbour's weights. Each block is a
-  simplex-constrained QP solved exactly by :func:`simplex_qp` (Wolfe's active-set method).
+  simplex-constrained QP solved exactly by :func:`morphlib.qp.simplex_qp` (Wolfe's active-set
+  method).
 * ``solver="cvxpy"``: the paper's reference (CVX [CR12]), written on the 3n-dimensional vertex
-  arrays; representatives are explicit vertex arrays and ``f`` is computed from them.
+  arrays; representatives are explicit vertex arrays and ``f`` is computed from them. It lives
+  in :mod:`morphlib.path_cvxpy`, imported on demand; cvxpy is optional
+  (``pip install 'morphlib[reference]'``).
+
+Step (a) is :func:`morphlib.graph.dijkstra_dense`. Models are ``(n, 3)`` float64 vertex arrays
+with the database's connectivity F (m, 3) int64; the database is a stack ``(N, n, 3)``.
 
 ``local_spaces=False`` treats every database model as a discrete node (plain Dijkstra over all
 models; the paper's Figure 3, top row).
@@ -31,180 +37,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import MorphlibError
+from .graph import dijkstra_dense
+from .qp import simplex_qp
 
-
-# --------------------------------------------------------------------------------------------
-# simplex-constrained QP
-# --------------------------------------------------------------------------------------------
-
-def _affine_minimiser(Q, c, scale):
-    """Minimiser of ``½ vᵀQv - cᵀv`` subject to ``sum v = 1`` (KKT system), or None."""
-    k = len(c)
-    if k == 1:
-        return np.ones(1)
-    A = np.zeros((k + 1, k + 1))
-    A[:k, :k] = Q
-    A[:k, k] = scale
-    A[k, :k] = scale
-    rhs = np.concatenate([c, [scale]])
-    try:
-        sol = np.linalg.solve(A, rhs)
-    except np.linalg.LinAlgError:
-        sol = np.linalg.lstsq(A, rhs, rcond=None)[0]
-    if not np.all(np.isfinite(sol)):
-        return None
-    return sol[:k]
-
-
-def simplex_qp(Q, c, tol=1e-13, max_iter=None):
-    """Exact minimiser of ``½ wᵀQw - cᵀw`` over the simplex ``w >= 0, sum w = 1``.
-
-    Wolfe's minimum-norm-point active-set method in Gram form: the support (a set of affinely
-    independent points, the "corral") grows by the most violating coordinate; an affine
-    minimiser with a negative weight triggers a step back to the simplex boundary and the
-    removal of a coordinate. Finite for positive semi-definite ``Q``; stops on the KKT test
-    ``wᵀg - min_j g_j <= tol * scale`` with ``g = Qw - c``.
-
-    Parameters
-    ----------
-    Q : (k, k) float64
-        Symmetric positive semi-definite.
-    c : (k,) float64
-    tol : float
-        Relative KKT tolerance.
-    max_iter : int, optional
-        Limit on major + minor cycles (default ``50 * k + 50``).
-
-    Returns
-    -------
-    w : (k,) float64
-    info : dict
-        ``iterations``, ``kkt`` (relative KKT residual, see :func:`kkt_residual`), ``support``.
-    """
-    Q = np.asarray(Q, dtype=np.float64)
-    c = np.asarray(c, dtype=np.float64)
-    k = len(c)
-    if Q.shape != (k, k) or k == 0:
-        raise MorphlibError(f"simplex_qp: Q must be (k, k) matching c (k,), got {Q.shape}, {c.shape}")
-    Q = 0.5 * (Q + Q.T)
-    scale = max(float(np.max(np.abs(np.diag(Q)))), float(np.max(np.abs(c))), 1e-300)
-    gap_tol = tol * scale
-    max_iter = 50 * k + 50 if max_iter is None else max_iter
-    w = np.zeros(k)
-    j = int(np.argmin(0.5 * np.diag(Q) - c))
-    w[j] = 1.0
-    support = [j]
-    iterations = 0
-    while iterations < max_iter:
-        iterations += 1
-        g = Q @ w - c
-        j = int(np.argmin(g))
-        if w @ g - g[j] <= gap_tol or j in support:
-            break
-        support.append(j)
-        while iterations < max_iter:  # minor cycles
-            iterations += 1
-            idx = np.array(support)
-            v = _affine_minimiser(Q[np.ix_(idx, idx)], c[idx], scale)
-            if v is None:
-                support.pop()
-                break
-            if np.all(v > 0.0):
-                w[:] = 0.0
-                w[idx] = v / v.sum()
-                break
-            lam = w[idx]
-            neg = v <= 0.0
-            ratios = lam[neg] / (lam[neg] - v[neg])
-            theta = float(np.min(ratios))
-            lam = lam + theta * (v - lam)
-            drop = np.flatnonzero(neg)[int(np.argmin(ratios))]
-            keep = lam > 0.0
-            keep[drop] = False
-            if not np.any(keep):  # cannot happen in exact arithmetic; keep the best vertex
-                keep[int(np.argmax(lam))] = True
-            w[:] = 0.0
-            w[idx[keep]] = lam[keep] / lam[keep].sum()
-            support = idx[keep].tolist()
-    w = np.maximum(w, 0.0)
-    w /= w.sum()
-    return w, {"iterations": iterations, "kkt": kkt_residual(Q, c, w), "support": support}
-
-
-def kkt_residual(Q, c, w):
-    """Relative KKT residual of ``w`` for the simplex QP of :func:`simplex_qp`.
-
-    With ``g = Qw - c`` and ``mu = wᵀg``: ``max(max_{w_i>0} |g_i - mu|, max(0, mu - min_i g_i))``
-    divided by ``max(|diag Q|, |c|)``; 0 at the exact optimum. Negative weights or a sum other than
-    one add their violation.
-    """
-    Q = np.asarray(Q, dtype=np.float64)
-    c = np.asarray(c, dtype=np.float64)
-    w = np.asarray(w, dtype=np.float64)
-    scale = max(float(np.max(np.abs(np.diag(Q)))), float(np.max(np.abs(c))), 1e-300)
-    g = Q @ w - c
-    mu = float(w @ g)
-    pos = w > 1e-12 * max(1.0, float(np.max(w)))
-    stat = float(np.max(np.abs(g[pos] - mu))) if np.any(pos) else 0.0
-    dual = max(0.0, mu - float(np.min(g)))
-    primal = max(0.0, -float(np.min(w))) * scale + abs(float(w.sum()) - 1.0) * scale
-    return (max(stat, dual) + primal) / scale
-
-
-# --------------------------------------------------------------------------------------------
-# Dijkstra on a dense complete graph
-# --------------------------------------------------------------------------------------------
-
-def dijkstra_dense(W, source, target):
-    """Shortest path on a dense graph with non-negative weights (O(V²), vectorised).
-
-    Parameters
-    ----------
-    W : (V, V) float64
-        ``W[i, j]`` weight of edge i→j, ``inf`` for no edge (the diagonal is ignored).
-    source, target : int
-
-    Returns
-    -------
-    path : list of int
-        Node sequence from ``source`` to ``target``.
-    length : float
-        Sum of its edge weights.
-
-    Ties are broken deterministically (lowest node index first, strict improvement only).
-    """
-    W = np.asarray(W, dtype=np.float64)
-    V = len(W)
-    if W.shape != (V, V):
-        raise MorphlibError(f"dijkstra: weight matrix must be square, got {W.shape}")
-    if np.any(W < 0):
-        raise MorphlibError("dijkstra: negative edge weight")
-    dist = np.full(V, np.inf)
-    prev = np.full(V, -1, dtype=np.int64)
-    done = np.zeros(V, dtype=bool)
-    dist[source] = 0.0
-    for _ in range(V):
-        u = int(np.argmin(np.where(done, np.inf, dist)))
-        if done[u] or not np.isfinite(dist[u]):
-            break
-        done[u] = True
-        if u == target:
-            break
-        cand = dist[u] + W[u]
-        better = (~done) & (cand < dist)
-        dist[better] = cand[better]
-        prev[better] = u
-    if not np.isfinite(dist[target]):
-        raise MorphlibError("dijkstra: target not reachable")
-    path = [int(target)]
-    while path[-1] != source:
-        path.append(int(prev[path[-1]]))
-    return path[::-1], float(dist[target])
-
-
-# --------------------------------------------------------------------------------------------
-# path optimisation
-# --------------------------------------------------------------------------------------------
 
 @dataclass
 class PathResult:
@@ -294,7 +129,7 @@ class ReferencePathFinder:
         self.labels = inverse.astype(np.int64)
         self.members = [np.flatnonzero(self.labels == k) for k in range(len(self.cluster_labels))]
         self._blocks = None
-        self._cvx = {}
+        self._cvx = {}  # cluster -> cached problem of the cvxpy reference (morphlib.path_cvxpy)
 
     @property
     def K(self):
@@ -376,7 +211,9 @@ class ReferencePathFinder:
             return self._discrete(S, T, solver, start)
         if solver == "fast":
             return self._fast(S, T, max_iterations, tol, qp_tol, start)
-        return self._cvxpy(S, T, max_iterations, tol, start)
+        from .path_cvxpy import find_path_cvxpy  # optional: needs morphlib[reference]
+
+        return find_path_cvxpy(self, S, T, max_iterations, tol, start)
 
     def _result(self, path_nodes, node_members, node_weights, refs, lengths, paths, iterations,
                 converged, solver, local_spaces, start):
@@ -500,80 +337,6 @@ class ReferencePathFinder:
 
     def _labels_of(self, path):
         return tuple(int(self.cluster_labels[p - 1]) for p in path[1:-1])
-
-    # ---------------------------------------------------------------- cvxpy reference
-    def _cvx_problem(self, k):
-        """Cached CVX problem of cluster k: min ||Y w - a||² + ||Y w - b||², w in the simplex.
-
-        Written, as CVX sees it, on the explicit (3n, N_k) vertex arrays ``Y`` of the members.
-        Two exact rewrites make it well conditioned without changing the minimiser:
-        ``||Yw - a||² + ||Yw - b||² = 2 ||Yw - m||² + ½||a - b||²`` with ``m = (a + b) / 2``, and
-        ``Yw - m = (Y - ȳ1ᵀ)w - (m - ȳ)`` on the simplex, divided by the RMS ``σ`` of ``Y - ȳ1ᵀ``.
-        On one horse QP (N_k = 64, 3n = 25293) Clarabel ends 1.7e-13 above the exact optimum this
-        way, and 6.6e-7 above it ("optimal_inaccurate") with the two-term objective.
-        """
-        import cvxpy as cp
-
-        if k not in self._cvx:
-            Y = (self.X[self.members[k]] - self.centre).T  # (3n, N_k) vertex arrays
-            ybar = Y.mean(axis=1)
-            Yc = Y - ybar[:, None]
-            sigma = float(np.sqrt(np.mean(Yc ** 2)))
-            sigma = sigma if sigma > 0.0 else 1.0
-            w = cp.Variable(Y.shape[1], nonneg=True)
-            m = cp.Parameter(Y.shape[0])  # ((a + b) / 2 - ȳ) / σ
-            objective = cp.Minimize(cp.sum_squares((Yc / sigma) @ w - m))
-            self._cvx[k] = (cp.Problem(objective, [cp.sum(w) == 1]), w, m, ybar, sigma, Y)
-        return self._cvx[k]
-
-    def _cvxpy(self, S, T, max_iterations, tol, start):
-        n = self.n
-        Sc, Tc = S - self.centre, T - self.centre
-        weights = [np.ones(1)] + [np.full(len(ix), 1.0 / len(ix)) for ix in self.members] + [
-            np.ones(1)]
-        Xc = self.X - self.centre
-        reps = np.stack([Sc] + [w @ Xc[ix] for w, ix in zip(weights[1:-1], self.members)] + [Tc])
-
-        def edge_weights():
-            return self._edge_weights(reps @ reps.T, n)
-
-        def path_length(path):
-            return float(sum(np.sum((reps[p] - reps[q]) ** 2) for p, q in zip(path[:-1], path[1:]))
-                         / n)
-
-        def update_node(k, a, b):
-            prob, w, mid_param, ybar, sigma, Y = self._cvx_problem(k - 1)
-            mid = 0.5 * (reps[a] + reps[b])
-            mid_param.value = (mid - ybar) / sigma
-            if "CLARABEL" in _installed_solvers():
-                prob.solve(solver="CLARABEL", **CLARABEL_TOLERANCES)
-            else:
-                prob.solve()
-            if w.value is None or prob.status not in ("optimal", "optimal_inaccurate"):
-                raise MorphlibError(f"cvxpy path QP for cluster {k - 1} failed: {prob.status}")
-            w_new = np.maximum(np.asarray(w.value, dtype=np.float64), 0.0)
-            w_new /= w_new.sum()
-            y_new, y_old = Y @ w_new, reps[k]
-            if np.sum((y_new - mid) ** 2) <= np.sum((y_old - mid) ** 2):
-                weights[k], reps[k] = w_new, y_new
-
-        path, lengths, paths, it, converged = self._alternate(edge_weights, path_length, update_node,
-                                                              max_iterations, tol)
-        node_idx = [np.array([self.N])] + self.members + [np.array([self.N + 1])]
-        refs = [reps[p] + self.centre for p in path]
-        refs[0], refs[-1] = S, T
-        return self._result(path, node_idx, weights, refs, lengths, paths, it, converged, "cvxpy",
-                            True, start)
-
-
-#: Clarabel settings of the cvxpy reference solve
-CLARABEL_TOLERANCES = {"tol_gap_abs": 1e-12, "tol_gap_rel": 1e-12, "tol_feas": 1e-12, "max_iter": 500}
-
-
-def _installed_solvers():
-    import cvxpy as cp
-
-    return cp.installed_solvers()
 
 
 def find_reference_path(source, target, vertices, labels, solver="fast", local_spaces=True,

@@ -23,21 +23,12 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from morphlib.errors import MorphlibError
+from morphlib.align import similarity_transform
+from morphlib.errors import MeshTopologyError, RegistrationError, RemeshError
+from morphlib.geometry import (as_mesh_arrays, edge_face_counts, edges, face_areas, face_normals,
+                               vertex_normals)
 from morphlib.landmarks import validate_landmarks
 from morphlib.progress import progress
-
-
-class RemeshError(MorphlibError):
-    """Correspondence remeshing failed."""
-
-
-class MeshTopologyError(RemeshError):
-    """An input mesh is not a single closed (watertight, edge-manifold) component."""
-
-
-class RegistrationError(RemeshError):
-    """The non-rigid registration did not converge to the target surface."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -73,8 +64,7 @@ def mesh_topology(n_vertices, F):
         Unreferenced vertices are counted separately and not as components.
     """
     F = np.asarray(F, dtype=np.int64)
-    E = np.sort(F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
-    E, counts = np.unique(E, axis=0, return_counts=True)
+    E, counts, _ = edge_face_counts(F, n_vertices)
     used = np.zeros(n_vertices, dtype=bool)
     used[F.ravel()] = True
     adj = sp.coo_matrix((np.ones(len(E)), (E[:, 0], E[:, 1])), shape=(n_vertices, n_vertices))
@@ -106,18 +96,15 @@ def check_mesh(V, F, what="mesh", require_closed=True):
     ------
     RemeshError, MeshTopologyError
     """
-    V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F)
-    if V.ndim != 2 or V.shape[1] != 3 or len(V) < 4:
-        raise RemeshError(f"{what} vertices must be (n, 3) with n >= 4, got shape {V.shape}")
+    if F.dtype.kind not in "iu":
+        raise RemeshError(f"{what} faces must be an integer array, got dtype {F.dtype}")
+    V, F = as_mesh_arrays(V, F, what=what, error=RemeshError)
+    if len(V) < 4 or len(F) == 0:
+        raise RemeshError(f"{what} needs at least 4 vertices and one face, got {len(V)} and "
+                          f"{len(F)}")
     if not np.all(np.isfinite(V)):
         raise RemeshError(f"{what} vertices contain NaN or infinite values")
-    if F.ndim != 2 or F.shape[1] != 3 or len(F) == 0 or F.dtype.kind not in "iu":
-        raise RemeshError(f"{what} faces must be a non-empty (m, 3) integer array, got shape "
-                          f"{F.shape} dtype {F.dtype}")
-    F = F.astype(np.int64)
-    if F.min() < 0 or F.max() >= len(V):
-        raise RemeshError(f"{what} face index out of range [0, {len(V)})")
     if require_closed:
         topo = mesh_topology(len(V), F)
         if not topo.closed_single_component:
@@ -127,29 +114,6 @@ def check_mesh(V, F, what="mesh", require_closed=True):
                 f"{topo.n_nonmanifold_edges} non-manifold edge(s), {topo.n_unreferenced} "
                 f"unreferenced vertex(es)")
     return V, F
-
-
-def _unique_edges(F):
-    return np.unique(np.sort(F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1), axis=0)
-
-
-def _face_normals(V, F):
-    """Unit face normals (zero for degenerate faces) and face areas."""
-    cr = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
-    norm = np.linalg.norm(cr, axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        N = np.where(norm[:, None] > 0, cr / norm[:, None], 0.0)
-    return N, 0.5 * norm
-
-
-def _vertex_normals(V, F):
-    """Area-weighted unit vertex normals."""
-    cr = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
-    N = np.zeros_like(V)
-    for k in range(3):
-        np.add.at(N, F[:, k], cr)
-    norm = np.linalg.norm(N, axis=1, keepdims=True)
-    return np.divide(N, norm, out=np.zeros_like(N), where=norm > 0)
 
 
 def _closest_points(P, V, F):
@@ -191,30 +155,6 @@ def _surface_samples(V, F):
                   [1 / 6, 1 / 6, 2 / 3]])
     T = V[F]  # (m, 3, 3)
     return np.concatenate([V, np.einsum("sk,mkd->msd", W, T).reshape(-1, 3)])
-
-
-def similarity_transform(P, Q, scale=True):
-    """Least-squares similarity ``Q ≈ s · P @ R.T + t`` (Umeyama 1991), no reflection.
-
-    Parameters
-    ----------
-    P, Q : (k, 3)
-    scale : bool
-
-    Returns
-    -------
-    M : (4, 4) homogeneous matrix with ``[Q, 1]^T ≈ M @ [P, 1]^T``.
-    """
-    mp, mq = P.mean(0), Q.mean(0)
-    X, Y = P - mp, Q - mq
-    U, S, Wt = np.linalg.svd(Y.T @ X)
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Wt)) or 1.0])
-    R = U @ D @ Wt
-    s = np.trace(np.diag(S) @ D) / max(np.sum(X * X), 1e-300) if scale else 1.0
-    M = np.eye(4)
-    M[:3, :3] = s * R
-    M[:3, 3] = mq - s * R @ mp
-    return M
 
 
 def affine_transform(P, Q):
@@ -386,7 +326,7 @@ class CorrespondenceRemesher:
         self.verbose = verbose
 
         n = len(self.V)
-        E = _unique_edges(self.F)
+        E = edges(self.F)
         ne = len(E)
         g = np.array([1.0, 1.0, 1.0, float(gamma)])
         # stiffness term of Amberg et al.: || (M ⊗ G) X ||², M the edge-vertex incidence matrix
@@ -403,8 +343,9 @@ class CorrespondenceRemesher:
     # ---------------------------------------------------------------------------------------
 
     def _bad_faces(self, Vp, N_before):
-        N_after, area = _face_normals(Vp, self.F)
-        return (np.einsum("ij,ij->i", N_before, N_after) < 0), area < self.degenerate_area
+        N_after = face_normals(Vp, self.F)
+        return ((np.einsum("ij,ij->i", N_before, N_after) < 0),
+                face_areas(Vp, self.F) < self.degenerate_area)
 
     def _data_matrix(self, V0):
         """D (n, 4n): row i holds the homogeneous rest position of vertex i in block i."""
@@ -426,12 +367,12 @@ class CorrespondenceRemesher:
         n = len(Vc)
         # template vertex -> target surface
         dist, face, C = _closest_points(Vc, T_V, T_F)
-        Nv = _vertex_normals(Vc, F)
+        Nv = vertex_normals(Vc, F)
         w = ((dist < self.max_distance)
              & (np.einsum("ij,ij->i", Nv, T_N[face]) > self.cos_normal)).astype(np.float64)
         # target samples -> current template surface, as barycentric rows
         dist_s, face_s, C_s = _closest_points(T_samples, Vc, F)
-        Nf, _ = _face_normals(Vc, F)
+        Nf = face_normals(Vc, F)
         tri = F[face_s]
         bary = _barycentric(C_s, Vc[tri[:, 0]], Vc[tri[:, 1]], Vc[tri[:, 2]])
         ws = ((dist_s < self.max_distance)
@@ -486,8 +427,8 @@ class CorrespondenceRemesher:
         Dt = D.T.tocsr()
         DL = D[lm[:, 0]]
         DLtDL, DLtU = (DL.T @ DL).tocsr(), DL.T @ Q
-        T_N, _ = _face_normals(T_V, T_F)
-        T_VN = _vertex_normals(T_V, T_F)
+        T_N = face_normals(T_V, T_F)
+        T_VN = vertex_normals(T_V, T_F)
         T_samples = T_V
         sym = self.symmetric_weight * n / len(T_samples)
 
@@ -532,7 +473,7 @@ class CorrespondenceRemesher:
 
         # projection onto the target surface, fold repair and quality report
         _, _, Vp = _closest_points(Vc, T_V, T_F)
-        N_before, _ = _face_normals(Vc, self.F)
+        N_before = face_normals(Vc, self.F)
         flipped, degenerate = self._bad_faces(Vp, N_before)
         for _ in range(self.repair_iterations):
             bad = np.zeros(n, dtype=bool)

@@ -11,11 +11,12 @@ renders keeps their scale and position comparable (morph strips, method comparis
 """
 
 import os
-import tempfile
 
 import numpy as np
 
 from morphlib.errors import MorphlibError
+from morphlib.geometry import as_mesh_arrays, face_normals, mesh_volume, vertex_normals
+from morphlib.io import atomic_output
 
 DEFAULT_COLOR = (0.72, 0.76, 0.86)
 BACK_COLOR = (0.86, 0.70, 0.58)
@@ -265,24 +266,6 @@ def _rasterize(xy, depth, F, size):
     return pix[first], face[sel], bary[sel]
 
 
-def _orientation_sign(V, F):
-    """+1 when the faces are wound outwards (positive signed volume), -1 otherwise."""
-    T = V[F]
-    vol = np.nansum(np.einsum("ij,ij->i", T[:, 0], np.cross(T[:, 1], T[:, 2])))
-    return 1.0 if vol >= 0 else -1.0
-
-
-def _normals(V, F, sign):
-    fn = np.nan_to_num(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]) * sign,
-                       nan=0.0, posinf=0.0, neginf=0.0)
-    vn = np.zeros_like(V)
-    for k in range(3):
-        np.add.at(vn, F[:, k], fn)
-    vn /= np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-30)
-    fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-30)
-    return fn, vn
-
-
 def _as_color(c, name):
     c = np.asarray(c, dtype=float)
     if c.shape != (3,):
@@ -335,14 +318,7 @@ def render_mesh(V, F, camera=None, size=(320, 320), color=DEFAULT_COLOR, backgro
     image : (H, W, 3) uint8
     mask : (H, W) bool, only when ``return_mask``
     """
-    V = np.asarray(V, dtype=float)
-    F = np.asarray(F, dtype=np.int64)
-    if V.ndim != 2 or V.shape[1] != 3:
-        raise MorphlibError(f"render: vertices must be (n, 3), got shape {V.shape}")
-    if F.ndim != 2 or F.shape[1] != 3:
-        raise MorphlibError(f"render: faces must be (m, 3), got shape {F.shape}")
-    if len(F) and (F.min() < 0 or F.max() >= len(V)):
-        raise MorphlibError("render: face indices out of range")
+    V, F = as_mesh_arrays(V, F, what="render:")
     H, W = int(size[0]), int(size[1])
     if H <= 0 or W <= 0:
         raise MorphlibError(f"render: image size must be positive, got {size}")
@@ -375,14 +351,17 @@ def render_mesh(V, F, camera=None, size=(320, 320), color=DEFAULT_COLOR, backgro
 
 def _shade(V, F, camera, pix, face, bary, color, back_color, light, vertex_colors, face_colors,
            highlight, highlight_color, smooth, ambient, specular, shininess, orientation):
+    drawable = np.isfinite(V[F]).all(axis=(1, 2))  # faces with a non-finite vertex are not drawn
     if orientation == "auto":
-        sign = _orientation_sign(V, F)
+        sign = 1.0 if mesh_volume(V, F[drawable]) >= 0 else -1.0
     elif orientation in ("outward", "inward"):
         sign = 1.0 if orientation == "outward" else -1.0
     else:
         raise MorphlibError(
             f"render: orientation must be auto, outward or inward, not {orientation!r}")
-    fn, vn = _normals(V, F, sign)
+    fn = np.zeros((len(F), 3))
+    fn[drawable] = sign * face_normals(V, F[drawable])
+    vn = sign * vertex_normals(V, F[drawable])
     view = camera.rotation[2]
     facing = fn[face] @ view >= 0.0  # front face: outward normal points to the viewer
     if smooth:
@@ -557,23 +536,6 @@ def render_grid(rows, F, camera=None, size=(200, 200), row_labels=None, col_labe
     return np.asarray(canvas)
 
 
-def _atomic_write(path, write):
-    path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    suffix = os.path.splitext(path)[1]
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=suffix, dir=folder)
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
-
-
 def _check_image(img):
     img = np.asarray(img)
     if img.ndim != 3 or img.shape[2] != 3:
@@ -586,7 +548,9 @@ def save_png(path, img):
     from PIL import Image
 
     pil = Image.fromarray(_check_image(img))
-    return _atomic_write(path, lambda tmp: pil.save(tmp, format="PNG"))
+    with atomic_output(path) as tmp:
+        pil.save(tmp, format="PNG")
+    return os.fspath(path)
 
 
 def save_gif(path, images, fps=10, loop=0):
@@ -602,10 +566,8 @@ def save_gif(path, images, fps=10, loop=0):
     if len({im.shape for im in images}) != 1:
         raise MorphlibError(f"{path}: GIF frames differ in size")
     frames = [Image.fromarray(im) for im in images]
-    duration = max(20, round(1000.0 / float(fps)))
-
-    def write(tmp):
+    with atomic_output(path) as tmp:
         frames[0].save(tmp, format="GIF", save_all=True, append_images=frames[1:],
-                       duration=duration, loop=loop, optimize=False, disposal=1)
-
-    return _atomic_write(path, write)
+                       duration=max(20, round(1000.0 / float(fps))), loop=loop, optimize=False,
+                       disposal=1)
+    return os.fspath(path)

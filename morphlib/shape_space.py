@@ -157,3 +157,49 @@ def cluster_shapes(vertices, d=None, preference=None, random_state=0, **ap_kwarg
             raise MorphlibError(f"vertices must be (N, n, 3), got {vertices.shape}")
         d = squared_distances(vertices)
     return affinity_propagation(d, preference=preference, random_state=random_state, **ap_kwargs)
+
+
+def neighbourhood_shapes(vertices, d=None, scale=2.0):
+    """Small local shape spaces: groups of mutually near models (complete linkage).
+
+    Every two models of a group are at most ``scale`` times the median nearest-neighbour distance
+    (Eq. 1) apart, so a convex blend of a group stays close to each of its members: the local
+    spaces keep the continuity of Sec. 3.2 without the long chords through far-apart members that
+    large Affinity Propagation clusters allow.
+
+    Parameters
+    ----------
+    vertices : (N, n, 3) float64
+        Rigidly aligned models.
+    d : (N, N) float64, optional
+        Precomputed d = d̄².
+    scale : float
+        Largest within-group distance, in median nearest-neighbour distances.
+
+    Returns
+    -------
+    ShapeSpaces
+        ``exemplars`` are the groups' medoids; ``preference`` holds the distance threshold.
+    """
+    from scipy.cluster.hierarchy import fcluster, linkage
+    from scipy.spatial.distance import squareform
+
+    if d is None:
+        d = squared_distances(np.asarray(vertices, dtype=np.float64))
+    dbar = np.sqrt(np.maximum(d, 0.0))
+    N = len(dbar)
+    if N < 2:
+        return ShapeSpaces(np.zeros(N, dtype=np.int64), [np.arange(N)], np.arange(N), 0.0, 0)
+    off = dbar + np.diag(np.full(N, np.inf))
+    threshold = float(scale * np.median(off.min(axis=1)))
+    condensed = squareform(0.5 * (dbar + dbar.T), checks=False)
+    labels = fcluster(linkage(condensed, method="complete"), t=threshold, criterion="distance") - 1
+    # number the groups in order of their first member (deterministic, sequence order)
+    _, first = np.unique(labels, return_index=True)
+    order = np.argsort(first)
+    relabel = np.empty_like(order)
+    relabel[order] = np.arange(len(order))
+    labels = relabel[labels].astype(np.int64)
+    members = [np.flatnonzero(labels == k) for k in range(len(order))]
+    exemplars = np.array([m[np.argmin(d[np.ix_(m, m)].sum(axis=1))] for m in members], dtype=np.int64)
+    return ShapeSpaces(labels, members, exemplars, threshold, 0)

@@ -31,14 +31,11 @@ source centroid, ``mean(x) = mean(target_rest) + mean(deformed_source) - mean(so
 import numpy as np
 import scipy.sparse as sp
 
-from morphlib.errors import MorphlibError
+from morphlib import defaults
+from morphlib.errors import MorphlibError, TransferError
+from morphlib.geometry import as_mesh_arrays, face_areas
+from morphlib.gradients import face_frames, gradient_operator
 
-#: default Eq. 8 closeness weight (the paper picks lambda in [0.2, 1])
-DEFAULT_LAMBDA = 0.5
-
-
-class TransferError(MorphlibError):
-    """Deformation transfer or closest-model fitting got inconsistent input."""
 
 
 def _as_mesh(V, what, n=None):
@@ -50,28 +47,6 @@ def _as_mesh(V, what, n=None):
     if not np.all(np.isfinite(V)):
         raise TransferError(f"{what} contains NaN or infinite values")
     return V
-
-
-def face_frames(V, F):
-    """Per-face frames ``[v2 - v1, v3 - v1, v4 - v1]`` as columns (SP04 fourth vertex).
-
-    Parameters
-    ----------
-    V : (n, 3) or (K, n, 3)
-    F : (m, 3) int
-
-    Returns
-    -------
-    (m, 3, 3) or (K, m, 3, 3)
-        Column j of frame f is the j-th edge vector of face f.
-    """
-    V = np.asarray(V, dtype=np.float64)
-    e1 = V[..., F[:, 1], :] - V[..., F[:, 0], :]
-    e2 = V[..., F[:, 2], :] - V[..., F[:, 0], :]
-    cr = np.cross(e1, e2)
-    norm = np.sqrt(np.linalg.norm(cr, axis=-1, keepdims=True))
-    e3 = np.divide(cr, norm, out=np.zeros_like(cr), where=norm > 0)
-    return np.stack([e1, e2, e3], axis=-1)
 
 
 def _safe_inverse(M, return_mask=False):
@@ -91,24 +66,12 @@ def _safe_inverse(M, return_mask=False):
 def _gradient_operator(V, F):
     """Piecewise-linear gradient G (3m, n) and face areas (m,) of a triangle mesh.
 
-    Row ``3 f + d`` of ``G @ x`` is component ``d`` of the gradient of ``x`` on face ``f``.
-    Degenerate faces get zero rows.
+    Degenerate faces (twice the area at most 1e-14 times the squared coordinate extent) get zero
+    rows and zero area.
     """
-    n, m = len(V), len(F)
-    a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
-    cr = np.cross(b - a, c - a)
-    dbl = np.linalg.norm(cr, axis=1)
-    ok = dbl > 1e-14 * max(np.abs(V).max(), 1e-300) ** 2
-    N = np.divide(cr, dbl[:, None], out=np.zeros_like(cr), where=ok[:, None])
-    inv = np.divide(1.0, dbl, out=np.zeros_like(dbl), where=ok)
-    # grad phi_a = N x (c - b) / (2 area), cyclically
-    grads = np.stack([np.cross(N, c - b), np.cross(N, a - c), np.cross(N, b - a)], axis=1)
-    grads *= inv[:, None, None]  # (m, 3 corners, 3 dims)
-    rows = np.broadcast_to(3 * np.arange(m)[:, None, None] + np.arange(3)[None, None, :],
-                           (m, 3, 3))
-    cols = np.broadcast_to(F[:, :, None], (m, 3, 3))
-    G = sp.csr_matrix((grads.ravel(), (rows.ravel(), cols.ravel())), shape=(3 * m, n))
-    return G, 0.5 * dbl * ok
+    area = face_areas(V, F)
+    ok = 2.0 * area > 1e-14 * max(np.abs(V).max(), 1e-300) ** 2
+    return gradient_operator(V, F, degenerate=~ok), area * ok
 
 
 def _graph_laplacian(F, n, only=None):
@@ -138,7 +101,7 @@ class DeformationTransfer:
         Vertex-only Poisson fuse [YZX*04] (default, the paper's description) or Sumner &
         Popović's system with the fourth vertices as unknowns. See the module docstring.
     backend : str
-        Factorisation backend of :class:`morphlib.arap.SparseCholesky`.
+        Factorisation backend of :class:`morphlib.factorization.SparseCholesky`.
 
     Notes
     -----
@@ -147,15 +110,11 @@ class DeformationTransfer:
     """
 
     def __init__(self, source_rest, target_rest, F, method="poisson", backend="auto"):
-        from morphlib.arap import SparseCholesky
+        from morphlib.factorization import SparseCholesky
 
-        self.F = np.asarray(F, dtype=np.int64)
-        if self.F.ndim != 2 or self.F.shape[1] != 3:
-            raise TransferError(f"faces must be (m, 3), got shape {self.F.shape}")
-        self.source_rest = _as_mesh(source_rest, "source rest shape")
+        self.source_rest, self.F = as_mesh_arrays(_as_mesh(source_rest, "source rest shape"), F,
+                                                  error=TransferError)
         n = len(self.source_rest)
-        if self.F.min() < 0 or self.F.max() >= n:
-            raise TransferError(f"face index out of range for {n} vertices")
         self.target_rest = _as_mesh(target_rest, "target rest shape", n)
         if method not in ("poisson", "sumner"):
             raise TransferError(f"unknown deformation transfer method {method!r} "
@@ -294,7 +253,7 @@ def closest_model(shape, database, return_distances=False):
     return (index, dbar) if return_distances else index
 
 
-def fit_closest_model(remeshed, database, F, lam=DEFAULT_LAMBDA, iterations=10):
+def fit_closest_model(remeshed, database, F, lam=defaults.FIT_LAMBDA, iterations=defaults.FIT_ITERATIONS):
     """Closest database model S_S, deformed by Eq. 8 towards the remeshed input: \\hat S_S.
 
     Parameters
@@ -318,7 +277,7 @@ def fit_closest_model(remeshed, database, F, lam=DEFAULT_LAMBDA, iterations=10):
         \\hat S_S, in the frame of ``remeshed`` (S_S is first moved rigidly onto it).
     """
     from morphlib.align import rigid_align
-    from morphlib.arap import arap_fit
+    from morphlib.fit import arap_fit
 
     index = closest_model(remeshed, database)
     remeshed = np.asarray(remeshed, dtype=np.float64)

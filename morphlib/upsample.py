@@ -10,6 +10,7 @@ from itertools import combinations
 
 import numpy as np
 
+from . import defaults
 from .errors import MorphlibError
 from .progress import progress
 from .shape_space import ShapeSpaces, cluster_shapes, squared_distances
@@ -60,7 +61,7 @@ def _default_interpolator():
     return arap_interpolate_pair
 
 
-def upsample_database(vertices, F, max_size=200, interpolate=None, t=0.5, d=None,
+def upsample_database(vertices, F, max_size=defaults.UPSAMPLE_MAX_SIZE, interpolate=None, t=0.5, d=None,
                       preference=None, random_state=0, show_progress=True, **interp_kwargs):
     """Cluster a small database and add one interpolated model per intra-cluster pair.
 

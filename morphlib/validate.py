@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from morphlib.errors import DatabaseError, located
+from morphlib.geometry import edge_face_counts, face_areas
 
 #: A face counts as degenerate when its area is below this fraction of the mean face area.
 DEGENERATE_AREA_FRACTION = 1e-12
@@ -31,38 +32,6 @@ class ValidationReport:
         lines = [located(self.path, p) for p in self.problems]
         lines += [located(self.path, "warning: " + w) for w in self.warnings]
         return "\n".join(lines)
-
-
-def directed_edges(F):
-    """All directed half-edges of the faces: (3m, 2) int64, face f contributes rows 3f..3f+2."""
-    return np.stack([F, np.roll(F, -1, axis=1)], axis=2).reshape(-1, 2)
-
-
-def edge_face_counts(F, n_vertices):
-    """Undirected edges with how many faces use them and how many use them in each direction.
-
-    Returns
-    -------
-    edges : (E, 2) int64
-        Unique undirected edges (i < j).
-    counts : (E,) int64
-        Number of faces containing each edge.
-    forward : (E,) int64
-        Number of faces traversing the edge as i -> j.
-    """
-    half = directed_edges(F)
-    lo, hi = half.min(axis=1), half.max(axis=1)
-    key = lo * np.int64(n_vertices) + hi
-    unique, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
-    forward = np.bincount(inverse, weights=(half[:, 0] < half[:, 1]), minlength=len(unique)).astype(np.int64)
-    edges = np.stack([unique // n_vertices, unique % n_vertices], axis=1)
-    return edges, counts, forward
-
-
-def triangle_areas(V, F):
-    """Areas of the faces of one mesh (m,) or of a stack of meshes (N, m)."""
-    a, b, c = V[..., F[:, 0], :], V[..., F[:, 1], :], V[..., F[:, 2], :]
-    return 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=-1)
 
 
 def check_database(vertices, faces, names=None, path=None):
@@ -121,7 +90,7 @@ def check_database(vertices, faces, names=None, path=None):
     if repeated.any():
         report.problems.append(f"{int(repeated.sum())} faces repeat a vertex index")
 
-    areas = triangle_areas(vertices.astype(np.float64), faces)
+    areas = np.stack([face_areas(V, faces) for V in vertices])
     threshold = DEGENERATE_AREA_FRACTION * areas.mean(axis=1, keepdims=True)
     degenerate = areas <= threshold
     for i in np.nonzero(degenerate.any(axis=1))[0][:5]:

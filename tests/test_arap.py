@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from morphlib import arap, geometry, synthetic
+from morphlib import arap, factorization, fit, geometry, operators, rotations, synthetic
 from morphlib.errors import MorphlibError
 
 METHODS = ["svd", "igl"]
@@ -20,7 +20,7 @@ def test_best_rotations_recovers_random_rotation(method):
     # P = sum_j w_j e_j d_j^T with d_j = Q e_j  ->  P = C Q^T
     C = np.stack([spd(rng) for _ in range(50)])
     P = C @ np.swapaxes(Q, 1, 2)
-    R = arap.best_rotations(P, method=method)
+    R = rotations.best_rotations(P, method=method)
     np.testing.assert_allclose(R, Q, atol=1e-10)
 
 
@@ -29,7 +29,7 @@ def test_best_rotations_never_reflection_and_optimal(method):
     rng = np.random.default_rng(1)
     P = rng.normal(size=(400, 3, 3))
     assert np.any(np.linalg.det(P) < 0)
-    R = arap.best_rotations(P, method=method)
+    R = rotations.best_rotations(P, method=method)
     np.testing.assert_allclose(np.linalg.det(R), 1.0, atol=1e-10)
     np.testing.assert_allclose(R @ np.swapaxes(R, 1, 2), np.broadcast_to(np.eye(3), R.shape),
                                atol=1e-10)
@@ -42,20 +42,20 @@ def test_best_rotations_never_reflection_and_optimal(method):
 @pytest.mark.parametrize("method", METHODS)
 def test_reflection_fixed_by_smallest_singular_vector(method):
     P = np.diag([3.0, 2.0, -1.0])[None]
-    np.testing.assert_allclose(arap.best_rotations(P, method=method)[0], np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(rotations.best_rotations(P, method=method)[0], np.eye(3), atol=1e-12)
     P = np.diag([-1.0, 3.0, 2.0])[None]
-    np.testing.assert_allclose(arap.best_rotations(P, method=method)[0], np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(rotations.best_rotations(P, method=method)[0], np.eye(3), atol=1e-12)
 
 
 def test_best_rotations_methods_agree_and_stacked_layout():
     rng = np.random.default_rng(2)
     P = rng.normal(size=(7, 3, 3))
-    R = arap.best_rotations(P, method="svd")
-    np.testing.assert_allclose(arap.best_rotations(P, method="igl"), R, atol=1e-12)
-    Rs = arap.best_rotations_stacked(P.transpose(1, 0, 2))
+    R = rotations.best_rotations(P, method="svd")
+    np.testing.assert_allclose(rotations.best_rotations(P, method="igl"), R, atol=1e-12)
+    Rs = rotations.best_rotations_stacked(P.transpose(1, 0, 2))
     np.testing.assert_allclose(Rs.transpose(1, 0, 2), R, atol=1e-12)
     with pytest.raises(MorphlibError):
-        arap.best_rotations(np.zeros((3, 2, 2)))
+        rotations.best_rotations(np.zeros((3, 2, 2)))
 
 
 @pytest.mark.parametrize("backend", ["cholespy", "qdldl", "splu", "auto"])
@@ -66,7 +66,7 @@ def test_sparse_cholesky_backends(backend):
     A = 2 * geometry.cotangent_laplacian(V, F) + 1e-3 * sp.identity(len(V))
     rng = np.random.default_rng(3)
     B = rng.normal(size=(len(V), 3))
-    S = arap.SparseCholesky(A, backend=backend)
+    S = factorization.SparseCholesky(A, backend=backend)
     np.testing.assert_allclose(A @ S.solve(B), B, atol=1e-9)
     np.testing.assert_allclose(A @ S.solve(B[:, 0]), B[:, 0], atol=1e-9)
     assert S.factor_s >= 0
@@ -83,7 +83,7 @@ def test_system_laplacian_matches_geometry():
 def test_operators_match_edge_formulas():
     refs, F = synthetic.bent_cylinder_database(np.linspace(0, 1.2, 3))
     system = arap.ARAPSystem(refs[0], F, 1e-3)
-    ops = arap.ReferenceOperators(system, refs)
+    ops = operators.ReferenceOperators(system, refs)
     rng = np.random.default_rng(4)
     X = refs[1] + 0.01 * rng.normal(size=refs[1].shape)
     rest = system.edge_vectors(refs)
@@ -97,7 +97,7 @@ def test_operators_match_edge_formulas():
     np.testing.assert_allclose(P[2, i], Pi, atol=1e-12)
     S = ops.covariance_stack(X, [0, 1, 2])
     np.testing.assert_allclose(S.reshape(3, 3, n, 3).transpose(1, 2, 0, 3), P, atol=1e-12)
-    R = arap.best_rotations(P)
+    R = rotations.best_rotations(P)
     omega = np.array([0.2, 0.5, 0.3])
     Rs = R.transpose(2, 0, 1, 3).reshape(3, 3 * n, 3)
     np.testing.assert_allclose(ops.rotation_rhs(Rs, [0, 1, 2], omega),
@@ -142,20 +142,20 @@ def test_global_step_zeroes_gradient_of_energy():
 
 def test_arap_fit_target_equal_rest_returns_rest():
     V, F = synthetic.icosphere(2)
-    np.testing.assert_allclose(arap.arap_fit(V, F, V), V, atol=1e-10)
+    np.testing.assert_allclose(fit.arap_fit(V, F, V), V, atol=1e-10)
 
 
 def test_arap_fit_large_lambda_returns_target():
     V, F = synthetic.icosphere(2)
     T = V * np.array([1.3, 0.8, 1.0])
-    np.testing.assert_allclose(arap.arap_fit(V, F, T, lam=1e8), T, atol=1e-6)
+    np.testing.assert_allclose(fit.arap_fit(V, F, T, lam=1e8), T, atol=1e-6)
 
 
 def test_arap_fit_rigid_target_reproduced_exactly():
     V, F = synthetic.icosphere(2)
     rng = np.random.default_rng(6)
     T = V @ synthetic.random_rotation(rng).T + np.array([0.3, -1.0, 2.0])
-    np.testing.assert_allclose(arap.arap_fit(V, F, T, lam=0.5), T, atol=1e-9)
+    np.testing.assert_allclose(fit.arap_fit(V, F, T, lam=0.5), T, atol=1e-9)
 
 
 def test_arap_fit_prefers_rigidity_over_stretch():
@@ -163,7 +163,7 @@ def test_arap_fit_prefers_rigidity_over_stretch():
     refs, F = synthetic.bent_cylinder_database([0.0, 0.8], n_around=8, n_along=10)
     rest = refs[0]
     target = refs[1] * np.array([1.25, 1.0, 1.0])
-    fitter = arap.ARAPFit(rest, F, lam=0.5)
+    fitter = fit.ARAPFit(rest, F, lam=0.5)
     X = fitter.fit(target, iterations=20)
     E = geometry.edges(F)
 
@@ -181,7 +181,7 @@ def test_arap_fit_prefers_rigidity_over_stretch():
 def test_arap_fit_bad_shape():
     V, F = synthetic.icosphere(1)
     with pytest.raises(MorphlibError):
-        arap.arap_fit(V, F, V[:-1])
+        fit.arap_fit(V, F, V[:-1])
     with pytest.raises(MorphlibError):
         arap.ARAPSystem(V, F, 0.0)
 
@@ -192,9 +192,9 @@ def test_arap_fit_keeps_the_rest_proportions_of_a_fine_mesh():
     V, F = synthetic.icosphere(4)
     T = 1.2 * V  # 1.728 x the volume, no change of pose
     vol = geometry.mesh_volume
-    relative = arap.arap_fit(V, F, T, lam=0.5, iterations=10)
-    raw = arap.arap_fit(V, F, T, lam=0.5, iterations=10, relative=False)
+    relative = fit.arap_fit(V, F, T, lam=0.5, iterations=10)
+    raw = fit.arap_fit(V, F, T, lam=0.5, iterations=10, relative=False)
     assert vol(relative, F) / vol(V, F) < 1.05
     assert vol(raw, F) / vol(V, F) > 1.5
-    assert arap.relative_closeness_scale(V, F) == pytest.approx(
-        arap.relative_closeness_scale(7.0 * V, F))
+    assert fit.relative_closeness_scale(V, F) == pytest.approx(
+        fit.relative_closeness_scale(7.0 * V, F))

@@ -6,9 +6,10 @@ import pytest
 from morphlib.baselines import (LinearInterpolator, PoissonInterpolator, interpolate_pair,
                                 make_interpolator)
 from morphlib.baselines.poisson import (consistent_rotation_logs, deformation_gradients,
-                                        face_adjacency, gradient_operator, polar_decomposition)
+                                        face_adjacency, polar_decomposition)
 from morphlib.errors import MorphlibError
 from morphlib.geometry import face_normals
+from morphlib.gradients import gradient_operator
 from morphlib.metrics import DistortionMetrics
 from morphlib.synthetic import (cylinder, icosphere, random_rotation, rotation_matrix,
                                 single_triangle, unit_cube)

@@ -39,6 +39,17 @@ def test_edges_counts():
     assert len(V) - len(E) + len(F) == 2  # Euler characteristic of a sphere
 
 
+def test_edge_face_counts():
+    V, F = synthetic.icosphere(2)
+    E, counts, forward = g.edge_face_counts(F, len(V))
+    assert np.array_equal(E, g.edges(F))
+    assert np.all(counts == 2) and np.all(forward == 1)  # closed, consistently wound
+    E, counts, forward = g.edge_face_counts(F[1:], len(V))
+    assert counts.sum() == 3 * (len(F) - 1) and np.sum(counts == 1) == 3
+    assert g.directed_edges(F[:1]).tolist() == [[F[0, 0], F[0, 1]], [F[0, 1], F[0, 2]],
+                                                [F[0, 2], F[0, 0]]]
+
+
 def test_cotangent_weights_right_triangle():
     V, F = synthetic.single_triangle()
     W = g.cotangent_weights(V, F).toarray()

@@ -114,7 +114,7 @@ def test_solved_frame_is_stationary_for_its_rotations(bent):
     """Finite-difference gradient of E(t) at the solved frame (rotations fixed) is ~0."""
     refs, F = synthetic.bent_cylinder_database(np.linspace(0, 1.2, 4), n_around=6, n_along=6)
     interp = ReferenceGuidedInterpolator(refs, F, gamma=1e-2, compiled=False)
-    from morphlib.arap import best_rotations_stacked
+    from morphlib.rotations import best_rotations_stacked
 
     active, omega = interp.weights_at(0.4)
     X0 = interp.linear_start(0.4)

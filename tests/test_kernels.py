@@ -4,7 +4,9 @@ import numpy as np
 import pytest
 
 from morphlib import synthetic
-from morphlib.arap import ARAPSystem, ReferenceOperators, best_rotations_stacked
+from morphlib.arap import ARAPSystem
+from morphlib.operators import ReferenceOperators
+from morphlib.rotations import best_rotations_stacked
 
 kernels = pytest.importorskip("morphlib.kernels")
 if not kernels.AVAILABLE:

@@ -7,7 +7,7 @@ from morphlib.align import procrustes
 from morphlib.cli import main
 from morphlib.database import MeshDatabase
 from morphlib.io import read_mesh, write_mesh
-from morphlib.morph import morph
+from morphlib.pipeline import morph
 from morphlib.synthetic import bent_cylinder_database, random_rotation
 
 

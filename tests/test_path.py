@@ -1,13 +1,15 @@
-"""Path optimisation (Sec. 3.3): simplex QP, Dijkstra, alternating optimisation."""
+"""Path optimisation (Sec. 3.3): simplex QP, Dijkstra, alternating optimisation, cvxpy reference."""
 
+import sys
 from itertools import permutations
 
 import numpy as np
 import pytest
 
 from morphlib.errors import MorphlibError
-from morphlib.path import (ReferencePathFinder, dijkstra_dense, find_reference_path,
-                           kkt_residual, simplex_qp)
+from morphlib.graph import dijkstra_dense
+from morphlib.path import ReferencePathFinder, find_reference_path
+from morphlib.qp import kkt_residual, simplex_qp
 from morphlib.shape_space import cluster_shapes
 from morphlib.synthetic import bent_cylinder_database
 from morphlib.upsample import upsample_database
@@ -170,6 +172,15 @@ def test_fast_matches_cvxpy(database):
         assert np.allclose(fast.lengths, ref.lengths, rtol=1e-9, atol=0.0)
         assert np.all(np.diff(ref.lengths) <= 1e-12 * ref.lengths[0])
         assert np.allclose(fast.references, ref.references, rtol=0.0, atol=1e-9)
+
+
+def test_cvxpy_solver_without_cvxpy_says_how_to_install(database, monkeypatch):
+    V, U, labels = database
+    finder = ReferencePathFinder(U, labels)
+    monkeypatch.setitem(sys.modules, "cvxpy", None)  # "import cvxpy" now raises ImportError
+    with pytest.raises(MorphlibError, match=r"pip install 'morphlib\[reference\]'"):
+        finder.find(V[0], V[-1], solver="cvxpy")
+    assert finder.find(V[0], V[-1]).converged  # the fast solver does not need it
 
 
 def test_optimal_weights_satisfy_block_optimality(database):

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from morphlib.errors import MorphlibError
+from morphlib.geometry import mesh_volume
 from morphlib.procedural import (
     character_landmarks,
     experiment_poses,
@@ -18,7 +19,6 @@ from morphlib.procedural import (
 )
 from morphlib.procedural import motion
 from morphlib.procedural import skeleton as sk
-from morphlib.procedural.character import signed_volume
 from morphlib.procedural.skinning import dual_quaternion_skinning, quat_from_matrix
 from morphlib.synthetic import cylinder, random_rotation, rotation_matrix
 
@@ -121,7 +121,7 @@ def _check_closed_oriented_manifold(V, F):
     rev = directed[:, 1] * len(V) + directed[:, 0]
     assert np.all(np.isin(rev, key))
     assert len(V) - len(directed) // 2 + len(F) == 2       # one sphere-like component
-    assert signed_volume(V, F) > 0                          # outward normals
+    assert mesh_volume(V, F) > 0                            # outward normals
 
 
 @pytest.mark.parametrize("name", ["default", "stocky"])
@@ -213,8 +213,8 @@ def test_heldout_poses_are_not_database_poses(data):
 
 
 def test_volume_is_nearly_preserved(data, default):
-    v0 = signed_volume(default.vertices, default.faces)
-    ratio = np.array([signed_volume(V, data["faces"]) for V in data["vertices"]]) / v0
+    v0 = mesh_volume(default.vertices, default.faces)
+    ratio = np.array([mesh_volume(V, data["faces"]) for V in data["vertices"]]) / v0
     # worst seen on the default database (80 models, seed 0): -0.5 % .. +4.7 % (arms overhead)
     assert np.abs(ratio - 1).max() < 0.06
 
@@ -261,7 +261,7 @@ def test_too_small_database_is_an_error():
 def test_second_character(data, default, stocky):
     assert len(stocky.vertices) != len(default.vertices)
     assert stocky.vertices[:, 1].max() > default.vertices[:, 1].max()
-    assert signed_volume(stocky.vertices, stocky.faces) > 1.2 * signed_volume(default.vertices, default.faces)
+    assert mesh_volume(stocky.vertices, stocky.faces) > 1.2 * mesh_volume(default.vertices, default.faces)
     e = experiment_poses(data, "arms_down_to_overhead", character="stocky")
     assert e["vertices"].shape == (2, len(stocky.vertices), 3)
     assert np.array_equal(e["faces"], stocky.faces)

@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from morphlib.errors import MorphlibError
+from morphlib.align import similarity_transform
+from morphlib.errors import LandmarkError, MeshTopologyError, MorphlibError, RegistrationError
 from morphlib.meshing import isotropic_remesh
-from morphlib.landmarks import LandmarkError, read_landmarks, validate_landmarks
-from morphlib.remesh import (MeshTopologyError, RegistrationError, mesh_topology,
-                             remesh_to_template, similarity_transform)
+from morphlib.landmarks import read_landmarks, validate_landmarks
+from morphlib.remesh import mesh_topology, remesh_to_template
 from morphlib.synthetic import bent_cylinder_database, icosphere, random_rotation, unit_cube
 
 
@@ -213,7 +213,7 @@ def test_errors_are_morphlib_errors():
 
 
 def test_closest_pose_by_landmarks_picks_the_matching_pose():
-    from morphlib.foreign import closest_pose_by_landmarks
+    from morphlib.pipeline import closest_pose_by_landmarks
 
     V, F = bent_cylinder_database(np.linspace(0, np.pi / 2, 6), n_around=8, n_along=10)
     rng = np.random.default_rng(3)

@@ -3,10 +3,12 @@
 import numpy as np
 import pytest
 
+from morphlib.errors import TransferError
+from morphlib.gradients import face_frames
 from morphlib.synthetic import (bent_cylinder_database, icosphere, random_rotation,
                                 single_triangle, unit_cube)
-from morphlib.transfer import (DeformationTransfer, TransferError, closest_model,
-                               deformation_transfer, face_frames, fit_closest_model)
+from morphlib.transfer import (DeformationTransfer, closest_model, deformation_transfer,
+                               fit_closest_model)
 
 METHODS = ["poisson", "sumner"]
 

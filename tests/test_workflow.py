@@ -57,7 +57,7 @@ def tiny_workflow(tmp_path, n_models=8):
     config["evaluation"]["plausibility"]["pairs"] = 1
     config["evaluation"]["fidelity"] = {"pairs": 1, "gap": 3}
     config["catalogue"]["tiny"] = {"path": "tiny.npz", "up": "y", "sequence": [0, n_models - 1],
-                                   "experiments": [{"name": "bend", "source": 0, "target": n_models - 1}],
+                                   "experiments": [{"name": "bend", "source": 1, "target": n_models - 1}],
                                    "protocols": ["plausibility", "fidelity"]}
     (tmp_path / "config.yaml").write_text(yaml.safe_dump(config))
     return ["-s", str(REPO / "Snakefile"), "-d", str(tmp_path), "--configfile", str(tmp_path / "config.yaml")]
@@ -77,8 +77,21 @@ def test_whole_workflow_end_to_end_on_a_tiny_database(tmp_path):
     with np.load(results / "aligned" / "tiny.npz") as data:
         aligned = data["vertices"]
     assert frames.shape == (5,) + aligned.shape[1:]
-    np.testing.assert_allclose(frames[0], aligned[0], atol=1e-8)
+    np.testing.assert_allclose(frames[0], aligned[1], atol=1e-8)
     np.testing.assert_allclose(frames[-1], aligned[-1], atol=1e-8)
+    # The CLI runs the same orchestration: its frames, in the source's own position, are the
+    # workflow's (aligned frame) moved by the inverse of the source's alignment.
+    from morphlib.cli import main
+
+    out = tmp_path / "cli"
+    assert main(["morph", "--database", str(tmp_path / "tiny.npz"), "--source", "1", "--target", "7",
+                 "--frames", "5", "--out", str(out), "--quiet"]) == 0
+    with np.load(out / "frames.npz") as data:
+        cli_frames = data["vertices"]
+    with np.load(results / "aligned" / "tiny.npz") as data:
+        R, t = data["align_rotations"][1], data["align_translations"][1]
+    assert not np.allclose(R, np.eye(3))
+    np.testing.assert_allclose(cli_frames @ R.T + t, frames, rtol=0, atol=1e-12)
     report = results / "report"
     for name in ("index.md", "table1.csv", "table1.md", "metrics.csv", "metrics.md"):
         assert (report / name).stat().st_size > 0

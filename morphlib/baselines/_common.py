@@ -3,6 +3,7 @@
 import numpy as np
 
 from morphlib.errors import MorphlibError
+from morphlib.geometry import as_mesh_arrays
 
 
 def check_pair(source, target, F):
@@ -13,17 +14,12 @@ def check_pair(source, target, F):
     source, target : (n, 3) float64
     F : (m, 3) int64
     """
-    source = np.asarray(source, dtype=np.float64)
+    source, F = as_mesh_arrays(source, F, what="source")
     target = np.asarray(target, dtype=np.float64)
-    F = np.asarray(F, dtype=np.int64)
-    if source.ndim != 2 or source.shape[1] != 3:
-        raise MorphlibError(f"source must have shape (n, 3), got {source.shape}")
     if target.shape != source.shape:
         raise MorphlibError(f"target shape {target.shape} differs from source shape {source.shape}")
-    if F.ndim != 2 or F.shape[1] != 3 or len(F) == 0:
-        raise MorphlibError(f"faces must have shape (m, 3) with m > 0, got {F.shape}")
-    if F.min() < 0 or F.max() >= len(source):
-        raise MorphlibError(f"face index out of range for {len(source)} vertices")
+    if len(F) == 0:
+        raise MorphlibError("a source/target pair needs at least one face")
     if not (np.isfinite(source).all() and np.isfinite(target).all()):
         raise MorphlibError("source or target has non-finite coordinates")
     return source, target, F
@@ -40,13 +36,20 @@ def align_to_source(source, target):
 class PairInterpolator:
     """Base class: an interpolator between two shapes with ``.frame(t)`` and ``.frames(ts)``.
 
-    Subclasses set ``source``, ``target`` (the target as used, i.e. aligned onto the source when
-    ``align`` is true) and ``F``, and implement :meth:`frame`.
+    Parameters
+    ----------
+    source, target : (n, 3) float64
+    F : (m, 3) int64
+    align : bool
+        Move the target rigidly onto the source first (Procrustes: rotation + translation, no
+        scale, no reflection), so every frame is in the source's position and orientation.
+
+    Subclasses implement :meth:`frame`; ``target`` is the target as used (aligned when ``align``).
     """
 
-    source: np.ndarray
-    target: np.ndarray
-    F: np.ndarray
+    def __init__(self, source, target, F, align=True):
+        self.source, target, self.F = check_pair(source, target, F)
+        self.target = align_to_source(self.source, target) if align else target
 
     def frame(self, t):  # pragma: no cover - abstract
         raise NotImplementedError

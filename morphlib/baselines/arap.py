@@ -6,7 +6,7 @@ paper without a database): the purely geometric baseline in the spirit of [HAWG0
 
 import numpy as np
 
-from morphlib.baselines._common import PairInterpolator, align_to_source, check_pair
+from morphlib.baselines._common import PairInterpolator
 
 
 class ARAPInterpolator(PairInterpolator):
@@ -14,10 +14,8 @@ class ARAPInterpolator(PairInterpolator):
 
     Parameters
     ----------
-    source, target : (n, 3) float64
-    F : (m, 3) int64
-    align : bool
-        Move the target rigidly onto the source first (Procrustes).
+    source, target, F, align
+        As :class:`~morphlib.baselines._common.PairInterpolator`.
     **options
         Passed to :class:`morphlib.interpolate.ReferenceGuidedInterpolator` (``gamma``,
         ``iterations``, ``weights``, ...). As in :func:`morphlib.interpolate.arap_interpolate_pair`
@@ -28,8 +26,7 @@ class ARAPInterpolator(PairInterpolator):
     def __init__(self, source, target, F, align=True, **options):
         from morphlib.interpolate import ReferenceGuidedInterpolator  # lazy: optional dependency
 
-        self.source, target, self.F = check_pair(source, target, F)
-        self.target = align_to_source(self.source, target) if align else target
+        super().__init__(source, target, F, align)
         options.setdefault("weights", "linear")
         self._solver = ReferenceGuidedInterpolator(
             np.stack([self.source, self.target]), self.F, times=np.array([0.0, 1.0]), **options)

@@ -2,25 +2,15 @@
 
 import numpy as np
 
-from morphlib.baselines._common import PairInterpolator, align_to_source, check_pair
+from morphlib.baselines._common import PairInterpolator
 
 
 class LinearInterpolator(PairInterpolator):
     """Straight-line vertex trajectories between the source and the aligned target.
 
-    Parameters
-    ----------
-    source, target : (n, 3) float64
-    F : (m, 3) int64
-        Shared connectivity (checked, not used by the interpolation itself).
-    align : bool
-        Move the target rigidly onto the source first (Procrustes: rotation + translation, no
-        scale, no reflection), so every frame is in the source's position and orientation.
+    Parameters as :class:`~morphlib.baselines._common.PairInterpolator`; ``F`` is checked but not
+    used by the interpolation itself.
     """
-
-    def __init__(self, source, target, F, align=True):
-        self.source, target, self.F = check_pair(source, target, F)
-        self.target = align_to_source(self.source, target) if align else target
 
     def frame(self, t):
         """Frame at time ``t``: (n, 3) float64 (``t = 0`` source, ``t = 1`` aligned target)."""

@@ -18,18 +18,10 @@ import scipy.sparse.csgraph as csgraph
 import scipy.sparse.linalg as spla
 from scipy.spatial.transform import Rotation
 
-from morphlib.baselines._common import PairInterpolator, align_to_source, check_pair
+from morphlib.baselines._common import PairInterpolator
 from morphlib.errors import MorphlibError
-
-
-def _frames(V, F):
-    """Per-face frame ``[e1, e2, n / sqrt|n|]`` (columns) with ``n = e1 x e2``: (m, 3, 3)."""
-    P = V[F]
-    e1, e2 = P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]
-    n = np.cross(e1, e2)
-    norm = np.linalg.norm(n, axis=1, keepdims=True)
-    n = n / np.sqrt(np.maximum(norm, 1e-300))
-    return np.stack([e1, e2, n], axis=2), norm[:, 0] / 2.0
+from morphlib.geometry import face_areas
+from morphlib.gradients import face_frames, gradient_operator
 
 
 def deformation_gradients(V0, V1, F, degenerate=None):
@@ -48,11 +40,9 @@ def deformation_gradients(V0, V1, F, degenerate=None):
     J : (m, 3, 3) float64
         ``J[f] @ [e1, e2, n0] = [e1', e2', n1]`` with ``n = (e1 x e2) / sqrt|e1 x e2|``.
     """
-    X0, A0 = _frames(V0, F)
-    X1, _ = _frames(V1, F)
+    X0, X1 = face_frames(V0, F), face_frames(V1, F)
     if degenerate is None:
-        degenerate = A0 <= 0.0
-    X0 = X0.copy()
+        degenerate = face_areas(V0, F) <= 0.0
     X0[degenerate] = np.eye(3)
     J = np.linalg.solve(np.transpose(X0, (0, 2, 1)), np.transpose(X1, (0, 2, 1)))
     J = np.transpose(J, (0, 2, 1))  # J X0 = X1  <=>  X0^T J^T = X1^T
@@ -164,40 +154,13 @@ def consistent_rotation_logs(R, F, seed_face=None):
     return out
 
 
-def gradient_operator(V, F, degenerate=None):
-    """Per-face gradient of piecewise-linear functions: sparse (3m, n), row ``3 f + d``.
-
-    ``(G @ x)[3 f : 3 f + 3]`` is the gradient on face ``f`` of the hat-function interpolant of
-    ``x (n,)``. Rows of ``degenerate`` faces are zero.
-    """
-    P = V[F]
-    n2 = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])  # 2 A N
-    dbl = np.linalg.norm(n2, axis=1)
-    if degenerate is None:
-        degenerate = dbl <= 0.0
-    scale = np.divide(1.0, dbl**2, out=np.zeros_like(dbl), where=~degenerate & (dbl > 0))
-    m = len(F)
-    vals = []
-    for k in range(3):
-        # grad phi_k = N x (p_{k+2} - p_{k+1}) / (2A) = n2 x e / (2A)^2
-        e = P[:, (k + 2) % 3] - P[:, (k + 1) % 3]
-        vals.append(np.cross(n2, e) * scale[:, None])
-    vals = np.stack(vals, axis=1)  # (m, 3 corners, 3 dims)
-    rows = (3 * np.arange(m)[:, None, None] + np.arange(3)[None, None, :]).repeat(3, axis=1)
-    cols = np.broadcast_to(F[:, :, None], (m, 3, 3))
-    return sp.csr_matrix((vals.ravel(), (rows.ravel(), cols.ravel())), shape=(3 * m, len(V)))
-
-
 class PoissonInterpolator(PairInterpolator):
     """Poisson shape interpolation between a source and a (rigidly aligned) target.
 
     Parameters
     ----------
-    source, target : (n, 3) float64
-    F : (m, 3) int64
-    align : bool
-        Move the target rigidly onto the source first (Procrustes); every frame is then in the
-        source's position and orientation.
+    source, target, F, align
+        As :class:`~morphlib.baselines._common.PairInterpolator`.
     seed_face : int, optional
         Seed face of the rotation-branch propagation (default: smallest rotation angle).
 
@@ -209,11 +172,10 @@ class PoissonInterpolator(PairInterpolator):
     """
 
     def __init__(self, source, target, F, align=True, seed_face=None):
-        self.source, target, self.F = check_pair(source, target, F)
-        self.target = align_to_source(self.source, target) if align else target
+        super().__init__(source, target, F, align)
         V0, V1, F = self.source, self.target, self.F
         n = len(V0)
-        _, area = _frames(V0, F)
+        area = face_areas(V0, F)
         scale = max(float(np.linalg.norm(V0.max(0) - V0.min(0))), 1e-300)
         degenerate = area <= 1e-14 * scale**2
         if degenerate.all():

@@ -14,6 +14,7 @@ import numpy as np
 from scipy.special import logsumexp
 
 from morphlib.errors import MorphlibError
+from morphlib.geometry import face_areas, mesh_volume
 from morphlib.procedural import skeleton as sk
 
 
@@ -306,12 +307,6 @@ def _largest_component(V, F):
     return V[used], inverse.reshape(-1, 3).astype(np.int64)
 
 
-def signed_volume(V, F):
-    """Enclosed volume of a closed mesh (positive for outward normals)."""
-    a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
-    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
-
-
 def mesh_implicit(prims, blend, torso_blend, spacing, target_vertices):
     """Marching cubes + largest component + isotropic remeshing of the body's zero level set.
 
@@ -333,15 +328,15 @@ def mesh_implicit(prims, blend, torso_blend, spacing, target_vertices):
     V = V + lo
     F = F.astype(np.int64)
     V, F = _largest_component(V, F)
-    if signed_volume(V, F) < 0:
+    if mesh_volume(V, F) < 0:
         F = F[:, ::-1].copy()
-    area = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1).sum()
+    area = face_areas(V, F).sum()
     # a closed triangle mesh has about 2 n faces; equilateral faces of edge l have area sqrt(3)/4 l^2
     # (0.965: the remesher ends slightly coarser than its target length)
     length = 0.965 * np.sqrt(4.0 * area / (np.sqrt(3.0) * 2.0 * target_vertices))
     V, F = isotropic_remesh(V, F, length, iterations=8, feature_angle=180.0, max_surface_distance=0.3 * length)
     V, F = _largest_component(V, F)
-    if signed_volume(V, F) < 0:
+    if mesh_volume(V, F) < 0:
         F = F[:, ::-1].copy()
     return V, F
 

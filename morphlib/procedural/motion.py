@@ -50,10 +50,6 @@ class _Pose:
         return np.deg2rad(self.a)
 
 
-def _smooth(t):
-    return t * t * (3.0 - 2.0 * t)
-
-
 def _walk(t, amp):
     p = _Pose()
     phi = 2.0 * np.pi * t

@@ -18,23 +18,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
-
-def point_segment_distance(points, starts, ends):
-    """Distance of every point to every segment.
-
-    Parameters
-    ----------
-    points : (n, 3); starts, ends : (B, 3)
-
-    Returns
-    -------
-    (n, B) float64
-    """
-    d = ends - starts
-    l2 = np.maximum(np.sum(d * d, axis=1), 1e-12)
-    rel = points[:, None, :] - starts[None, :, :]
-    s = np.clip(np.einsum("nbk,bk->nb", rel, d) / l2, 0.0, 1.0)
-    return np.linalg.norm(rel - s[..., None] * d[None], axis=2)
+from morphlib.geometry import face_areas
 
 
 def _cotangent_laplacian(V, F):
@@ -54,7 +38,7 @@ def _cotangent_laplacian(V, F):
 
 
 def _lumped_mass(V, F):
-    area = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+    area = face_areas(V, F)
     return np.bincount(F.ravel(), weights=np.repeat(area / 3.0, 3), minlength=len(V))
 
 

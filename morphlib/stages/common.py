@@ -1,38 +1,12 @@
-"""Shared helpers of the workflow stages: atomic outputs, logging, the script wrapper."""
+"""Shared helpers of the workflow stages: logging and the script wrapper (files: :mod:`morphlib.results`)."""
 
-import json
 import sys
 from pathlib import Path
-
-import numpy as np
-
-from morphlib.io import atomic_output, json_default
 
 
 def log(message):
     """Progress line on standard error (redirected to the rule's log by the scripts)."""
     print(message, file=sys.stderr, flush=True)
-
-
-def save_npz(path, **arrays):
-    """``numpy.savez_compressed`` written atomically."""
-    with atomic_output(path) as tmp:
-        with open(tmp, "wb") as handle:
-            np.savez_compressed(handle, **arrays)
-    return Path(path)
-
-
-def save_json(path, data):
-    """JSON written atomically (numpy scalars and arrays converted)."""
-    with atomic_output(path) as tmp:
-        Path(tmp).write_text(json.dumps(data, indent=2, default=json_default) + "\n")
-    return Path(path)
-
-
-def save_text(path, text):
-    with atomic_output(path) as tmp:
-        Path(tmp).write_text(text)
-    return Path(path)
 
 
 class logged:

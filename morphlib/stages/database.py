@@ -2,8 +2,8 @@
 
 import numpy as np
 
-from morphlib.io import atomic_output
-from morphlib.stages.common import log, save_npz
+from morphlib import results
+from morphlib.stages.common import log
 
 
 def generate_database(output, character="default", seed=0, n_models=80, n_heldout=200):
@@ -49,7 +49,7 @@ def distance_matrix(source, output):
     database = load_database(source, validate=False)
     dbar = distances(database.vertices)
     log(f"distance matrix {dbar.shape}: median d̄ {np.median(dbar[np.triu_indices(len(dbar), 1)]):.4g}")
-    save_npz(output, dbar=dbar, d=dbar**2, names=database.names)
+    results.save_distances(output, dbar, database.names)
 
 
 def plot_rank_fit(inputs, datasets, figure, table, fit_fraction=0.5):
@@ -60,16 +60,14 @@ def plot_rank_fit(inputs, datasets, figure, table, fit_fraction=0.5):
 
     curves, rows = {}, []
     for name, path in zip(datasets, inputs):
-        with np.load(path) as data:
-            dbar = data["dbar"]
+        dbar = results.load_distances(path)
         curves[name] = dbar
         fit = rank_fit(dbar, fit_fraction=fit_fraction)
         rows.append({"dataset": name, "models": len(dbar), **fit, "fit_fraction": fit_fraction})
     from morphlib.figures import plot_rank_fit as plot
 
     plot(curves, figure)
-    with atomic_output(table) as tmp:
-        pd.DataFrame(rows).to_csv(tmp, sep="\t", index=False, float_format="%.6g")
+    results.save_table(table, pd.DataFrame(rows))
     log(pd.DataFrame(rows).to_string(index=False))
 
 

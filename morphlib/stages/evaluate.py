@@ -1,17 +1,10 @@
 """Evaluation stages: metrics of every morph, comparison figures and animations."""
 
-import json
-
 import numpy as np
 
-from morphlib.io import atomic_output
-from morphlib.stages.common import log, save_json
-from morphlib.stages.morph import load_experiment
-
-
-def load_frames(path):
-    with np.load(path) as data:
-        return data["frames"], data["faces"]
+from morphlib import results
+from morphlib.results import load_experiment, load_morph as load_frames
+from morphlib.stages.common import log
 
 
 def plausible_pool(database, experiment):
@@ -24,7 +17,7 @@ def plausible_pool(database, experiment):
     return None
 
 
-def evaluate_morph(morph, aligned, upsampled, experiments_json, experiment, method, output, frame_table):
+def evaluate_morph(morph, aligned, upsampled, experiments_json, dataset, experiment, method, output, frame_table):
     """Every metric of one morph (see :mod:`morphlib.metrics`), per morph (JSON) and per frame (TSV)."""
     from morphlib.database import load_database
     from morphlib.metrics import frame_metrics, morph_metrics, sequence_distance
@@ -32,8 +25,7 @@ def evaluate_morph(morph, aligned, upsampled, experiments_json, experiment, meth
     e = load_experiment(experiments_json, experiment)
     database = load_database(aligned, validate=False)
     frames, F = load_frames(morph)
-    with np.load(upsampled) as data:
-        kept = data["kept"]
+    kept = results.load_upsampled(upsampled).kept
     source = database.vertices[e.source]
     pool = database.vertices[kept]
     heldout = plausible_pool(database, e)
@@ -48,10 +40,9 @@ def evaluate_morph(morph, aligned, upsampled, experiments_json, experiment, meth
         metrics["heldout_distance_interior_max"] = float(interior["heldout_distance"].max())
     log(f"{experiment} / {method}: " + ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
                                                  for k, v in metrics.items()))
-    save_json(output, {"experiment": experiment, "protocol": e.protocol, "method": method,
+    results.save_json(output, {"dataset": dataset, "experiment": experiment, "protocol": e.protocol, "method": method,
                        "source": e.source, "target": e.target, "variant": e.variant, **metrics})
-    with atomic_output(frame_table) as tmp:
-        table.to_csv(tmp, sep="\t", index=False, float_format="%.6g")
+    results.save_table(frame_table, table)
 
 
 def plot_experiment(morphs, methods, experiments_json, experiment, figure, gifs, strip, up="y", azimuth=30.0,
@@ -91,9 +82,9 @@ def plot_upsampling_cluster(upsampled, figure, up="y", azimuth=30.0, elevation=1
     models interpolated between them."""
     from morphlib.figures import plot_cluster
 
-    with np.load(upsampled) as data:
-        vertices, provenance, F = data["vertices"], data["provenance"], data["faces"]
-        upsample_labels, kept = data["upsample_labels"], data["kept"]
+    data = results.load_upsampled(upsampled)
+    vertices, provenance, F = data.vertices, data.provenance, data.faces
+    upsample_labels, kept = data.upsample_labels, data.kept
     if (upsample_labels >= 0).any():
         sizes = np.bincount(upsample_labels[upsample_labels >= 0])
         members = np.flatnonzero(upsample_labels == np.argmax(sizes))[:max_models]
@@ -118,16 +109,14 @@ def plot_path_figures(path_npz, morph_summary, faces_from, experiment, reference
     from morphlib.figures import plot_displacement, plot_references
     from morphlib.render import Camera
 
-    with np.load(path_npz) as data:
-        references, discrete = data["references"], data["discrete_references"]
-    with np.load(faces_from) as data:
-        F = data["faces"]
+    path = results.load_path(path_npz)
+    references, discrete = path["references"], path["discrete_references"]
+    F = results.load_faces(faces_from)
     camera = Camera.fit(list(references) + list(discrete), azimuth=azimuth, elevation=elevation, up=up)
     plot_references({f"without local spaces ({len(discrete) - 2} refs)": discrete,
                      f"with local spaces ({len(references) - 2} refs)": references}, F, references_figure,
                     camera=camera, title=f"{experiment}: reference models (source first, target last)")
-    with open(morph_summary) as handle:
-        history = json.load(handle)["displacement_per_iteration"]
+    history = results.load_json(morph_summary)["displacement_per_iteration"]
     plot_displacement({f"frame {k}": h for k, h in enumerate(history) if 0 < k < len(history) - 1},
                       displacement_figure)
     log(f"wrote {references_figure}, {displacement_figure}")

@@ -1,30 +1,25 @@
 """The comparative report: Table 1, the metric tables and an index that says who wins where."""
 
-import json
 import shutil
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from morphlib.io import atomic_output
-from morphlib.stages.common import log, save_text
+from morphlib import results
+from morphlib.results import load_json as read_json, save_text
+from morphlib.stages.common import log
+
+_PAPER_COLUMNS = ("paper_dataset", "paper_vertices", "paper_models", "paper_models_after_interp",
+                  "paper_finding_path_s", "paper_cholesky_s", "paper_iteration_s")
 
 #: Table 1 of the paper (Intel Core2Quad 2.4 GHz), keyed by our dataset names.
-PAPER_TABLE1 = {
-    "scape_convmesh_2161": {"paper_dataset": "SCAPE", "paper_vertices": 12500, "paper_models": 71,
-                            "paper_models_after_interp": 225, "paper_finding_path_s": 32.22,
-                            "paper_cholesky_s": 1.27, "paper_iteration_s": 1.13},
-    "vlasic_samba": {"paper_dataset": "Dancer", "paper_vertices": 9971, "paper_models": 149,
-                     "paper_models_after_interp": 485, "paper_finding_path_s": 89.28,
-                     "paper_cholesky_s": 4.13, "paper_iteration_s": 0.86},
-    "sumner_horse_gallop": {"paper_dataset": "Horse", "paper_vertices": 8431, "paper_models": 49,
-                            "paper_models_after_interp": 173, "paper_finding_path_s": 45.50,
-                            "paper_cholesky_s": 1.41, "paper_iteration_s": 0.76},
-    "sumner_cat_poses": {"paper_dataset": "Cat", "paper_vertices": 7207, "paper_models": 57,
-                         "paper_models_after_interp": 162, "paper_finding_path_s": 21.18,
-                         "paper_cholesky_s": 1.38, "paper_iteration_s": 0.71},
-}
+PAPER_TABLE1 = {name: dict(zip(_PAPER_COLUMNS, row)) for name, row in {
+    "scape_convmesh_2161": ("SCAPE", 12500, 71, 225, 32.22, 1.27, 1.13),
+    "vlasic_samba": ("Dancer", 9971, 149, 485, 89.28, 4.13, 0.86),
+    "sumner_horse_gallop": ("Horse", 8431, 49, 173, 45.50, 1.41, 0.76),
+    "sumner_cat_poses": ("Cat", 7207, 57, 162, 21.18, 1.38, 0.71),
+}.items()}
 
 #: Metrics the index discusses, whether lower is better, and what they mean.
 HEADLINE_METRICS = [
@@ -39,37 +34,33 @@ HEADLINE_METRICS = [
 ]
 
 
-def read_json(path):
-    with open(path) as handle:
-        return json.load(handle)
-
-
-def table1(datasets, databases, upsampled, paths, morphs):
-    """Rows of the Table 1 reproduction.
+def table1(datasets, upsampled, paths, morphs):
+    """Rows of the Table 1 reproduction, one per dataset (in the order of ``datasets``).
 
     Parameters
     ----------
     datasets : list of str
-    databases : list of str
-        ``results/database/{dataset}.npz`` per dataset.
     upsampled : list of str
-        ``results/upsampled/{dataset}/full.json`` per dataset.
-    paths, morphs : list of list of str
-        Per dataset, the path and data-driven morph summaries of its showcase experiments.
+        ``results/upsampled/{dataset}/full.json`` summaries.
+    paths, morphs : list of str
+        Path and data-driven morph summaries of the showcase experiments; each names its dataset.
     """
+    ups = {s["dataset"]: s for s in map(read_json, upsampled)}
+    path_summaries = [read_json(p) for p in paths]
+    morph_summaries = [read_json(m) for m in morphs]
     rows = []
-    for name, database, up, path_files, morph_files in zip(datasets, databases, upsampled, paths, morphs):
-        with np.load(database) as data:
-            N, n = data["vertices"].shape[:2]
-        up = read_json(up)
-        finding = [read_json(p)["finding_path_s"] for p in path_files]
-        cholesky = [read_json(m)["cholesky_s"] for m in morph_files]
-        iteration = [read_json(m)["iteration_s"] for m in morph_files]
-        row = {"dataset": name, "vertices": n, "models": N, "models_after_interp": up["models_after_interp"],
+    for name in datasets:
+        up = ups[name]
+        finding = [p["finding_path_s"] for p in path_summaries if p["dataset"] == name]
+        mine = [m for m in morph_summaries if m["dataset"] == name]
+        cholesky = [m["cholesky_s"] for m in mine]
+        iteration = [m["iteration_s"] for m in mine]
+        row = {"dataset": name, "vertices": up["vertices"], "models": up["models"],
+               "models_after_interp": up["models_after_interp"],
                "finding_path_s": float(np.mean(finding)) if finding else np.nan,
                "cholesky_s": float(np.mean(cholesky)) if cholesky else np.nan,
                "iteration_s": float(np.mean(iteration)) if iteration else np.nan,
-               "experiments": len(morph_files)}
+               "experiments": len(mine)}
         paper = PAPER_TABLE1.get(name)
         if paper:
             row.update(paper)
@@ -79,12 +70,9 @@ def table1(datasets, databases, upsampled, paths, morphs):
     return pd.DataFrame(rows)
 
 
-def metrics_table(metric_files, datasets_of):
-    """One row per experiment and method with every metric."""
-    rows = []
-    for path, dataset in zip(metric_files, datasets_of):
-        rows.append({"dataset": dataset, **read_json(path)})
-    frame = pd.DataFrame(rows)
+def metrics_table(metric_files):
+    """One row per experiment and method with every metric (each file names its dataset)."""
+    frame = pd.DataFrame([read_json(path) for path in metric_files])
     first = ["dataset", "experiment", "protocol", "method", "source", "target", "variant"]
     return frame[first + [c for c in frame.columns if c not in first]]
 
@@ -109,12 +97,10 @@ def verdicts(metrics):
         return ["The data-driven method was not run, so there is nothing to compare."]
     for (dataset, protocol), group in metrics.groupby(["dataset", "protocol"], sort=False):
         lines.append(f"\n### {dataset} — {protocol} ({group['experiment'].nunique()} experiments)\n")
-        pivot_cache = {}
         for metric, meaning in HEADLINE_METRICS:
             if metric not in group or group[metric].isna().all():
                 continue
             pivot = group.pivot_table(index="experiment", columns="method", values=metric)
-            pivot_cache[metric] = pivot
             if "datadriven" not in pivot:
                 continue
             ours = pivot["datadriven"]
@@ -139,17 +125,19 @@ def verdicts(metrics):
     return lines
 
 
-def make_report(outdir, datasets, databases, upsampled, paths, morphs, metric_files, metric_datasets,
-                figures, figure_root="results/figures", transfer=(), transfer_metrics=()):
+def make_report(outdir, datasets, upsampled, paths, morphs, metric_files, figures, figure_root="results/figures",
+                transfer=(), transfer_metrics=()):
     """Write ``table1.csv/md``, ``metrics.csv/md``, ``transfer.md``, ``index.md`` and copies of the
-    figures."""
+    figures.
+
+    ``transfer`` is a flat list of the remeshing, fit and reference summaries of the transfer
+    experiments (each names its experiment); ``transfer_metrics`` their morph summaries.
+    """
     outdir = Path(outdir)
-    t1 = table1(datasets, databases, upsampled, paths, morphs)
-    metrics = metrics_table(metric_files, metric_datasets)
-    with atomic_output(outdir / "table1.csv") as tmp:
-        t1.to_csv(tmp, index=False, float_format="%.6g")
-    with atomic_output(outdir / "metrics.csv") as tmp:
-        metrics.to_csv(tmp, index=False, float_format="%.6g")
+    t1 = table1(datasets, upsampled, paths, morphs)
+    metrics = metrics_table(metric_files)
+    results.save_table(outdir / "table1.csv", t1, sep=",")
+    results.save_table(outdir / "metrics.csv", metrics, sep=",")
 
     t1_cols = ["dataset", "vertices", "models", "models_after_interp", "finding_path_s", "cholesky_s", "iteration_s"]
     paper_cols = [c for c in ("paper_dataset", "paper_vertices", "paper_models", "paper_models_after_interp",
@@ -177,7 +165,7 @@ def make_report(outdir, datasets, databases, upsampled, paths, morphs, metric_fi
         rows = []
         for path in transfer_metrics:
             data = read_json(path)
-            rows.append({"experiment": Path(path).parent.name, "method": data["method"],
+            rows.append({"experiment": data["experiment"], "method": data["method"],
                          **{k: data[k] for k in ("self_intersections_excess_max", "frames_with_self_intersections",
                                                  "arap_energy_excess_max", "edge_distortion_excess_max", "volume_change_excess_max_abs",
                                                  "smoothness") if k in data}})

@@ -1,11 +1,11 @@
 """Stages for inputs outside the database (Sec. 3.5): remeshing, Eq. 8 fit, transfer, morph."""
 
 import json
-from pathlib import Path
 
 import numpy as np
 
-from morphlib.stages.common import log, save_json, save_npz
+from morphlib import defaults, pipeline, results
+from morphlib.stages.common import log
 
 
 def input_landmarks(spec, input_npz, template_n, input_n):
@@ -43,11 +43,9 @@ def resolve_input_pose(data, key, path):
     raise MorphlibError(f"{path}: no pose {key!r} (give an index, a name, or EXPERIMENT:source|target)")
 
 
-def remesh_inputs(aligned, input_npz, spec, output, summary):
+def remesh_inputs(aligned, input_npz, name, spec, output, summary):
     """Remesh the input's source and target poses to the guiding database's connectivity."""
-    from morphlib.align import rigid_align
     from morphlib.database import load_database
-    from morphlib.foreign import remesh_inputs as remesh
 
     database = load_database(aligned, validate=False)
     template = database.vertices[0]
@@ -57,99 +55,71 @@ def remesh_inputs(aligned, input_npz, spec, output, summary):
     target = resolve_input_pose(arrays, spec["target"], input_npz)
     V_in, F_in = arrays["vertices"].astype(np.float64), arrays["faces"].astype(np.int64)
     landmarks, names = input_landmarks(spec, input_npz, len(template), V_in.shape[1])
-    remeshed, quality = remesh(template, database.faces, [(V_in[source], F_in), (V_in[target], F_in)],
-                               [landmarks, landmarks], say=log, templates=database.vertices)
-    remeshed = np.stack([rigid_align(V, template) for V in remeshed])
-    save_npz(output, remeshed=remeshed, faces=database.faces, input_source=V_in[source], input_target=V_in[target],
-             input_faces=F_in, landmarks=landmarks)
-    save_json(summary, {"source": source, "target": target, "input_vertices": int(V_in.shape[1]),
-                        "template_vertices": int(len(template)), "landmarks": len(landmarks),
-                        "landmark_names": names, "quality": {"source": quality[0], "target": quality[1]}})
+    remeshed, quality = pipeline.remesh_inputs(database.vertices, database.faces,
+                                               [(V_in[source], F_in), (V_in[target], F_in)], [landmarks, landmarks],
+                                               template=0, say=log)
+    results.save_remeshed(output, remeshed, database.faces, V_in[source], V_in[target], F_in, landmarks)
+    results.save_json(summary, {"experiment": name, "source": source, "target": target,
+                                "input_vertices": int(V_in.shape[1]), "template_vertices": int(len(template)),
+                                "landmarks": len(landmarks), "landmark_names": names,
+                                "quality": {"source": quality[0], "target": quality[1]}})
 
 
-def fit_closest_models(aligned, remeshed, output, summary, lam=0.5):
+def fit_closest_models(aligned, remeshed, name, output, summary, lam=defaults.FIT_LAMBDA):
     """Closest database models of the remeshed source and target, deformed by Eq. 8."""
     from morphlib.database import load_database
-    from morphlib.transfer import fit_closest_model
 
     database = load_database(aligned, validate=False)
-    with np.load(remeshed) as data:
-        R = data["remeshed"]
-    fits = [fit_closest_model(V, database.vertices, database.faces, lam=lam) for V in R]
-    indices = [int(i) for i, _ in fits]
-    fitted = np.stack([f for _, f in fits])
-    rms = np.sqrt(((fitted - R) ** 2).sum(-1).mean(-1))
+    R = results.load_remeshed(remeshed)
+    fits = pipeline.fit_inputs(R, database.vertices, database.faces, lam=lam)
+    indices = fits.closest.tolist()
+    rms = np.sqrt(((fits.fitted - R) ** 2).sum(-1).mean(-1))
     log(f"closest models {database.names[indices].tolist()}; Eq. 8 fit (lambda {lam}) RMS to the input "
         f"{rms.round(5).tolist()}")
-    save_npz(output, fitted=fitted, closest=np.array(indices))
-    save_json(summary, {"closest": indices, "closest_names": database.names[indices].tolist(), "lambda": lam,
-                        "fit_rms": rms.tolist()})
+    results.save_fitted(output, fits)
+    results.save_json(summary, {"experiment": name, "closest": indices, "closest_names": database.names[indices].tolist(),
+                                "lambda": lam, "fit_rms": rms.tolist()})
 
 
-def transfer_references(upsampled, spaces, remeshed, fitted, output, summary, path_options=None):
+def transfer_references(upsampled, spaces, remeshed, fitted, name, output, summary, path_options=None,
+                        transfer_method=defaults.TRANSFER_METHOD):
     """Path between the fitted models (Sec. 3.3), references transferred onto the input [SP04]."""
-    from morphlib.align import rigid_align
-    from morphlib.distance import pairwise_sq_distance
-    from morphlib.path import ReferencePathFinder
-    from morphlib.transfer import DeformationTransfer
-
-    with np.load(upsampled) as data:
-        vertices, F = data["vertices"], data["faces"]
-        models = int(len(data["kept"])) if "kept" in data.files else int(len(vertices))
-    with np.load(spaces) as data:
-        labels = data["labels"]
-    with np.load(remeshed) as data:
-        N_s, N_t = data["remeshed"]
-    with np.load(fitted) as data:
-        S_s, S_t = data["fitted"]
-    S_t, N_t = rigid_align(S_t, S_s), rigid_align(N_t, N_s)
-    path = ReferencePathFinder(vertices, labels).find(S_s, S_t, **dict(path_options or {}))
-    inner = path.references[1:-1]
-    sides = []
-    transferred = [N_s]
-    if len(inner):
-        closer = pairwise_sq_distance(inner, np.stack([S_s, S_t]))
-        transfer = {"source": DeformationTransfer(S_s, N_s, F), "target": DeformationTransfer(S_t, N_t, F)}
-        for ref, (ds, dt) in zip(inner, closer):
-            side = "source" if ds <= dt else "target"
-            sides.append(side)
-            transferred.append(transfer[side].transfer(ref))
-    transferred.append(N_t)
-    log(f"{len(inner)} references in the database, transferred from {sides}; path length {path.length:.5g}")
-    save_npz(output, database_references=path.references, transferred=np.stack(transferred), faces=F)
-    save_json(summary, {"n_references": int(len(inner)), "transfer_from": sides,
-                        "database_models": models, "database_models_after_interp": int(len(vertices)),
-                        "local_spaces": int(labels.max()) + 1 if len(labels) else 0,
-                        "path_length_per_iteration": path.lengths.tolist(), "finding_path_s": path.time_s,
-                        "references": [{"cluster": int(c), "members": np.asarray(m).tolist(),
-                                        "weights": np.asarray(w).tolist()}
-                                       for c, m, w in zip(path.clusters, path.members, path.weights)]})
+    up = results.load_upsampled(upsampled)
+    space_db = results.load_shape_spaces(upsampled, spaces)
+    refs = pipeline.transfer_references(space_db, results.load_remeshed(remeshed), results.load_fitted(fitted),
+                                        up.faces, path_options, transfer_method)
+    path = refs.path
+    log(f"{len(refs.transfer_from)} references in the database, transferred from {refs.transfer_from}; "
+        f"path length {path.length:.5g}")
+    results.save_transferred(output, refs, up.faces)
+    results.save_json(summary, {"experiment": name, "n_references": int(len(refs.transfer_from)),
+                                "transfer_from": refs.transfer_from, "database_models": int(len(up.kept)),
+                                "database_models_after_interp": int(len(up.vertices)),
+                                "local_spaces": int(space_db.labels.max()) + 1 if len(space_db.labels) else 0,
+                                "path_length_per_iteration": path.lengths.tolist(), "finding_path_s": path.time_s,
+                                "references": [{"cluster": int(c), "members": np.asarray(m).tolist(),
+                                                "weights": np.asarray(w).tolist()}
+                                               for c, m, w in zip(path.clusters, path.members, path.weights)]})
 
 
-def morph_foreign(references, method, output, summary, n_frames=22, interpolation=None):
+def morph_foreign(references, name, method, output, summary, n_frames=defaults.N_FRAMES, interpolation=None):
     """Morph the remeshed input: guided by the transferred references, or a baseline."""
     import time
 
     from morphlib.metrics import morph_metrics
 
-    with np.load(references) as data:
-        transferred, F = data["transferred"], data["faces"]
+    data = results.load_transferred(references)
+    transferred, F = data["transferred"], data["faces"]
     start = time.perf_counter()
-    times = np.linspace(0.0, 1.0, int(n_frames))
-    if method == "datadriven":
-        from morphlib.interpolate import ReferenceGuidedInterpolator
-
-        frames = ReferenceGuidedInterpolator(transferred, F, **dict(interpolation or {})).frames(times)
-    else:
-        from morphlib.morph import baseline_morph
-
-        frames = baseline_morph(method, transferred[0], transferred[-1], F, n_frames=n_frames, align=False).frames
+    result = pipeline.morph_transferred(method, transferred, F, n_frames, interpolation)
     seconds = time.perf_counter() - start
-    metrics = morph_metrics(frames, F, transferred[0])
-    log(f"{method}: {len(frames)} frames in {seconds:.2f} s; worst excess self-intersections "
+    metrics = morph_metrics(result.frames, F, transferred[0])
+    log(f"{method}: {len(result.frames)} frames in {seconds:.2f} s; worst excess self-intersections "
         f"{metrics['self_intersections_excess_max']}")
-    save_npz(output, frames=frames, faces=F, times=times)
-    save_json(summary, {"method": method, "frames": int(len(frames)), "seconds": seconds, **metrics})
+    results.save_morph(output, result.frames, F, result.times)
+    results.save_json(summary, {"experiment": name, "method": method, "frames": int(len(result.frames)),
+                                "n_references": int(len(transferred)) - 2 if method == "datadriven" else 0,
+                                "seconds": seconds, **metrics})
 
 
 def plot_transfer(references, morphs, methods, figure, gifs, title, up="y", azimuth=30.0, elevation=15.0):
@@ -158,12 +128,9 @@ def plot_transfer(references, morphs, methods, figure, gifs, title, up="y", azim
     from morphlib.figures import column_indices, plot_method_comparison, save_morph_gif
     from morphlib.render import Camera
 
-    with np.load(references) as data:
-        database_refs, F = data["database_references"], data["faces"]
-    rows = {}
-    for method, path in zip(methods, morphs):
-        with np.load(path) as data:
-            rows[method] = data["frames"]
+    data = results.load_transferred(references)
+    database_refs, F = data["database_references"], data["faces"]
+    rows = {method: results.load_morph(path)[0] for method, path in zip(methods, morphs)}
     K = len(next(iter(rows.values())))
     columns = column_indices(K, 8)
     # the references on the first row, placed at their (uniform) times
@@ -181,13 +148,16 @@ def plot_transfer(references, morphs, methods, figure, gifs, title, up="y", azim
 
 
 def transfer_table(summaries):
-    """Rows for the report: one per transfer experiment (names from the summary paths)."""
+    """Rows for the report: one per transfer experiment, from the remeshing, fit and reference
+    summaries (a flat list in any order; each names its experiment)."""
+    by_kind = {}
+    for path in summaries:
+        data = results.load_json(path)
+        kind = "remesh" if "quality" in data else "fit" if "closest_names" in data else "refs"
+        by_kind.setdefault(data["experiment"], {})[kind] = data
     rows = []
-    for remesh_json, fit_json, refs_json in summaries:
-        name = Path(remesh_json).parent.name
-        remesh = json.loads(Path(remesh_json).read_text())
-        fit = json.loads(Path(fit_json).read_text())
-        refs = json.loads(Path(refs_json).read_text())
+    for name, parts in by_kind.items():
+        remesh, fit, refs = parts["remesh"], parts["fit"], parts["refs"]
         q = remesh["quality"]
         rows.append({"experiment": name, "input_vertices": remesh["input_vertices"],
                      "template_vertices": remesh["template_vertices"], "landmarks": remesh["landmarks"],

@@ -82,8 +82,33 @@ def _transfer_experiments():
 
 
 TRANSFER = _transfer_experiments()
-# path optimisation is benchmarked on the upsampled horse when it runs, else on the first dataset
-BENCH_DATASET = "sumner_horse_gallop" if "sumner_horse_gallop" in DATASETS else DATASETS[0]
+
+
+def _benchmark_dataset():
+    """The benchmark_speed dataset (the first available of config benchmark.datasets, else the first
+    dataset of the run) and the line that starts that job's log (what was missing, what is used)."""
+    missing = []
+    for name in config["benchmark"]["datasets"]:
+        entry = config["catalogue"].get(name)
+        if entry is None:
+            raise ValueError(
+                f"config: benchmark dataset {name!r} is not in the catalogue "
+                f"(known: {', '.join(sorted(config['catalogue']))})"
+            )
+        path = Path(config["dataset_root"]) / entry["path"] if "path" in entry else None
+        if path is None or path.is_file():
+            break
+        missing.append(f"{name!r} ({path} not found)")
+    else:
+        name = DATASETS[0]
+    if not missing:
+        return name, f"benchmark dataset: {name!r} (config benchmark.datasets)"
+    fallback = "next in benchmark.datasets" if name in config["benchmark"]["datasets"] else "first of datasets"
+    return name, (f"benchmark dataset: configured {', '.join(missing)} unavailable; "
+                  f"using {name!r} ({fallback}) instead")
+
+
+BENCH_DATASET, BENCH_SELECTION = _benchmark_dataset()
 
 
 wildcard_constraints:

@@ -69,7 +69,11 @@ rule plot_rank_fit:
     input:
         expand("results/distances/{dataset}.npz", dataset=DATASETS),
     output:
-        figure=report("results/figures/rank_fit.png", category="Figure 1: distance rank fit"),
+        figure=report(
+            "results/figures/rank_fit.png",
+            caption="../report/rank_fit.rst",
+            category="Figure 1: distance rank fit",
+        ),
         table="results/figures/rank_fit.tsv",
     params:
         datasets=DATASETS,
@@ -90,6 +94,7 @@ rule plot_database:
     output:
         report(
             "results/figures/{character}_database.png",
+            caption="../report/database_grid.rst",
             category="Database",
             labels={"figure": "database poses", "character": "{character}"},
         ),

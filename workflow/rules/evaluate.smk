@@ -30,6 +30,7 @@ rule plot_comparison:
     output:
         figure=report(
             "results/figures/{dataset}/{experiment}/comparison.png",
+            caption="../report/comparison.rst",
             category="Morph comparisons",
             subcategory="{dataset}",
             labels={"dataset": "{dataset}", "experiment": "{experiment}", "figure": "methods"},
@@ -39,12 +40,14 @@ rule plot_comparison:
                 "results/figures/{{dataset}}/{{experiment}}/{method}.gif",
                 method=config["evaluation"]["methods"],
             ),
+            caption="../report/animations.rst",
             category="Morph animations",
             subcategory="{dataset}",
             labels={"dataset": "{dataset}", "experiment": "{experiment}", "figure": "animations"},
         ),
         strip=report(
             "results/figures/{dataset}/{experiment}/strip.png",
+            caption="../report/strip.rst",
             category="Morph strips",
             subcategory="{dataset}",
             labels={"dataset": "{dataset}", "experiment": "{experiment}", "figure": "strip"},
@@ -68,6 +71,7 @@ rule plot_cluster:
     output:
         report(
             "results/figures/{dataset}/cluster.png",
+            caption="../report/cluster.rst",
             category="Figure 2: upsampling cluster",
             labels={"dataset": "{dataset}", "figure": "cluster"},
         ),
@@ -91,11 +95,13 @@ rule plot_path:
     output:
         references=report(
             "results/figures/{dataset}/{experiment}/references.png",
+            caption="../report/references.rst",
             category="Figure 3: reference models",
             labels={"dataset": "{dataset}", "experiment": "{experiment}", "figure": "references"},
         ),
         displacement=report(
             "results/figures/{dataset}/{experiment}/displacement.png",
+            caption="../report/displacement.rst",
             category="Figure 5: convergence",
             labels={"dataset": "{dataset}", "experiment": "{experiment}", "figure": "displacement"},
         ),

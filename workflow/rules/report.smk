@@ -3,7 +3,6 @@
 
 rule make_report:
     input:
-        databases=expand("results/database/{dataset}.npz", dataset=DATASETS),
         upsampled=expand("results/upsampled/{dataset}/full.json", dataset=DATASETS),
         paths=[f"results/path/{d}/{e}.json" for d in DATASETS for e in showcase_of(d)],
         morphs=[f"results/morph/{d}/{e}/datadriven.json" for d in DATASETS for e in showcase_of(d)]
@@ -16,24 +15,13 @@ rule make_report:
             f"results/transfer/{name}/{method}.json" for name in TRANSFER for method in config["transfer"]["methods"]
         ],
     output:
-        index=report("results/report/index.md", category="Report"),
-        table1=report("results/report/table1.csv", category="Report"),
+        index=report("results/report/index.md", caption="../report/report_index.rst", category="Report"),
+        table1=report("results/report/table1.csv", caption="../report/table1.rst", category="Report"),
         table1_md="results/report/table1.md",
-        metrics=report("results/report/metrics.csv", category="Report"),
+        metrics=report("results/report/metrics.csv", caption="../report/metrics.rst", category="Report"),
         metrics_md="results/report/metrics.md",
     params:
         datasets=DATASETS,
-        transfer=[transfer_files(name) for name in TRANSFER],
-        paths=[[f"results/path/{d}/{e}.json" for e in showcase_of(d)] for d in DATASETS],
-        morphs=[
-            [f"results/morph/{d}/{e}/datadriven.json" for e in showcase_of(d)]
-            if "datadriven" in config["evaluation"]["methods"]
-            else []
-            for d in DATASETS
-        ],
-        metric_datasets=[
-            d for d in DATASETS for e in experiments_of(d) for m in config["evaluation"]["methods"]
-        ],
     log:
         "logs/make_report/all.log",
     benchmark:

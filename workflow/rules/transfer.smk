@@ -62,7 +62,7 @@ rule transfer_references:
 
 rule morph_foreign:
     input:
-        "results/transfer/{name}/references.npz",
+        references="results/transfer/{name}/references.npz",
     output:
         morph="results/transfer/{name}/{method}.npz",
         summary="results/transfer/{name}/{method}.json",
@@ -86,11 +86,13 @@ rule plot_transfer:
     output:
         figure=report(
             "results/figures/transfer/{name}/comparison.png",
+            caption="../report/transfer.rst",
             category="Figures 9-10: inputs outside the database",
             labels={"experiment": "{name}", "figure": "transfer"},
         ),
         gifs=report(
             expand("results/figures/transfer/{{name}}/{method}.gif", method=config["transfer"]["methods"]),
+            caption="../report/transfer_animations.rst",
             category="Figures 9-10: inputs outside the database",
             labels={"experiment": "{name}", "figure": "animations"},
         ),

@@ -99,6 +99,20 @@ properties:
           required: [database, input, source, target, landmarks]
           additionalProperties: false
     required: [lambda, methods, experiments]
+  benchmark:
+    type: object
+    description: speed benchmark (rule benchmark_speed)
+    properties:
+      datasets:
+        type: array
+        items: {type: string}
+        minItems: 1
+        description: catalogue datasets in order of preference; the first available one is used, else the first of `datasets`
+      quick:
+        type: boolean
+        description: smaller icosphere, no rows on the dataset's mesh, one cvxpy run per path
+    required: [datasets, quick]
+    additionalProperties: false
   catalogue:
     type: object
     additionalProperties:
@@ -137,4 +151,4 @@ properties:
         - required: [path]
         - required: [procedural]
 required: [datasets, dataset_root, seed, procedural, align, rank_fit, upsample, path, interpolation, evaluation,
-           transfer, catalogue]
+           transfer, benchmark, catalogue]

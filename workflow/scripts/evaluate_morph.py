@@ -3,5 +3,6 @@ from morphlib.stages.evaluate import evaluate_morph
 
 with logged(snakemake):
     evaluate_morph(snakemake.input.morph, snakemake.input.aligned, snakemake.input.upsampled,
-                   snakemake.input.experiments, snakemake.wildcards.experiment, snakemake.wildcards.method,
+                   snakemake.input.experiments, snakemake.wildcards.dataset, snakemake.wildcards.experiment,
+                   snakemake.wildcards.method,
                    snakemake.output.metrics, snakemake.output.frames)

@@ -1,7 +1,9 @@
 """Speed of the path optimisation (Sec. 3.3): fast Gram/active-set solver against cvxpy.
 
-Run ``python -m morphlib.bench_path [database.npz]`` for the horse numbers (upsampled with a
-linear stand-in unless ``--arap``).
+Run ``python workflow/benchmarks/path_solvers.py DATABASE.npz`` (e.g. the horse gallop under the
+config's ``dataset_root``) for one database's numbers (upsampled with a linear stand-in unless
+``--arap``). The workflow's rule ``benchmark_speed`` calls :func:`benchmark_path` on the upsampled
+database of the benchmark dataset (``speed_stage.py``).
 """
 
 import argparse
@@ -11,7 +13,7 @@ import time
 
 import numpy as np
 
-from .path import ReferencePathFinder
+from morphlib.path import ReferencePathFinder
 
 
 def benchmark_path(vertices, labels, pairs, repeats=5, peer_repeats=1, mesh="", **find_kwargs):
@@ -79,17 +81,18 @@ def benchmark_path(vertices, labels, pairs, repeats=5, peer_repeats=1, mesh="", 
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("database", nargs="?",
-                        default="/work/shared/datasets/sumner_horse_gallop/sumner_horse_gallop.npz")
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("database", help="database .npz (vertices, faces), e.g. "
+                        "<dataset_root>/sumner_horse_gallop/sumner_horse_gallop.npz")
     parser.add_argument("--pairs", default="0:24,5:40")
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--peer-repeats", type=int, default=1)
     parser.add_argument("--arap", action="store_true", help="upsample with ARAP interpolation")
     args = parser.parse_args(argv)
 
-    from .shape_space import cluster_shapes
-    from .upsample import upsample_database
+    from morphlib.shape_space import cluster_shapes
+    from morphlib.upsample import upsample_database
 
     data = np.load(args.database)
     V = data["vertices"].astype(np.float64)

@@ -1,10 +1,11 @@
 """Speed benchmark of the ARAP machinery against peers, measured side by side in one run.
 
-Run ``python -m morphlib.bench --out results/benchmarks/speed.csv [--quick]``. Each row is the
-median wall-clock time of ``repeats`` (>= 5) runs of our step and of the peer step on the same
-mesh and matrix:
+Run ``python workflow/benchmarks/speed.py --out results/benchmarks/speed.csv [--quick]
+[--database DATABASE.npz]`` (the workflow runs it as rule ``benchmark_speed``, see
+``speed_stage.py``). Each row is the median wall-clock time of ``repeats`` (>= 5) runs of our
+step and of the peer step on the same mesh and matrix:
 
-* ``factorisation``: :class:`morphlib.arap.SparseCholesky` of ``2 L + gamma I`` vs
+* ``factorisation``: :class:`morphlib.factorization.SparseCholesky` of ``2 L + gamma I`` vs
   ``scipy.sparse.linalg.splu`` of the same matrix;
 * ``iteration_5refs``: one local/global iteration of reference-guided interpolation with 5
   references of non-negligible weight vs one iteration of libigl's ARAP
@@ -14,8 +15,11 @@ mesh and matrix:
   the factorisation) vs 20 frames of libigl ARAP (precomputation once, 3 single-iteration
   solves per frame, handles at 2% of the vertices following the linear interpolation).
 
-Extra rows (e.g. path optimisation from another module) are added with :func:`add_rows_hook`:
-a hook is a callable ``hook(rows, quick)`` that appends rows built with :func:`make_row`.
+The three rows run on a synthetic twisted icosphere and, unless ``quick``, on 5 models of a
+database file (``--database``; the workflow passes the benchmark dataset's
+``results/database/<dataset>.npz``, read from the config's ``dataset_root``). Extra rows (e.g.
+path optimisation, ``path_solvers.py``) are added by the ``hooks`` of :func:`run`: callables
+``hook(rows, quick)`` that append rows built with :func:`make_row`.
 """
 
 import argparse
@@ -28,21 +32,11 @@ import numpy as np
 import scipy.sparse as sp
 
 from morphlib import synthetic
-from morphlib.arap import ARAPSystem, SparseCholesky
+from morphlib.arap import ARAPSystem
+from morphlib.factorization import SparseCholesky
 from morphlib.interpolate import ReferenceGuidedInterpolator
 
 COLUMNS = ["step", "mesh", "vertices", "ours_s", "peer", "peer_s", "ratio"]
-HORSE = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "datasets",
-                     "sumner_horse_gallop", "sumner_horse_gallop.npz")
-HORSE_ABS = "/work/shared/datasets/sumner_horse_gallop/sumner_horse_gallop.npz"
-
-_HOOKS = []
-
-
-def add_rows_hook(hook):
-    """Register ``hook(rows, quick)``, called after the built-in rows; returns ``hook``."""
-    _HOOKS.append(hook)
-    return hook
 
 
 def make_row(step, mesh, vertices, ours_s, peer, peer_s):
@@ -50,17 +44,6 @@ def make_row(step, mesh, vertices, ours_s, peer, peer_s):
     return {"step": step, "mesh": mesh, "vertices": int(vertices), "ours_s": float(ours_s),
             "peer": peer, "peer_s": float(peer_s),
             "ratio": float(ours_s) / float(peer_s) if peer_s > 0 else float("nan")}
-
-
-def median_time(fn, repeats=5, setup=None):
-    """Median wall-clock seconds of ``fn(setup())`` (or ``fn()``) over ``repeats`` runs."""
-    times = []
-    for _ in range(repeats):
-        arg = setup() if setup is not None else None
-        start = time.perf_counter()
-        fn(arg) if setup is not None else fn()
-        times.append(time.perf_counter() - start)
-    return float(np.median(times))
 
 
 def side_by_side(ours, peer, repeats=5):
@@ -93,16 +76,14 @@ def twisted_sphere_references(level=5, K=5, max_twist=np.pi / 2, bend=0.6):
     return np.stack(refs), F
 
 
-def horse_references(K=5):
-    """K frames of one horse gallop cycle (every 5th frame from frame 1; the cycle is 24 frames
-    long, so frame 25 would repeat frame 1), or None when the dataset is absent."""
-    for path in (HORSE_ABS, HORSE):
-        if os.path.exists(path):
-            data = np.load(path)
-            V = data["vertices"].astype(np.float64)
-            idx = np.linspace(1, min(len(V) - 1, 1 + 5 * (K - 1)), K).astype(int)
-            return V[idx], data["faces"].astype(np.int64)
-    return None
+def database_references(path, K=5):
+    """K models of the database file ``path`` (``vertices``, ``faces``): every 5th model from model
+    1 (for the horse gallop, whose cycle is 24 frames long, one cycle: frame 25 would repeat 1)."""
+    with np.load(path) as data:
+        V = data["vertices"].astype(np.float64)
+        F = data["faces"].astype(np.int64)
+    idx = np.linspace(1, min(len(V) - 1, 1 + 5 * (K - 1)), K).astype(int)
+    return V[idx], F
 
 
 def bench_mesh(name, refs, F, rows, repeats=5, frames=20, iterations=3):
@@ -163,19 +144,22 @@ def bench_mesh(name, refs, F, rows, repeats=5, frames=20, iterations=3):
                          f"igl ARAP {frames} frames x {iterations} iter", peer))
 
 
-def run(out=None, quick=False, repeats=5, hooks=None):
-    """Run every benchmark, write the CSV to ``out`` (if given) and return the rows."""
+def run(out=None, quick=False, repeats=5, hooks=None, database=None, mesh=None):
+    """Run every benchmark, write the CSV to ``out`` (if given) and return the rows.
+
+    ``database``: a database .npz whose models 1, 6, 11, 16, 21 are benchmarked too (not when
+    ``quick``), under the name ``mesh`` (default: the file's stem).
+    """
     rows = []
     level = 4 if quick else 5
     refs, F = twisted_sphere_references(level)
     bench_mesh(f"icosphere({level}) twisted", refs, F, rows, repeats)
-    if not quick:
-        horse = horse_references()
-        if horse is not None:
-            bench_mesh("horse_gallop", horse[0], horse[1], rows, repeats)
-        else:
-            print("morphlib.bench: horse dataset absent, skipped", file=sys.stderr)
-    for hook in list(_HOOKS) + list(hooks or []):
+    if database is not None and not quick:
+        refs, F = database_references(database)
+        bench_mesh(mesh or os.path.splitext(os.path.basename(database))[0], refs, F, rows, repeats)
+    elif database is None:
+        print("speed benchmark: no database given, only the synthetic icosphere rows", file=sys.stderr)
+    for hook in hooks or []:
         hook(rows, quick)
     if out is not None:
         os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
@@ -189,14 +173,15 @@ def run(out=None, quick=False, repeats=5, hooks=None):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(prog="python -m morphlib.bench", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--out", default="results/benchmarks/speed.csv")
-    parser.add_argument("--quick", action="store_true", help="smaller mesh, no horse")
+    parser.add_argument("--database", help="database .npz (vertices, faces) benchmarked beside the icosphere")
+    parser.add_argument("--quick", action="store_true", help="smaller icosphere, no database rows")
     parser.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args(argv)
     if args.repeats < 5:
         parser.error("--repeats must be at least 5")
-    rows = run(args.out, quick=args.quick, repeats=args.repeats)
+    rows = run(args.out, quick=args.quick, repeats=args.repeats, database=args.database)
     width = max(len(r["step"]) for r in rows)
     for r in rows:
         print(f"{r['step']:<{width}}  {r['mesh']:<22} n={r['vertices']:>6}  ours {r['ours_s']:.4f}s"

@@ -1,4 +1,6 @@
-"""The speed benchmark stage: morphlib.bench plus path optimisation against cvxpy."""
+"""The speed benchmark stage (rule ``benchmark_speed``): ``speed.py`` plus path optimisation
+against cvxpy (``path_solvers.py``), on the benchmark dataset chosen by the config's ``benchmark``
+entry (see ``workflow/rules/common.smk``)."""
 
 import json
 
@@ -9,11 +11,21 @@ from morphlib.io import atomic_output
 from morphlib.stages.common import log
 
 
-def benchmark_speed(output, path_checks, upsampled, spaces, experiments_json, dataset, quick=False, pairs=2):
+def benchmark_speed(output, path_checks, database, upsampled, spaces, experiments_json, dataset, quick=False,
+                    pairs=2, selection=None):
     """Write ``speed.csv`` (``step, mesh, vertices, ours_s, peer, peer_s, ratio``, ratio = ours / peer,
-    medians of >= 5 side-by-side runs) and the path checks (same path, length agreement)."""
-    from morphlib.bench import make_row, run
-    from morphlib.bench_path import benchmark_path
+    medians of >= 5 side-by-side runs) and the path checks (same path, length agreement).
+
+    ``database`` (5 of its models: ARAP rows), ``upsampled``, ``spaces`` and ``experiments_json``
+    (path rows) belong to the benchmark dataset ``dataset``; ``selection`` is the line saying how
+    it was chosen (which configured dataset was missing, what is used instead), logged first.
+    """
+    from path_solvers import benchmark_path
+    from speed import make_row, run
+
+    log(selection or f"benchmark dataset: {dataset}")
+    if quick:
+        log("quick mode: smaller icosphere, no rows on the dataset's mesh, one cvxpy run per path")
 
     with np.load(upsampled) as data:
         vertices, kept = data["vertices"], data["kept"]
@@ -35,7 +47,7 @@ def benchmark_speed(output, path_checks, upsampled, spaces, experiments_json, da
             checks.append(row)
 
     with atomic_output(output) as tmp:
-        rows = run(str(tmp), quick=quick, hooks=[path_rows])
+        rows = run(str(tmp), quick=quick, hooks=[path_rows], database=database, mesh=dataset)
     with atomic_output(path_checks) as tmp:
         pd.DataFrame(checks).to_csv(tmp, index=False, float_format="%.6g")
     for row in rows:

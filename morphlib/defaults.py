@@ -1,0 +1,45 @@
+"""The defaults of the method, defined once. The CLI, the Python API and ``config/config.yaml``
+(whose comments point here) all take their values from this module."""
+
+#: frames in a morph, source and target included (20 in-between, as in the paper's figures)
+N_FRAMES = 22
+
+#: databases with fewer models than this are upsampled (Sec. 3.2: "e.g. under 200")
+UPSAMPLE_MAX_SIZE = 200
+
+#: Eq. 8 closeness weight, relative to the mesh (paper: lambda in [0.2, 1])
+FIT_LAMBDA = 0.5
+
+#: Eq. 8 fit iterations
+FIT_ITERATIONS = 10
+
+#: Gaussian width of the reference weights omega_k(t) ~ exp(-eps |t - t_k|^2) (Eq. 6; paper: 6)
+EPS = 6.0
+
+#: per-vertex closeness to the references (Eq. 5; paper: 0.001)
+GAMMA = 1e-3
+
+#: local/global iterations per frame (Sec. 4: "three iterations are sufficient")
+ITERATIONS = 3
+
+#: reference times: "uniform" (paper, t_k = (k-1)/(N_R-1)) or "distance" (cumulative Eq. 1)
+TIME_SPACING = "uniform"
+
+#: path variant (see morphlib.pipeline.PATH_VARIANTS): "paper", "discrete" or "neighbourhood"
+PATH_VARIANT = "paper"
+
+#: path solver: "fast" (active-set QP on Gram matrices) or "cvxpy" (the paper's CVX formulation)
+PATH_SOLVER = "fast"
+
+#: alternation of Sec. 3.3: at most this many iterations, stop when the length changes less than tol
+PATH_MAX_ITERATIONS = 50
+PATH_TOL = 1e-9
+
+#: how the deformation of a reference is fused onto an input outside the database (Sec. 3.5)
+TRANSFER_METHOD = "poisson"
+
+#: model every other model is rigidly aligned to (Sec. 3.1)
+ALIGN_REFERENCE = 0
+
+#: seed of every random choice
+SEED = 0

@@ -1,0 +1,667 @@
+"""The one orchestration of the method: every step on its own, and the two compositions.
+
+The command line, the Python API and the workflow stages all call these functions::
+
+    database -> align_database -> build_shape_spaces (upsample, cluster)      offline, Sec. 3.1-3.2
+             -> find_path                                                     online,  Sec. 3.3
+             -> [remesh_inputs -> fit_inputs -> transfer_references]          inputs outside, Sec. 3.5
+             -> interpolate (or baseline)                                     Sec. 3.4
+             -> place_in_source_frame
+
+Placement convention. Every step works in the *aligned database frame*: each model rigidly
+aligned onto model ``reference`` (Sec. 3.1); an input outside the database is remeshed and rigidly
+aligned onto that template, and the target end (input and Eq. 8 fit alike) is rigidly aligned onto
+the source end. The workflow stores frames in that frame, so that every method of an experiment
+shares one set of coordinates. :func:`morph` and :func:`morph_foreign` (CLI and API) then move the
+frames by one rigid motion into the source's own position: for a database model the inverse of
+its alignment, for a mesh file the Procrustes motion of its landmarks.
+"""
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from morphlib import defaults
+from morphlib.errors import MorphlibError
+
+METHODS = ("datadriven", "arap", "poisson", "linear")
+
+
+# ---------------------------------------------------------------------------------------- results
+@dataclass
+class ShapeSpaceDatabase:
+    """The offline stage: upsampled database and its local shape spaces.
+
+    Attributes
+    ----------
+    vertices : (M, n, 3) float64
+        Original models first, then the interpolated ones.
+    provenance : (M, 2) int64
+        ``(i, -1)`` for original model ``i`` of the (variant) database, ``(i, j)`` for a model
+        interpolated half-way between originals ``i`` and ``j``.
+    labels : (M,) int64
+        Local shape space of every model.
+    exemplars : (m,) int64
+        Affinity Propagation exemplar of each local space.
+    upsample_labels : (N,) int64 or None
+        Clusters used for upsampling (None when the database was large enough).
+    upsample_s, cluster_s : float
+        Wall-clock seconds of the two offline steps.
+    """
+
+    vertices: np.ndarray = field(repr=False)
+    provenance: np.ndarray = field(repr=False)
+    labels: np.ndarray
+    exemplars: np.ndarray
+    upsample_labels: object = None
+    upsample_s: float = 0.0
+    cluster_s: float = 0.0
+    _finder: object = field(default=None, repr=False, compare=False)
+
+    @property
+    def n_original(self):
+        return int(np.count_nonzero(self.provenance[:, 1] < 0))
+
+    @property
+    def n_models(self):
+        return len(self.vertices)
+
+    @property
+    def finder(self):
+        """The :class:`~morphlib.path.ReferencePathFinder` of these spaces (Gram matrix computed once)."""
+        if self._finder is None:
+            from morphlib.path import ReferencePathFinder
+
+            self._finder = ReferencePathFinder(self.vertices, self.labels)
+        return self._finder
+
+
+@dataclass
+class MorphResult:
+    """Frames of a morph and what produced them.
+
+    Attributes
+    ----------
+    frames : (K, n, 3) float64
+        ``frames[0]`` is the source, ``frames[-1]`` the target.
+    times : (K,) float64
+    method : str
+    references : (R, n, 3) float64 or None
+        Reference models (source first, target last) of the data-driven method.
+    reference_times : (R,) float64 or None
+    path : morphlib.path.PathResult or None
+    displacement : list of list of float
+        Per frame, the average vertex displacement (Eq. 1 form) after each iteration (Figure 5).
+    timings : dict
+        ``path_s``, ``factor_s``, ``iteration_s`` (mean seconds per iteration), ``total_s``.
+    """
+
+    frames: np.ndarray = field(repr=False)
+    times: np.ndarray
+    method: str
+    references: object = field(default=None, repr=False)
+    reference_times: object = None
+    path: object = field(default=None, repr=False)
+    displacement: list = field(default_factory=list, repr=False)
+    timings: dict = field(default_factory=dict)
+
+    def summary(self, space_db=None):
+        """JSON-ready description: references chosen, path length per iteration, timings."""
+        out = {"method": self.method, "frames": int(len(self.frames)), "n_references": 0, "timings": self.timings}
+        if self.path is not None:
+            refs = describe_references(self.path, space_db.provenance if space_db is not None else None)
+            for k, entry in enumerate(refs):
+                entry.update(index=k + 1, time=float(self.reference_times[k + 1]))
+            out.update({
+                "references": refs,
+                "n_references": len(refs),
+                "reference_times": [float(t) for t in self.reference_times],
+                "path_length_per_iteration": [float(x) for x in self.path.lengths],
+                "path_iterations": int(self.path.iterations),
+                "path_solver": self.path.solver,
+                "local_spaces": bool(self.path.local_spaces),
+            })
+        if self.displacement:
+            out["displacement_per_iteration"] = {
+                "mean": np.mean(self.displacement, axis=0).tolist(),
+                "max": np.max(self.displacement, axis=0).tolist(),
+            }
+        return out
+
+
+@dataclass
+class FittedInputs:
+    """Eq. 8 fits of the remeshed ends (Sec. 3.5).
+
+    Attributes
+    ----------
+    closest : (2,) int64
+        Indices (into the searched models) of the closest models S_S, S_T.
+    fitted : (2, n, 3) float64
+        Ŝ_S, Ŝ_T: the closest models deformed as rigidly as possible towards the inputs.
+    """
+
+    closest: np.ndarray
+    fitted: np.ndarray = field(repr=False)
+
+
+@dataclass
+class TransferredReferences:
+    """References of an input outside the database (Sec. 3.5).
+
+    Attributes
+    ----------
+    path : morphlib.path.PathResult
+        The path between Ŝ_S and Ŝ_T in the database.
+    transferred : (R, n, 3) float64
+        N̂_S, the references transferred onto the input, N̂_T (aligned onto N̂_S).
+    transfer_from : list of str
+        Per intermediate reference, "source" or "target": the end it was transferred from.
+    """
+
+    path: object = field(repr=False)
+    transferred: np.ndarray = field(repr=False)
+    transfer_from: list = field(default_factory=list)
+
+
+def describe_references(path, provenance=None):
+    """JSON-ready list of a path's intermediate references: cluster, members and weights (largest
+    first, weights above 1e-9), and with ``provenance (M, 2)`` each member's provenance."""
+    refs = []
+    for cluster, members, weights in zip(path.clusters, path.members, path.weights):
+        members, weights = np.asarray(members), np.asarray(weights)
+        order = np.argsort(-weights)
+        order = order[weights[order] > 1e-9]
+        entry = {"cluster": int(cluster), "members": [int(m) for m in members[order]],
+                 "weights": [float(w) for w in weights[order]]}
+        if provenance is not None:
+            entry["provenance"] = [provenance[m].tolist() for m in members[order]]
+        refs.append(entry)
+    return refs
+
+
+# ---------------------------------------------------------------------------------- offline steps
+def upsample(vertices, F, max_size=defaults.UPSAMPLE_MAX_SIZE, preference=None, seed=defaults.SEED,
+             interpolation=None, show_progress=True):
+    """Sec. 3.2 step 1: :func:`morphlib.upsample.upsample_database` with ARAP pair interpolation.
+
+    Parameters
+    ----------
+    vertices : (N, n, 3) float64
+        Rigidly aligned database.
+    F : (m, 3) int64
+    max_size : int
+        Databases with fewer models are upsampled.
+    preference : float, optional
+        Affinity Propagation preference (default: median similarity).
+    interpolation : dict, optional
+        Options of the ARAP pair interpolation.
+
+    Returns
+    -------
+    morphlib.upsample.UpsampleResult
+    """
+    from morphlib.interpolate import arap_interpolate_pair
+    from morphlib.upsample import upsample_database
+
+    return upsample_database(vertices, F, max_size=max_size, interpolate=arap_interpolate_pair,
+                             preference=preference, random_state=seed, show_progress=show_progress,
+                             **(interpolation or {}))
+
+
+def cluster(upsampled, preference=None, seed=defaults.SEED, upsample_s=0.0):
+    """Sec. 3.2 step 2: local shape spaces (Affinity Propagation) of an upsampled database.
+
+    Parameters
+    ----------
+    upsampled : morphlib.upsample.UpsampleResult
+        Or any object with ``vertices (M, n, 3)``, ``provenance (M, 2)`` and ``labels``.
+
+    Returns
+    -------
+    ShapeSpaceDatabase
+    """
+    from morphlib.shape_space import cluster_shapes
+
+    start = time.perf_counter()
+    spaces = cluster_shapes(upsampled.vertices, preference=preference, random_state=seed)
+    return ShapeSpaceDatabase(upsampled.vertices, upsampled.provenance, spaces.labels, spaces.exemplars,
+                              upsampled.labels, upsample_s, time.perf_counter() - start)
+
+
+def build_shape_spaces(vertices, F, max_size=defaults.UPSAMPLE_MAX_SIZE, preference=None, seed=defaults.SEED,
+                       interpolation=None, show_progress=True):
+    """The whole offline stage (Sec. 3.2): :func:`upsample`, then :func:`cluster`.
+
+    Returns
+    -------
+    ShapeSpaceDatabase
+    """
+    start = time.perf_counter()
+    upsampled = upsample(vertices, F, max_size, preference, seed, interpolation, show_progress)
+    return cluster(upsampled, preference, seed, upsample_s=time.perf_counter() - start)
+
+
+#: path variants: which offline spaces (Sec. 3.2), whether the path blends inside them (Sec. 3.3),
+#: and the reference times of the interpolation (Sec. 3.4)
+PATH_VARIANTS = {
+    # Sec. 3.2-3.3 as published: upsampled database, Affinity Propagation spaces, uniform t_k
+    "paper": {"spaces": "upsampled", "local_spaces": True, "time_spacing": "uniform"},
+    # the original models only, one Dijkstra over them, t_k by distance along the path
+    "discrete": {"spaces": "originals", "local_spaces": False, "time_spacing": "distance"},
+    # small spaces of mutually near originals (no upsampling): blends stay next to real poses
+    "neighbourhood": {"spaces": "neighbourhoods", "local_spaces": True, "time_spacing": "distance"},
+}
+
+
+def variant_spaces(vertices, F, variant=defaults.PATH_VARIANT, max_size=defaults.UPSAMPLE_MAX_SIZE,
+                   preference=None, seed=defaults.SEED, interpolation=None, show_progress=True):
+    """The offline stage of a :data:`PATH_VARIANTS` entry: a ShapeSpaceDatabase.
+
+    ``paper`` runs :func:`build_shape_spaces`; ``discrete`` and ``neighbourhood`` use the original
+    models only, each its own space or grouped by :func:`morphlib.shape_space.neighbourhood_shapes`.
+    """
+    from morphlib.shape_space import neighbourhood_shapes
+
+    spec = variant_spec(variant)
+    if spec["spaces"] == "upsampled":
+        return build_shape_spaces(vertices, F, max_size, preference, seed, interpolation, show_progress)
+    vertices = np.asarray(vertices, dtype=np.float64)
+    N = len(vertices)
+    provenance = np.stack([np.arange(N), np.full(N, -1)], axis=1).astype(np.int64)
+    start = time.perf_counter()
+    if spec["spaces"] == "originals":
+        labels, exemplars = np.arange(N, dtype=np.int64), np.arange(N, dtype=np.int64)
+    else:
+        spaces = neighbourhood_shapes(vertices)
+        labels, exemplars = spaces.labels, spaces.exemplars
+    return ShapeSpaceDatabase(vertices, provenance, labels, exemplars, None, 0.0, time.perf_counter() - start)
+
+
+def variant_spec(variant):
+    if variant not in PATH_VARIANTS:
+        raise MorphlibError(f"unknown path variant {variant!r} (expected one of {', '.join(PATH_VARIANTS)})")
+    return PATH_VARIANTS[variant]
+
+
+def variant_options(variant, path_options=None, interpolation=None):
+    """``(path_options, interpolation)`` with the variant's ``local_spaces`` and ``time_spacing``
+    (an explicit ``time_spacing`` in ``interpolation`` wins)."""
+    spec = variant_spec(variant)
+    path_options = {"local_spaces": spec["local_spaces"], **(path_options or {})}
+    interpolation = {"time_spacing": spec["time_spacing"], **(interpolation or {})}
+    return path_options, interpolation
+
+
+# ----------------------------------------------------------------------------------- online steps
+def find_path(space_db, source, target, **path_options):
+    """Sec. 3.3: the shortest path of references from ``source`` to ``target``.
+
+    Parameters
+    ----------
+    space_db : ShapeSpaceDatabase
+    source, target : (n, 3) float64
+        In the aligned database frame.
+    **path_options
+        ``solver``, ``local_spaces``, ``max_iterations``, ``tol`` of
+        :meth:`morphlib.path.ReferencePathFinder.find`.
+
+    Returns
+    -------
+    morphlib.path.PathResult
+    """
+    options = {"solver": defaults.PATH_SOLVER, "max_iterations": defaults.PATH_MAX_ITERATIONS,
+               "tol": defaults.PATH_TOL, **path_options}
+    return space_db.finder.find(source, target, **options)
+
+
+def interpolate(references, F, n_frames=defaults.N_FRAMES, interpolation=None, path=None, show_progress=False):
+    """Sec. 3.4: frames guided by ``references (R, n, 3)`` (source first, target last).
+
+    Returns
+    -------
+    MorphResult
+        With ``timings`` ``factor_s``, ``iteration_s``, ``interpolation_s`` (and ``path_s`` when
+        ``path`` is given).
+    """
+    from morphlib.interpolate import ReferenceGuidedInterpolator
+    from morphlib.progress import progress
+
+    check_frames(n_frames)
+    start = time.perf_counter()
+    interpolator = ReferenceGuidedInterpolator(references, F, **(interpolation or {}))
+    times = np.linspace(0.0, 1.0, int(n_frames))
+    steps = progress(times, desc="interpolating frames") if show_progress else times
+    frames = np.stack([interpolator.frame(t) for t in steps])
+    timings = {"factor_s": float(interpolator.factor_s), "iteration_s": interpolator.mean_iteration_s,
+               "interpolation_s": time.perf_counter() - start}
+    if path is not None:
+        timings = {"path_s": float(path.time_s), **timings}
+    return MorphResult(frames=frames, times=times, method="datadriven", references=np.asarray(references),
+                       reference_times=np.asarray(interpolator.times, dtype=np.float64), path=path,
+                       displacement=[list(record.displacement) for record in interpolator.history],
+                       timings=timings)
+
+
+def baseline(method, source, target, F, n_frames=defaults.N_FRAMES):
+    """A geometric baseline ("arap", "poisson", "linear") between two shapes already in one frame.
+
+    Returns
+    -------
+    MorphResult
+    """
+    from morphlib.baselines import make_interpolator
+
+    check_frames(n_frames)
+    start = time.perf_counter()
+    interpolator = make_interpolator(method, source, target, F, align=False)
+    setup_s = time.perf_counter() - start
+    times = np.linspace(0.0, 1.0, int(n_frames))
+    frames = interpolator.frames(times)
+    return MorphResult(frames=frames, times=times, method=method,
+                       timings={"setup_s": setup_s, "total_s": time.perf_counter() - start})
+
+
+def morph_pair(method, space_db, source, target, F, n_frames=defaults.N_FRAMES, path_options=None,
+               interpolation=None, show_progress=False):
+    """``method`` between two shapes of the aligned frame: the path and guided interpolation
+    (``"datadriven"``) or a baseline. Returns a MorphResult."""
+    check_method(method)
+    if method != "datadriven":
+        return baseline(method, source, target, F, n_frames)
+    start = time.perf_counter()
+    path = find_path(space_db, source, target, **(path_options or {}))
+    result = interpolate(path.references, F, n_frames, interpolation, path=path, show_progress=show_progress)
+    result.timings["total_s"] = time.perf_counter() - start
+    return result
+
+
+# ------------------------------------------------------------------------- inputs outside (3.5)
+def closest_pose_by_landmarks(models, V, pairs):
+    """Index of the model whose landmarks best match the input's after a similarity alignment.
+
+    Parameters
+    ----------
+    models : (N, n, 3) float64
+        Candidate templates (database models, one connectivity).
+    V : (p, 3) float64
+        The input mesh's vertices.
+    pairs : (L, 2) int64
+        Landmark pairs (template vertex, input vertex).
+
+    Returns
+    -------
+    index : int
+    rms : (N,) float64
+        Landmark RMS residual of each model after the best similarity transform, in units of the
+        input's landmark spread.
+    """
+    from morphlib.align import similarity_transform
+
+    Q = np.asarray(V, dtype=np.float64)[pairs[:, 1]]
+    spread = np.sqrt(((Q - Q.mean(0)) ** 2).sum(1).mean())
+    rms = np.empty(len(models))
+    for i, model in enumerate(models):
+        P = model[pairs[:, 0]]
+        M = similarity_transform(P, Q, scale=True)
+        rms[i] = np.sqrt((((P @ M[:3, :3].T + M[:3, 3]) - Q) ** 2).sum(1).mean()) / max(spread, 1e-300)
+    return int(np.argmin(rms)), rms
+
+
+def remesh_inputs(templates, F, inputs, landmarks, template=0, say=print, **remesh_options):
+    """Remesh each input mesh to the database connectivity, registering from the database model
+    closest to it in pose (:func:`closest_pose_by_landmarks`), then align it onto
+    ``templates[template]``.
+
+    Parameters
+    ----------
+    templates : (N, n, 3) float64
+        Aligned database models (connectivity ``F``).
+    F : (m, 3) int64
+    inputs : list of (V (p, 3), F_in (q, 3))
+    landmarks : list of (L, 2) int64
+        Per input, pairs (template vertex, input vertex).
+    template : int
+        The model the remeshed inputs are aligned onto (the database's alignment reference).
+
+    Returns
+    -------
+    remeshed : (len(inputs), n, 3) float64
+        In the aligned database frame.
+    quality : list of dict
+        Per input: registration distances, flipped and degenerate faces, landmark error, seconds,
+        and ``template``, the index of the model registered from.
+    """
+    from morphlib.align import rigid_align
+    from morphlib.remesh import CorrespondenceRemesher
+
+    remeshers = {}
+    out, quality = [], []
+    for k, ((V, F_in), pairs) in enumerate(zip(inputs, landmarks)):
+        start = time.perf_counter()
+        choice = closest_pose_by_landmarks(templates, V, pairs)[0]
+        if choice not in remeshers:
+            remeshers[choice] = CorrespondenceRemesher(templates[choice], F, **remesh_options)
+        result = remeshers[choice].remesh(V, F_in, pairs)
+        out.append(rigid_align(result.V, templates[template]))
+        quality.append({
+            "template": choice,
+            "mean_distance": float(result.mean_template_to_target),
+            "max_distance": float(result.max_template_to_target),
+            "mean_distance_back": float(result.mean_target_to_template),
+            "max_distance_back": float(result.max_target_to_template),
+            "flipped_faces": int(result.n_flipped),
+            "degenerate_faces": int(result.n_degenerate),
+            "landmark_error": float(result.landmark_error),
+            "seconds": time.perf_counter() - start,
+        })
+        say(f"remeshed input {k + 1}/{len(inputs)}: {result.summary()}")
+    return np.stack(out), quality
+
+
+def fit_inputs(remeshed, database_vertices, F, lam=defaults.FIT_LAMBDA):
+    """Closest database models of the remeshed ends, deformed towards them by Eq. 8.
+
+    Parameters
+    ----------
+    remeshed : (2, n, 3) float64
+        N̂_S, N̂_T.
+    database_vertices : (N, n, 3) float64
+        The aligned models searched.
+
+    Returns
+    -------
+    FittedInputs
+    """
+    from morphlib.transfer import fit_closest_model
+
+    fits = [fit_closest_model(V, database_vertices, F, lam=lam) for V in remeshed]
+    return FittedInputs(np.array([int(i) for i, _ in fits]), np.stack([f for _, f in fits]))
+
+
+def transfer_references(space_db, remeshed, fitted, F, path_options=None, transfer_method=defaults.TRANSFER_METHOD):
+    """The path between the Eq. 8 fits Ŝ_S, Ŝ_T (Sec. 3.3), each reference transferred [SP04] from
+    the closer end onto the input.
+
+    Parameters
+    ----------
+    space_db : ShapeSpaceDatabase
+    remeshed, fitted : (2, n, 3) float64
+        N̂_S, N̂_T and Ŝ_S, Ŝ_T; the target ends are aligned onto the source ends here.
+
+    Returns
+    -------
+    TransferredReferences
+    """
+    from morphlib.align import rigid_align
+    from morphlib.distance import pairwise_sq_distance
+    from morphlib.transfer import DeformationTransfer
+
+    N_s, N_t = remeshed
+    S_s, S_t = fitted
+    S_t, N_t = rigid_align(S_t, S_s), rigid_align(N_t, N_s)
+    path = find_path(space_db, S_s, S_t, **(path_options or {}))
+    inner = path.references[1:-1]
+    sides, transferred = [], [N_s]
+    if len(inner):
+        closer = pairwise_sq_distance(inner, np.stack([S_s, S_t]))
+        transfer = {"source": DeformationTransfer(S_s, N_s, F, method=transfer_method),
+                    "target": DeformationTransfer(S_t, N_t, F, method=transfer_method)}
+        for ref, (ds, dt) in zip(inner, closer):
+            side = "source" if ds <= dt else "target"
+            sides.append(side)
+            transferred.append(transfer[side].transfer(ref))
+    transferred.append(N_t)
+    return TransferredReferences(path, np.stack(transferred), sides)
+
+
+def morph_transferred(method, references, F, n_frames=defaults.N_FRAMES, interpolation=None, path=None,
+                      show_progress=False):
+    """Frames of an input outside the database: guided by its transferred ``references (R, n, 3)``,
+    or a baseline between its ends. Returns a MorphResult."""
+    check_method(method)
+    if method == "datadriven":
+        return interpolate(references, F, n_frames, interpolation, path=path, show_progress=show_progress)
+    return baseline(method, references[0], references[-1], F, n_frames)
+
+
+# ------------------------------------------------------------------------------- compositions
+def check_method(method):
+    if method not in METHODS:
+        raise MorphlibError(f"unknown method {method!r} (expected one of {', '.join(METHODS)})")
+
+
+def check_frames(n_frames):
+    if int(n_frames) < 2:
+        raise MorphlibError(f"need at least 2 frames, got {n_frames}")
+
+
+def place_in_source_frame(frames, rotation, translation):
+    """Undo a rigid alignment ``aligned = V @ rotation.T + translation``: (K, n, 3) float64."""
+    return (np.asarray(frames, dtype=np.float64) - translation) @ rotation
+
+
+def kept_models(database, exclude, protected=()):
+    """(N,) bool mask of the models kept after removing ``exclude`` (indices or names)."""
+    keep = np.ones(database.n_models, dtype=bool)
+    if exclude is not None and len(exclude):
+        removed = np.asarray([database.index(e) for e in exclude], dtype=np.int64)
+        if np.isin(protected, removed).any():
+            raise MorphlibError("--exclude removes the source or the target from the database")
+        keep[removed] = False
+    return keep
+
+
+def morph(database, source, target, n_frames=defaults.N_FRAMES, method="datadriven", exclude=None,
+          max_size=defaults.UPSAMPLE_MAX_SIZE, preference=None, seed=defaults.SEED, path_options=None,
+          interpolation=None, reference=defaults.ALIGN_REFERENCE, show_progress=True):
+    """One call: morph model ``source`` of ``database`` into model ``target``.
+
+    Parameters
+    ----------
+    database : MeshDatabase
+    source, target : int or str
+        Model indices or names.
+    n_frames : int
+        Frames in all; the first equals the source, the last the target.
+    method : {"datadriven", "arap", "poisson", "linear"}
+    exclude : sequence of int, optional
+        Models removed from the database before the offline stage (never the source or target).
+    max_size, preference, seed, path_options, interpolation
+        See :func:`build_shape_spaces`, :func:`find_path` and :func:`interpolate`.
+    reference : int
+        Model the database is rigidly aligned to.
+
+    Returns
+    -------
+    result : MorphResult
+        Frames (and references) in the source's original position and orientation.
+    space_db : ShapeSpaceDatabase or None
+    """
+    from morphlib.align import align_database
+
+    check_method(method)
+    check_frames(n_frames)
+    i, j = database.index(source), database.index(target)
+    aligned, rotations, translations = align_database(database.vertices, reference=reference)
+    space_db = None
+    if method == "datadriven":
+        keep = kept_models(database, exclude, protected=(i, j))
+        space_db = build_shape_spaces(aligned[keep], database.faces, max_size=max_size, preference=preference,
+                                      seed=seed, interpolation=interpolation, show_progress=show_progress)
+    result = morph_pair(method, space_db, aligned[i], aligned[j], database.faces, n_frames, path_options,
+                        interpolation, show_progress=show_progress)
+    result.frames = place_in_source_frame(result.frames, rotations[i], translations[i])
+    if result.references is not None:
+        result.references = place_in_source_frame(result.references, rotations[i], translations[i])
+    return result, space_db
+
+
+def morph_foreign(database, source, target, landmarks=None, target_landmarks=None, n_frames=defaults.N_FRAMES,
+                  method="datadriven", exclude=None, max_size=defaults.UPSAMPLE_MAX_SIZE, preference=None,
+                  seed=defaults.SEED, path_options=None, interpolation=None, lam=defaults.FIT_LAMBDA,
+                  reference=defaults.ALIGN_REFERENCE, transfer_method=defaults.TRANSFER_METHOD, say=print,
+                  show_progress=True):
+    """Morph mesh files ``source`` and ``target`` (or database models) guided by ``database``.
+
+    Frames come back in the source's position, with the database connectivity.
+
+    Returns
+    -------
+    result : MorphResult
+    summary : dict
+        JSON-ready description (closest models, remeshing quality, transfer sides) and ``faces``.
+    """
+    from morphlib.align import align_database, procrustes, rigid_align
+    from morphlib.io import MESH_SUFFIXES, read_mesh
+    from morphlib.landmarks import read_landmarks
+
+    check_method(method)
+    check_frames(n_frames)
+    aligned, rotations, translations = align_database(database.vertices, reference=reference)
+    F = database.faces
+    ends, files, inputs, pairs = {}, {}, [], []
+    for role, item, lm in (("source", source, landmarks), ("target", target, target_landmarks or landmarks)):
+        if str(item).lower().endswith(MESH_SUFFIXES):
+            V, F_in = read_mesh(item)
+            if lm is None:
+                raise MorphlibError(f"{item}: a mesh outside the database needs --landmarks "
+                                    "(pairs of database template vertex and input vertex)")
+            files[role] = (V, F_in)
+            inputs.append((V, F_in))
+            pairs.append(read_landmarks(lm, aligned.shape[1], len(V)))
+        else:
+            ends[role] = aligned[database.index(item)]
+    if inputs:
+        remeshed, quality = remesh_inputs(aligned, F, inputs, pairs, template=reference, say=say)
+    else:
+        remeshed, quality = np.zeros((0,)), []
+    for k, role in enumerate(role for role in ("source", "target") if role in files):
+        ends[role] = remeshed[k]
+    summary = {"source": str(source), "target": str(target), "remeshing": quality, "faces": F}
+    if method == "datadriven":
+        keep = kept_models(database, exclude)
+        space_db = build_shape_spaces(aligned[keep], F, max_size=max_size, preference=preference, seed=seed,
+                                      interpolation=interpolation, show_progress=show_progress)
+        ends_V = np.stack([ends["source"], ends["target"]])
+        fits = fit_inputs(ends_V, aligned[keep], F, lam=lam)
+        refs = transfer_references(space_db, ends_V, fits.fitted, F, path_options, transfer_method)
+        result = morph_transferred(method, refs.transferred, F, n_frames, interpolation, path=refs.path,
+                                   show_progress=show_progress)
+        kept = np.flatnonzero(keep)
+        summary.update(closest_models=[database.names[kept[i]].item() for i in fits.closest],
+                       transfer_from=refs.transfer_from, models=database.n_models,
+                       models_after_interp=space_db.n_models)
+    else:
+        ends_V = np.stack([ends["source"], rigid_align(ends["target"], ends["source"])])
+        result = morph_transferred(method, ends_V, F, n_frames)
+    if "source" in files:
+        # the remeshed source has the database connectivity: move it onto the input by its landmarks
+        lm = pairs[0]
+        R, t = procrustes(result.frames[0][lm[:, 0]], files["source"][0][lm[:, 1]])
+        result.frames = result.frames @ R.T + t
+    else:
+        i = database.index(source)
+        result.frames = place_in_source_frame(result.frames, rotations[i], translations[i])
+    return result, summary
