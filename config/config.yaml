@@ -37,6 +37,12 @@ upsample:
 # Path optimisation (Sec. 3.3). solver: "fast" (exact active-set QP on Gram matrices) or "cvxpy"
 # (the paper's CVX formulation, slow, kept as the reference).
 path:
+  # paper: Sec. 3.2-3.4 as published (upsampled database, Affinity Propagation spaces, Gaussian
+  # weights, uniform t_k); discrete: the original models only; neighbourhood: small spaces of
+  # mutually near originals, blends made rigid; chain: the original models with edges costing d̄⁴,
+  # so the path walks through near real poses. The last three use C² B-spline weights and t_k by
+  # distance, iterated to a tolerance. See morphlib.pipeline.PATH_VARIANTS and the README.
+  variant: chain          # defaults.PATH_VARIANT
   solver: fast            # defaults.PATH_SOLVER
   max_iterations: 50      # defaults.PATH_MAX_ITERATIONS
   tol: 1.0e-9             # defaults.PATH_TOL
@@ -46,8 +52,20 @@ interpolation:
   frames: 22              # frames in all, source and target included (20 in-between); defaults.N_FRAMES
   eps: 6.0                # Gaussian weight width, omega_k(t) ~ exp(-eps |t - t_k|^2); defaults.EPS
   gamma: 0.001            # per-vertex closeness to the references (Eq. 5); defaults.GAMMA
-  iterations: 3           # local/global iterations per frame; defaults.ITERATIONS
-  time_spacing: uniform   # uniform (paper) or distance (cumulative Eq. 1); defaults.TIME_SPACING
+  # The path variant sets the rest (pipeline.PATH_VARIANTS): weights (gaussian, the paper's, or
+  # bspline, C²), time_spacing (uniform t_k, the paper's, or by distance), start (linear, blend,
+  # previous), iterations and tol (with relative_tol: in bounding-box diagonals). Give any of
+  # them here to override, e.g.  iterations: 3
+
+# The visible plausibility protocol (rule evaluate_realism, report realism.md) on every dataset whose
+# `protocols` list realism: even sequence frames form the database, odd ones are held out
+# (procedural: its own held-out set); `pairs_per_class` pairs at each of short, medium and long
+# distance; every path variant beside the geometric baselines.
+realism:
+  pairs_per_class: 7
+  frames: 9
+  variants: [paper, discrete, neighbourhood, chain]
+  baselines: [linear, poisson, arap, spacetime]
 
 # Evaluation: methods compared on every experiment, and the two protocols on sequence data.
 evaluation:
@@ -111,7 +129,7 @@ catalogue:
       - {name: stride_to_mirror}
       - {name: twist_past_90}
       - {name: stand_to_squat}
-    protocols: [plausibility, fidelity]
+    protocols: [plausibility, fidelity, realism]
   sumner_horse_gallop:
     path: sumner_horse_gallop/sumner_horse_gallop.npz
     up: "y"
@@ -120,7 +138,8 @@ catalogue:
     experiments:
       - {name: gallop_06_12, source: 6, target: 12}
       - {name: gallop_15_23, source: 15, target: 23}
-    protocols: [plausibility, fidelity]
+    protocols: [plausibility, fidelity, realism]
+    realism: {sequence: [1, 24]}   # one gallop cycle
   vlasic_samba:
     path: vlasic_samba/vlasic_samba.npz
     up: "y"
@@ -129,7 +148,13 @@ catalogue:
     experiments:
       - {name: samba_092_112, source: 92, target: 112}
       - {name: samba_071_092, source: 71, target: 92}
-    protocols: [plausibility, fidelity]
+    protocols: [plausibility, fidelity, realism]
+  cragl_pjump:
+    path: cragl_pjump/cragl_pjump.npz
+    up: "y"
+    view: {azimuth: 30, elevation: 10}
+    sequence: [0, 221]
+    protocols: [realism]
   scape_convmesh_2161:
     path: scape_convmesh_2161/scape_convmesh_2161.npz
     up: "x"

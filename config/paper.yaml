@@ -8,3 +8,12 @@ datasets:
   - vlasic_samba
   - scape_convmesh_2161
   - sumner_cat_poses
+  - cragl_pjump
+
+# Sec. 3.2-3.4 as published for every morph, Table 1 and the figures; the realism protocol still
+# shows every variant side by side.
+path:
+  variant: paper
+  solver: fast
+  max_iterations: 50
+  tol: 1.0e-9

@@ -136,3 +136,40 @@ def align_database(vertices, reference=0):
     R, t = procrustes_batch(vertices, vertices[reference])
     R[reference], t[reference] = np.eye(3), 0.0
     return np.einsum("kni,kji->knj", vertices, R) + t[:, None, :], R, t
+
+
+def place_chain(shapes, sweeps=200, tol=1e-9):
+    """Rigid placement of the inner shapes of a sequence with the least motion between neighbours.
+
+    Minimises ``sum_k ||S_{k+1} - S_k||^2`` over one rigid motion per inner shape, the first and
+    last shape fixed, by block coordinate descent: each inner shape is moved by :func:`procrustes`
+    onto the midpoint of its two neighbours, which minimises its two terms exactly, so the sum
+    never increases. Used to place reference models without whole-body jitter.
+
+    Parameters
+    ----------
+    shapes : (K, n, 3) float64
+    sweeps : int
+        At most this many passes over the inner shapes.
+    tol : float
+        Stop when a pass lowers the sum by less than ``tol`` times its value.
+
+    Returns
+    -------
+    placed : (K, n, 3) float64
+    energies : list of float
+        The sum before the first pass and after each pass.
+    """
+    X = np.array(shapes, dtype=np.float64)
+
+    def energy():
+        return float(((X[1:] - X[:-1]) ** 2).sum())
+
+    energies = [energy()]
+    for _ in range(sweeps if len(X) > 2 else 0):
+        for k in range(1, len(X) - 1):
+            X[k] = rigid_align(X[k], 0.5 * (X[k - 1] + X[k + 1]))
+        energies.append(energy())
+        if energies[-2] - energies[-1] <= tol * max(energies[-2], 1e-300):
+            break
+    return X, energies

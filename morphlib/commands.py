@@ -15,7 +15,7 @@ from morphlib.io import MESH_SUFFIXES, json_default
 def add_subcommands(sub):
     """Register ``morph`` on the argparse sub-parser collection ``sub``."""
     from morphlib import defaults
-    from morphlib.pipeline import METHODS
+    from morphlib.pipeline import METHODS, PATH_VARIANTS
 
     p = sub.add_parser(
         "morph", help="morph a source into a target guided by a database",
@@ -38,10 +38,14 @@ def add_subcommands(sub):
                                               "from the source mesh's (default: --landmarks)")
     p.add_argument("--max-size", type=int, default=defaults.UPSAMPLE_MAX_SIZE,
                    help=f"upsample databases smaller than this (default {defaults.UPSAMPLE_MAX_SIZE})")
-    p.add_argument("--iterations", type=int, default=defaults.ITERATIONS,
-                   help=f"interpolation iterations (default {defaults.ITERATIONS})")
-    p.add_argument("--time-spacing", choices=["uniform", "distance"], default=defaults.TIME_SPACING,
-                   help="reference times: uniform (paper) or by distance along the path")
+    p.add_argument("--path-variant", choices=sorted(PATH_VARIANTS), default=defaults.PATH_VARIANT,
+                   help="paper: Sec. 3.2-3.3 as published; discrete: original models only; neighbourhood: small "
+                        "spaces of near models; chain: original models, long jumps penalised "
+                        f"(default {defaults.PATH_VARIANT})")
+    p.add_argument("--iterations", type=int, default=None,
+                   help="most interpolation iterations per frame (default: the path variant's)")
+    p.add_argument("--time-spacing", choices=["uniform", "distance"], default=None,
+                   help="reference times: uniform (paper) or by distance along the path (default: the variant's)")
     p.add_argument("--path-solver", choices=["fast", "cvxpy"], default=defaults.PATH_SOLVER)
     p.add_argument("--seed", type=int, default=defaults.SEED)
     p.add_argument("--quiet", action="store_true", help="no progress output")
@@ -79,10 +83,11 @@ def cmd_morph(args):
     say = (lambda *a: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
     database = load_database(args.database)
     say(f"database {args.database}: {database.n_models} models, {database.n_vertices} vertices")
-    interpolation = {"iterations": args.iterations, "time_spacing": args.time_spacing}
+    interpolation = {k: v for k, v in (("iterations", args.iterations), ("time_spacing", args.time_spacing))
+                     if v is not None}
     options = dict(n_frames=args.frames, method=args.method, max_size=args.max_size, seed=args.seed,
                    path_options={"solver": args.path_solver}, interpolation=interpolation,
-                   show_progress=not args.quiet)
+                   show_progress=not args.quiet, variant=args.path_variant)
     if is_mesh_file(args.source) or is_mesh_file(args.target):
         result, summary_extra = morph_foreign(database, args.source, args.target, landmarks=args.landmarks,
                                               target_landmarks=args.target_landmarks, exclude=parse_index_list(args.exclude), say=say, **options)
@@ -96,7 +101,7 @@ def cmd_morph(args):
         if space_db is not None:
             summary_extra.update(models=database.n_models, models_after_interp=space_db.n_models,
                                  local_spaces=int(len(space_db.exemplars)))
-    summary = {"database": str(args.database), **summary_extra,
+    summary = {"database": str(args.database), "path_variant": args.path_variant, **summary_extra,
                **result.summary(space_db if not is_mesh_file(args.source) and not is_mesh_file(args.target) else None)}
     write_morph_folder(out, result.frames, faces, summary, fmt=args.format)
     say(f"wrote {len(result.frames)} frames to {out}/ ({args.method}; " +

@@ -25,8 +25,9 @@ ITERATIONS = 3
 #: reference times: "uniform" (paper, t_k = (k-1)/(N_R-1)) or "distance" (cumulative Eq. 1)
 TIME_SPACING = "uniform"
 
-#: path variant (see morphlib.pipeline.PATH_VARIANTS): "paper", "discrete" or "neighbourhood"
-PATH_VARIANT = "paper"
+#: path variant (see morphlib.pipeline.PATH_VARIANTS): "paper", "discrete", "neighbourhood" or "chain";
+#: "chain" measured closest to held-out real poses on the visible plausibility protocol (README)
+PATH_VARIANT = "chain"
 
 #: path solver: "fast" (active-set QP on Gram matrices) or "cvxpy" (the paper's CVX formulation)
 PATH_SOLVER = "fast"

@@ -399,3 +399,32 @@ def save_morph_gif(frames, F, path, fps=10, size=(320, 320), azimuth=30.0, eleva
     images = [render.render_mesh(V, F, camera=cam, size=size, supersample=supersample,
                                  **render_kw) for V in frames]
     return render.save_gif(path, images, fps=fps)
+
+
+def plot_realism_boxes(table, path, dpi=100):
+    """Box plots of the visible plausibility protocol: per dataset (one column each; rows: mean and
+    worst in-between frame), the per-pair ratio of every method's distance to the nearest held-out
+    real pose over the best geometric baseline's. Below the dashed line at 1: closer to real poses.
+
+    Parameters
+    ----------
+    table : pandas.DataFrame
+        Rows of :func:`morphlib.realism.run_pairs` with a ``dataset`` column.
+    path : str
+    """
+    datasets = list(dict.fromkeys(table["dataset"]))
+    methods = list(dict.fromkeys(table["method"]))
+    fig = _new_figure(1.5 + 0.5 * len(methods) * len(datasets), 6.6, dpi)
+    for col, dataset in enumerate(datasets):
+        part = table[table["dataset"] == dataset]
+        pairs = len(part[["source", "target"]].drop_duplicates())
+        for row, (key, label) in enumerate((("mean_ratio", "mean frame"), ("worst_ratio", "worst frame"))):
+            ax = fig.add_subplot(2, len(datasets), row * len(datasets) + col + 1)
+            ax.boxplot([part.loc[part["method"] == m, key].dropna().to_numpy() for m in methods])
+            ax.set_xticks(range(1, len(methods) + 1), methods, rotation=60, ha="right", fontsize=8)
+            ax.axhline(1.0, color="0.5", lw=0.8, ls="--")
+            ax.set_title(f"{dataset} ({pairs} pairs): {label}", fontsize=9)
+            if col == 0:
+                ax.set_ylabel("ratio to best geometric", fontsize=9)
+    fig.tight_layout()
+    return _save_figure(fig, path)

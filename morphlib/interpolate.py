@@ -93,6 +93,20 @@ def reference_times(references, time_spacing="uniform"):
     raise MorphlibError(f"unknown time_spacing {time_spacing!r} (use 'uniform' or 'distance')")
 
 
+def bspline_knots(times):
+    """Clamped knot vector of the C² weights of :func:`reference_weights` (``kind="bspline"``).
+
+    Degree ``p = min(3, K - 1)``; the inner knots are averages of ``p`` consecutive reference
+    times (de Boor's knot averaging), so that each basis function peaks near its reference's
+    time. Returns ``(knots, p)``.
+    """
+    times = np.asarray(times, dtype=np.float64)
+    K = len(times)
+    p = min(3, K - 1)
+    inner = [times[j:j + p].mean() for j in range(1, K - p)]
+    return np.r_[np.zeros(p + 1), inner, np.ones(p + 1)], p
+
+
 def reference_weights(t, times, eps=defaults.EPS, kind="gaussian", sharpen_endpoints=True,
                       threshold=WEIGHT_THRESHOLD):
     """Partition-of-unity weights ``omega_k(t)`` of Eq. 6, with small ones dropped.
@@ -103,8 +117,12 @@ def reference_weights(t, times, eps=defaults.EPS, kind="gaussian", sharpen_endpo
     times : (K,) float, non-decreasing
     eps : float
         Gaussian width parameter: ``omega_k ~ exp(-eps |t - t_k|^2)``.
-    kind : {"gaussian", "linear"}
+    kind : {"gaussian", "linear", "bspline"}
         ``"linear"``: piecewise-linear hat functions on ``times`` (interpolating).
+        ``"bspline"``: the clamped cubic B-spline basis on :func:`bspline_knots`: non-negative, a
+        partition of unity, C² in ``t`` (no kinks where a reference takes over), at most four
+        references active at once, and exactly the source at ``t = 0`` and the target at
+        ``t = 1``. ``eps`` and ``sharpen_endpoints`` do not apply.
     sharpen_endpoints : bool
         With Gaussian weights the source and target keep only about half the weight at
         ``t = 0`` and ``t = 1`` (for eps = 6 and several references), so the morph would not
@@ -133,6 +151,14 @@ def reference_weights(t, times, eps=defaults.EPS, kind="gaussian", sharpen_endpo
             a = (t - times[j - 1]) / max(times[j] - times[j - 1], 1e-300)
             w = np.zeros(K)
             w[j - 1], w[j] = 1.0 - a, a
+    elif kind == "bspline":
+        from scipy.interpolate import BSpline
+
+        if len(times) == 1:
+            w = np.ones(1)
+        else:
+            knots, p = bspline_knots(times)
+            w = BSpline.design_matrix(np.array([min(max(t, 0.0), 1.0)]), knots, p).toarray()[0]
     elif kind == "gaussian":
         e = float(eps)
         if sharpen_endpoints:
@@ -145,7 +171,7 @@ def reference_weights(t, times, eps=defaults.EPS, kind="gaussian", sharpen_endpo
             logits = -e * d2
             w = np.exp(logits - logits.max())
     else:
-        raise MorphlibError(f"unknown weight kind {kind!r} (use 'gaussian' or 'linear')")
+        raise MorphlibError(f"unknown weight kind {kind!r} (use 'gaussian', 'linear' or 'bspline')")
     w = w / w.sum()
     active = np.nonzero(w >= threshold)[0]
     omega = w[active] / w[active].sum()
@@ -170,11 +196,18 @@ class ReferenceGuidedInterpolator:
         Local/global iterations per frame (paper: 3 are enough).
     tol : float, optional
         Stop a frame early once an iteration moves the vertices by less than ``tol`` (Eq. 1
-        form, in model units).
+        form, in model units; in units of the first reference's bounding-box diagonal with
+        ``relative_tol``).
+    relative_tol : bool
+    start : {"linear", "blend", "previous"}
+        Initial positions of a frame: ``"linear"`` interpolation between the two references
+        bracketing ``t`` (Sec. 3.4), the ``"blend"`` ``sum_k omega_k(t) S_k`` of the references
+        weighted as in Eq. 6, or the ``"previous"`` frame computed (the blend for the first).
     time_spacing : {"uniform", "distance"}
     weight_threshold : float
         Normalised weights below it are skipped (default 1e-4).
-    weights : {"gaussian", "linear"}
+    weights : {"gaussian", "linear", "bspline"}
+        See :func:`reference_weights`.
     sharpen_endpoints : bool
         See :func:`reference_weights`; default True so that ``frame(0)`` is the source and
         ``frame(1)`` the target.
@@ -209,7 +242,8 @@ class ReferenceGuidedInterpolator:
     def __init__(self, references, F, times=None, eps=defaults.EPS, gamma=defaults.GAMMA,
                  iterations=defaults.ITERATIONS, tol=None, time_spacing=defaults.TIME_SPACING,
                  weight_threshold=WEIGHT_THRESHOLD, weights="gaussian", sharpen_endpoints=True, weights_from=0,
-                 clamp=ARAP_WEIGHT_CLAMP, record_energy=False, backend="auto", warm_start=True, compiled=None):
+                 clamp=ARAP_WEIGHT_CLAMP, record_energy=False, backend="auto", warm_start=True, compiled=None,
+                 relative_tol=False, start="linear"):
         refs = np.asarray(references, dtype=np.float64)
         if refs.ndim != 3 or refs.shape[2] != 3 or len(refs) < 1:
             raise MorphlibError(f"references must have shape (K, n, 3), got {refs.shape}")
@@ -224,7 +258,15 @@ class ReferenceGuidedInterpolator:
             if np.any(np.diff(self.times) < 0):
                 raise MorphlibError("reference times must be non-decreasing")
         self.eps, self.gamma = float(eps), float(gamma)
-        self.iterations, self.tol = int(iterations), tol
+        if start not in ("linear", "blend", "previous"):
+            raise MorphlibError(f"unknown start {start!r} (use 'linear', 'blend' or 'previous')")
+        self.iterations, self.start = int(iterations), start
+        if tol is not None and relative_tol:
+            from morphlib.geometry import bounding_box_diagonal
+
+            tol = float(tol) * bounding_box_diagonal(refs[0])
+        self.tol = tol
+        self._previous = None
         self.weight_threshold, self.weights = weight_threshold, weights
         self.sharpen_endpoints = sharpen_endpoints
         self.record_energy = record_energy
@@ -250,6 +292,11 @@ class ReferenceGuidedInterpolator:
         """``(active, omega)`` of :func:`reference_weights` at time ``t``."""
         return reference_weights(t, self.times, self.eps, self.weights, self.sharpen_endpoints,
                                  self.weight_threshold)
+
+    def blend_start(self, t):
+        """``sum_k omega_k(t) S_k`` with the weights of Eq. 6. Returns (n, 3)."""
+        active, omega = self.weights_at(t)
+        return np.tensordot(omega, self.references[active], axes=1)
 
     def linear_start(self, t):
         """Linear interpolation between the two references bracketing ``t``. Returns (n, 3)."""
@@ -309,7 +356,7 @@ class ReferenceGuidedInterpolator:
         ----------
         t : float
         start : (n, 3), optional
-            Initial positions; default :meth:`linear_start`.
+            Initial positions; default as set by the ``start`` option.
 
         Returns
         -------
@@ -318,7 +365,14 @@ class ReferenceGuidedInterpolator:
         """
         t = float(t)
         active, omega = self.weights_at(t)
-        X = self.linear_start(t) if start is None else np.array(start, dtype=np.float64)
+        if start is not None:
+            X = np.array(start, dtype=np.float64)
+        elif self.start == "previous" and self._previous is not None:
+            X = self._previous.copy()
+        elif self.start == "linear":
+            X = self.linear_start(t)
+        else:
+            X = self.blend_start(t)
         anchor = self.gamma * np.tensordot(omega, self.references[active], axes=1)
         record = FrameRecord(t=t, active=active, omega=omega)
         for _ in range(self.iterations):
@@ -337,6 +391,7 @@ class ReferenceGuidedInterpolator:
             if self.tol is not None and step < self.tol:
                 break
         self.history.append(record)
+        self._previous = X
         return X
 
     def frames(self, ts, start=None):
@@ -344,6 +399,11 @@ class ReferenceGuidedInterpolator:
         ts = np.atleast_1d(np.asarray(ts, dtype=np.float64))
         return np.stack([self.frame(t, start=start) for t in ts]) if len(ts) else \
             np.zeros((0, self.n, 3))
+
+    @property
+    def iterations_used(self):
+        """Local/global iterations of every computed frame: list of int."""
+        return [len(r.displacement) for r in self.history]
 
     @property
     def mean_iteration_s(self):

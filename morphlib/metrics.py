@@ -146,6 +146,24 @@ class DistortionMetrics:
             raise MorphlibError("reference mesh encloses zero volume")
         return float(self._mesh_volume(V - V.mean(0), self.F) / self.vol_ref - 1.0)
 
+    def volume_change_symmetric(self, V):
+        """``r + 1/r - 2``, ``r = vol / vol_ref`` (see :func:`volume_change_symmetric`). Float."""
+        V = self._as_mesh(V)
+        return _symmetric_volume_ratio(self._mesh_volume(V - V.mean(0), self.F), self.vol_ref,
+                                       self.scale)
+
+    def conformal_distortion_mean(self, V, clamp=10.0):
+        """Reference-area-weighted mean of :func:`conformal_distortion` over the faces. Float.
+
+        Faces of (near) zero rest area are left out (nan if every face is).
+        """
+        if not hasattr(self, "_frames_inv"):
+            self._frames_inv, self._frames_ok = _inverse_face_frames(self.V_ref, self.F, self.scale)
+        c = _conformal_from_inverse(self._as_mesh(V), self.F, self._frames_inv, self._frames_ok,
+                                    clamp)
+        w = self.a_ref[self._frames_ok]
+        return float(np.dot(w, c[self._frames_ok]) / w.sum()) if w.sum() > 0 else float("nan")
+
 
 def arap_energy(V, V_ref, F, clamp=0.0):
     """Normalised rigidity energy of ``V`` against ``V_ref`` (see :class:`DistortionMetrics`)."""
@@ -165,6 +183,125 @@ def area_distortion(V, V_ref, F):
 def volume_change(V, V_ref, F):
     """Relative signed volume change ``vol(V) / vol(V_ref) - 1``. Returns float."""
     return DistortionMetrics(V_ref, F).volume_change(V)
+
+
+def _symmetric_volume_ratio(vol, vol_ref, scale, rtol=1e-12):
+    """``r + 1/r - 2`` for ``r = vol / vol_ref``; nan if ``|vol_ref| <= rtol * scale**3``, inf if
+    ``r <= 0`` (collapsed or inverted volume)."""
+    if not abs(vol_ref) > rtol * scale**3:
+        return float("nan")
+    r = vol / vol_ref
+    return float(r + 1.0 / r - 2.0) if r > 0 else float("inf")
+
+
+def volume_change_symmetric(V, V_ref, F):
+    """Symmetric volume change ``V_t / V_0 + V_0 / V_t - 2`` of ``V`` against ``V_ref``.
+
+    Unlike :func:`volume_change` (``V_t / V_0 - 1``, which lies in ``[-1, inf)``), shrinking and
+    growing by the same factor score the same: with ``r = V_t / V_0``, ``f(r) = f(1 / r)``;
+    ``f >= 0`` with equality iff ``r = 1``, and a uniform scale by ``s`` gives ``s^3 + s^-3 - 2``.
+
+    Parameters
+    ----------
+    V : (n, 3) float64
+        Deformed shape.
+    V_ref : (n, 3) float64
+        Reference shape (normally the morph source).
+    F : (m, 3) int64
+
+    Returns
+    -------
+    float
+        Signed volumes (:func:`morphlib.geometry.mesh_volume`, about each shape's vertex
+        centroid, as :func:`volume_change`). nan if the reference encloses (nearly) zero volume
+        (``|V_0| <= 1e-12 diag^3``, e.g. an open surface); inf if ``V_t / V_0 <= 0`` (the volume
+        collapsed or turned inside out).
+    """
+    from morphlib.geometry import bounding_box_diagonal, mesh_volume
+
+    V_ref, F = as_mesh_arrays(V_ref, F)
+    V = np.asarray(V, dtype=np.float64)
+    if V.shape != V_ref.shape:
+        raise MorphlibError(f"shape {V.shape} differs from reference shape {V_ref.shape}")
+    return _symmetric_volume_ratio(mesh_volume(V - V.mean(0), F),
+                                   mesh_volume(V_ref - V_ref.mean(0), F),
+                                   bounding_box_diagonal(V_ref))
+
+
+def _inverse_face_frames(V_ref, F, scale, rtol=1e-12):
+    """Inverses of the SP04 rest frames, (m, 3, 3) (zero where degenerate), and the (m,) mask of
+    faces with ``|n| > rtol * scale**2``."""
+    from morphlib.gradients import face_frames
+
+    Fr = face_frames(V_ref, F)
+    n = np.linalg.norm(np.cross(Fr[:, :, 0], Fr[:, :, 1]), axis=1)
+    ok = n > rtol * scale**2
+    inv = np.zeros_like(Fr)
+    inv[ok] = np.linalg.inv(Fr[ok])
+    return inv, ok
+
+
+def _conformal_from_inverse(V, F, inv, ok, clamp):
+    from morphlib.gradients import face_frames
+
+    A = face_frames(V, F) @ inv
+    tr = np.einsum("mij,mij->m", A, A)
+    det = np.linalg.det(A)
+    out = np.full(len(F), float(clamp))
+    pos = det > 0
+    out[pos] = tr[pos] / np.cbrt(det[pos]) ** 2 - 3.0
+    out = np.clip(out, 0.0, clamp)
+    out[~ok] = np.nan
+    return out
+
+
+def conformal_distortion(V, V_ref, F, clamp=10.0):
+    """Per-face conformal (angle) distortion of ``V`` against ``V_ref``.
+
+    With the 3x3 deformation gradient ``A = frames(V) @ inv(frames(V_ref))`` of Sumner & Popović
+    2004 (:func:`morphlib.gradients.face_frames`: columns ``e1, e2, n / sqrt|n|``,
+    ``n = e1 x e2``), the value is ``tr(A^T A) / det(A)^(2/3) - 3``, clamped to ``[0, clamp]``.
+
+    Why this is the in-plane conformal distortion: let ``L`` be the 2x2 in-plane map taking the
+    rest edges to the deformed ones, in orthonormal bases ``(t1, t2)`` of the rest plane and
+    ``(t1', t2')`` of the deformed plane with ``t1 x t2 = n / |n|``, ``t1' x t2' = n' / |n'|``;
+    its singular values are ``s1 >= s2 > 0`` and ``det L = s1 s2 = |n'| / |n|``. ``A`` maps the
+    rest unit normal ``u`` to ``sqrt(|n'| / |n|) u' = sqrt(s1 s2) u'``, so in the bases
+    ``(t1, t2, u)`` and ``(t1', t2', u')`` it is ``diag(L, sqrt(s1 s2))``. Hence
+    ``tr(A^T A) = s1^2 + s2^2 + s1 s2`` and ``det A = (s1 s2)^(3/2)``, and
+
+        tr(A^T A) / det(A)^(2/3) - 3 = (s1^2 + s2^2) / (s1 s2) + 1 - 3 = s1/s2 + s2/s1 - 2.
+
+    This is 0 iff ``s1 = s2``, i.e. the face moves by a similarity (rotation, translation and
+    uniform scale), so the measure sees angle distortion only, not size: it is scale invariant.
+    Because the SP04 normal follows the deformed face, ``det A > 0`` for every non-degenerate
+    deformed face and a face that flips over is scored by its in-plane shape only; ``det A <= 0``
+    (a collapsed face) gets ``clamp``.
+
+    Parameters
+    ----------
+    V : (n, 3) float64
+        Deformed shape.
+    V_ref : (n, 3) float64
+        Reference (rest) shape, normally the morph source.
+    F : (m, 3) int64
+    clamp : float
+        Upper bound of the per-face value (near-degenerate faces would otherwise dominate).
+
+    Returns
+    -------
+    (m,) float64
+        Per-face distortion in ``[0, clamp]``; nan for faces of (near) zero rest area
+        (``|n| <= 1e-12 diag^2``).
+    """
+    from morphlib.geometry import bounding_box_diagonal
+
+    V_ref, F = as_mesh_arrays(V_ref, F)
+    V = np.asarray(V, dtype=np.float64)
+    if V.shape != V_ref.shape:
+        raise MorphlibError(f"shape {V.shape} differs from reference shape {V_ref.shape}")
+    inv, ok = _inverse_face_frames(V_ref, F, bounding_box_diagonal(V_ref))
+    return _conformal_from_inverse(V, F, inv, ok, clamp)
 
 
 # --------------------------------------------------------------------------- trajectories
@@ -189,6 +326,67 @@ def trajectory_smoothness(frames, scale=None):
         return 0.0
     acc = frames[2:] - 2.0 * frames[1:-1] + frames[:-2]
     return float(np.linalg.norm(acc, axis=2).mean() / scale)
+
+
+def normalised_roughness(frames, rtol=1e-9):
+    """Roughness of a morph after removing rigid motion, per unit path length.
+
+    Each frame is first moved rigidly (Kabsch, no scale, no reflection) onto the previous
+    *aligned* frame, ``Y_0 = X_0``, ``Y_k = R_k X_k + t_k`` (:func:`morphlib.align.procrustes`),
+    so that whole-body rotation and translation do not count. Then
+
+        roughness = sum_k ||Y_{k+1} - 2 Y_k + Y_{k-1}|| / sum_k ||Y_{k+1} - Y_k||
+
+    with Frobenius norms over all vertices: the acceleration of the aligned path per unit of its
+    length.
+
+    Properties: dimensionless and scale invariant (``s * frames`` gives the same value);
+    invariant to one rigid motion of all frames and to a different rigid motion of each frame.
+    Any path whose aligned frames move at constant velocity gives 0: the straight line between
+    the end shapes at constant speed (when its increments carry no rotation, e.g. a linear
+    stretch of the shape; the blend of a shape and its rotated copy is not straight once
+    aligned), but equally any other constant-velocity motion, so 0 says nothing about whether the
+    in-between shapes are plausible; only about kinks and changes of speed (a kink or
+    stop-and-go timing gives > 0). It depends on the frame spacing (it is a per-step measure).
+
+    Parameters
+    ----------
+    frames : (K, n, 3) float64
+    rtol : float
+        A path shorter than ``rtol * (K - 1) * ||Y_0 - centroid||`` (a purely rigid motion, up
+        to rounding) has roughness 0.
+
+    Returns
+    -------
+    float
+        ``>= 0``; 0 for fewer than 3 frames.
+    """
+    from morphlib.align import procrustes
+
+    frames = _check_stack(frames, "frames")
+    K = len(frames)
+    if K < 3:
+        return 0.0
+    Y = np.empty_like(frames)
+    Y[0] = frames[0]
+    for k in range(1, K):
+        R, t = procrustes(frames[k], Y[k - 1])
+        Y[k] = frames[k] @ R.T + t
+    length = np.linalg.norm(np.diff(Y, axis=0).reshape(K - 1, -1), axis=1).sum()
+    acc = np.linalg.norm((Y[2:] - 2.0 * Y[1:-1] + Y[:-2]).reshape(K - 2, -1), axis=1).sum()
+    size = np.linalg.norm(Y[0] - Y[0].mean(axis=0))
+    if not length > rtol * (K - 1) * size:
+        return 0.0
+    return float(acc / length)
+
+
+def _excess(vals):
+    """``max(0, max(vals) - max(vals[0], vals[-1]))``; nan if any value is nan."""
+    vals = np.asarray(vals, dtype=np.float64)
+    if np.isnan(vals).any():
+        return float("nan")
+    top, ends = vals.max(), max(vals[0], vals[-1])
+    return 0.0 if top <= ends else float(top - ends)
 
 
 def _aligned_sq_residuals(A, B, chunk=64):
@@ -298,8 +496,9 @@ def frame_metrics(frames, F, source, database=None, heldout=None, times=None,
     -------
     pandas.DataFrame
         One row per frame: ``frame``, ``t``, ``self_intersections``, ``arap_energy``,
-        ``edge_distortion``, ``area_distortion``, ``volume_change`` [, ``db_distance``]
-        [, ``heldout_distance``].
+        ``edge_distortion``, ``area_distortion``, ``volume_change``, ``volume_change_sym``
+        (:func:`volume_change_symmetric`), ``conformal_distortion`` (source-area-weighted mean of
+        :func:`conformal_distortion`, clamp 10) [, ``db_distance``] [, ``heldout_distance``].
     """
     import pandas as pd
 
@@ -320,6 +519,8 @@ def frame_metrics(frames, F, source, database=None, heldout=None, times=None,
         "edge_distortion": [D.edge_length_distortion(X) for X in frames],
         "area_distortion": [D.area_distortion(X) for X in frames],
         "volume_change": [D.volume_change(X) for X in frames],
+        "volume_change_sym": [D.volume_change_symmetric(X) for X in frames],
+        "conformal_distortion": [D.conformal_distortion_mean(X) for X in frames],
     }
     if database is not None:
         table["db_distance"] = nearest_distance(frames, database, align=align, scale=D.scale)
@@ -346,7 +547,11 @@ def morph_metrics(frames, F, source, database=None, heldout=None, times=None,
         ``edge_distortion_max`` / ``_mean``, ``area_distortion_max`` / ``_mean``,
         ``volume_change_max_abs`` / ``_mean_abs``, and for each of these four the ``_excess``
         max (how far the worst frame exceeds the worse of the two end frames, >= 0);
-        ``smoothness`` (:func:`trajectory_smoothness`);
+        ``smoothness`` (:func:`trajectory_smoothness`); ``roughness``
+        (:func:`normalised_roughness`); ``volume_change_sym_max`` / ``_excess_max`` and
+        ``conformal_distortion_max`` / ``_excess_max`` (the excess beyond the larger of the first
+        and last frames' values, i.e. of 0 and the target's when the first frame is the source;
+        nan propagates);
         with a database ``db_distance_max`` / ``_mean``; with held-out shapes
         ``heldout_distance_max`` / ``_mean`` and ``heldout_sequence_distance``
         (:func:`sequence_distance`).
@@ -379,6 +584,12 @@ def morph_metrics(frames, F, source, database=None, heldout=None, times=None,
     out["volume_change_mean_abs"] = float(vol.mean())
     out["volume_change_excess_max_abs"] = float(max(vol.max() - max(vol[0], vol[-1]), 0.0))
     out["smoothness"] = trajectory_smoothness(frames, scale=scale)
+    out["roughness"] = normalised_roughness(frames)
+    for col in ("volume_change_sym", "conformal_distortion"):
+        if col in table:
+            vals = table[col].to_numpy(dtype=np.float64)
+            out[f"{col}_max"] = float(vals.max())
+            out[f"{col}_excess_max"] = _excess(vals)
     for col in ("db_distance", "heldout_distance"):
         if col in table:
             vals = table[col].to_numpy()

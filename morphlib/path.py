@@ -200,15 +200,21 @@ class ReferencePathFinder:
 
     # ---------------------------------------------------------------- search
     def find(self, source, target, solver="fast", local_spaces=True, max_iterations=50,
-             tol=1e-9, qp_tol=1e-13):
-        """Reference models from ``source`` to ``target`` (see :func:`find_reference_path`)."""
+             tol=1e-9, qp_tol=1e-13, edge_power=1.0):
+        """Reference models from ``source`` to ``target`` (see :func:`find_reference_path`).
+
+        ``edge_power`` (without local spaces only): edges cost ``d^edge_power`` with d = d̄² of
+        Eq. 4, so a value above 1 makes long jumps dearer than chains of short steps through
+        real models."""
         if solver not in ("fast", "cvxpy"):
             raise MorphlibError(f"unknown path solver {solver!r} (use 'fast' or 'cvxpy')")
         start = time.perf_counter()
         S = self._check_shape(source, "source")
         T = self._check_shape(target, "target")
         if not local_spaces:
-            return self._discrete(S, T, solver, start)
+            return self._discrete(S, T, solver, start, edge_power)
+        if edge_power != 1.0:
+            raise MorphlibError("edge_power applies to paths without local spaces only")
         if solver == "fast":
             return self._fast(S, T, max_iterations, tol, qp_tol, start)
         from .path_cvxpy import find_path_cvxpy  # optional: needs morphlib[reference]
@@ -228,11 +234,12 @@ class ReferencePathFinder:
             paths=paths, iterations=iterations, converged=converged,
             time_s=time.perf_counter() - start, solver=solver, local_spaces=local_spaces)
 
-    def _discrete(self, S, T, solver, start):
+    def _discrete(self, S, T, solver, start, edge_power=1.0):
         """Every database model is a node; one Dijkstra (Figure 3, top)."""
         N = self.N
         K = self._augmented_gram(S, T)
-        path, length = dijkstra_dense(self._edge_weights(K, self.n), N, N + 1)
+        W = self._edge_weights(K, self.n)
+        path, length = dijkstra_dense(W if edge_power == 1.0 else W ** edge_power, N, N + 1)
         members = {p: np.array([p]) for p in path[1:-1]}
         weights = {p: np.ones(1) for p in path[1:-1]}
         refs = [S] + [self.X[p] for p in path[1:-1]] + [T]

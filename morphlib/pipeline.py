@@ -25,7 +25,7 @@ import numpy as np
 from morphlib import defaults
 from morphlib.errors import MorphlibError
 
-METHODS = ("datadriven", "arap", "poisson", "linear")
+METHODS = ("datadriven", "arap", "poisson", "linear", "spacetime")
 
 
 # ---------------------------------------------------------------------------------------- results
@@ -95,6 +95,8 @@ class MorphResult:
         Per frame, the average vertex displacement (Eq. 1 form) after each iteration (Figure 5).
     timings : dict
         ``path_s``, ``factor_s``, ``iteration_s`` (mean seconds per iteration), ``total_s``.
+    iterations : list of int
+        Local/global iterations used by each frame (data-driven method).
     """
 
     frames: np.ndarray = field(repr=False)
@@ -105,6 +107,7 @@ class MorphResult:
     path: object = field(default=None, repr=False)
     displacement: list = field(default_factory=list, repr=False)
     timings: dict = field(default_factory=dict)
+    iterations: list = field(default_factory=list, repr=False)
 
     def summary(self, space_db=None):
         """JSON-ready description: references chosen, path length per iteration, timings."""
@@ -122,11 +125,15 @@ class MorphResult:
                 "path_solver": self.path.solver,
                 "local_spaces": bool(self.path.local_spaces),
             })
+        if self.iterations:
+            out["iterations_per_frame"] = [int(i) for i in self.iterations]
         if self.displacement:
-            out["displacement_per_iteration"] = {
-                "mean": np.mean(self.displacement, axis=0).tolist(),
-                "max": np.max(self.displacement, axis=0).tolist(),
-            }
+            # frames may stop at different iterations (tolerance): statistics over the frames
+            # that ran each iteration
+            steps = [[d[i] for d in self.displacement if len(d) > i]
+                     for i in range(max(map(len, self.displacement)))]
+            out["displacement_per_iteration"] = {"mean": [float(np.mean(v)) for v in steps],
+                                                 "max": [float(np.max(v)) for v in steps]}
         return out
 
 
@@ -207,7 +214,7 @@ def upsample(vertices, F, max_size=defaults.UPSAMPLE_MAX_SIZE, preference=None, 
 
     return upsample_database(vertices, F, max_size=max_size, interpolate=arap_interpolate_pair,
                              preference=preference, random_state=seed, show_progress=show_progress,
-                             **(interpolation or {}))
+                             **pair_interpolation(interpolation))
 
 
 def cluster(upsampled, preference=None, seed=defaults.SEED, upsample_s=0.0):
@@ -243,15 +250,32 @@ def build_shape_spaces(vertices, F, max_size=defaults.UPSAMPLE_MAX_SIZE, prefere
     return cluster(upsampled, preference, seed, upsample_s=time.perf_counter() - start)
 
 
+#: interpolation of Sec. 3.4 as published (Gaussian weights, uniform t_k, three iterations)
+PAPER_INTERPOLATION = {"weights": "gaussian", "time_spacing": "uniform", "start": "linear", "iterations": 3}
+
+#: interpolation measured best on the visible plausibility protocol (C² B-spline weights, t_k by
+#: distance along the path, start from the weighted blend, iterate to a tolerance)
+REALISM_INTERPOLATION = {"weights": "bspline", "time_spacing": "distance", "start": "blend", "iterations": 30,
+                         "tol": 1e-5, "relative_tol": True}
+
 #: path variants: which offline spaces (Sec. 3.2), whether the path blends inside them (Sec. 3.3),
-#: and the reference times of the interpolation (Sec. 3.4)
+#: whether blended references are made rigid (:func:`rigid_references`) and placed with the least
+#: rigid motion between neighbours (:func:`morphlib.align.place_chain`), and the interpolation
+#: options they default to (the config's ``interpolation`` entries override them)
 PATH_VARIANTS = {
-    # Sec. 3.2-3.3 as published: upsampled database, Affinity Propagation spaces, uniform t_k
-    "paper": {"spaces": "upsampled", "local_spaces": True, "time_spacing": "uniform"},
-    # the original models only, one Dijkstra over them, t_k by distance along the path
-    "discrete": {"spaces": "originals", "local_spaces": False, "time_spacing": "distance"},
+    # Sec. 3.2-3.4 as published: upsampled database, Affinity Propagation spaces
+    "paper": {"spaces": "upsampled", "local_spaces": True, "rigid": False, "place": False,
+              "interpolation": PAPER_INTERPOLATION},
+    # the original models only, one Dijkstra over them
+    "discrete": {"spaces": "originals", "local_spaces": False, "rigid": False, "place": True,
+                 "interpolation": REALISM_INTERPOLATION},
     # small spaces of mutually near originals (no upsampling): blends stay next to real poses
-    "neighbourhood": {"spaces": "neighbourhoods", "local_spaces": True, "time_spacing": "distance"},
+    "neighbourhood": {"spaces": "neighbourhoods", "local_spaces": True, "rigid": True, "place": True,
+                      "interpolation": REALISM_INTERPOLATION},
+    # the original models, edges costing d̄⁴ instead of d̄²: the path walks through chains of near
+    # real poses instead of jumping across gaps that no real pose fills
+    "chain": {"spaces": "originals", "local_spaces": False, "edge_power": 2.0, "rigid": False, "place": True,
+              "interpolation": REALISM_INTERPOLATION},
 }
 
 
@@ -279,19 +303,52 @@ def variant_spaces(vertices, F, variant=defaults.PATH_VARIANT, max_size=defaults
     return ShapeSpaceDatabase(vertices, provenance, labels, exemplars, None, 0.0, time.perf_counter() - start)
 
 
+def pair_interpolation(interpolation):
+    """The options of the ARAP pair interpolation of upsampling (Sec. 3.2): ``eps``, ``gamma``,
+    ``iterations`` of ``interpolation`` (two references: weights and times do not matter)."""
+    return {k: v for k, v in (interpolation or {}).items() if k in ("eps", "gamma", "iterations")}
+
+
 def variant_spec(variant):
     if variant not in PATH_VARIANTS:
         raise MorphlibError(f"unknown path variant {variant!r} (expected one of {', '.join(PATH_VARIANTS)})")
     return PATH_VARIANTS[variant]
 
 
-def variant_options(variant, path_options=None, interpolation=None):
-    """``(path_options, interpolation)`` with the variant's ``local_spaces`` and ``time_spacing``
-    (an explicit ``time_spacing`` in ``interpolation`` wins)."""
+def variant_references(path, space_db, F, variant=defaults.PATH_VARIANT):
+    """The references of ``path`` as the variant uses them (made rigid and placed, when it says
+    so): (R, n, 3) float64, source first and target last, both unchanged."""
+    from morphlib.align import place_chain
+
     spec = variant_spec(variant)
-    path_options = {"local_spaces": spec["local_spaces"], **(path_options or {})}
-    interpolation = {"time_spacing": spec["time_spacing"], **(interpolation or {})}
+    refs = rigid_references(path, space_db, F) if spec["rigid"] else np.asarray(path.references)
+    if spec["place"]:
+        refs = place_chain(refs)[0]
+    return refs
+
+
+def variant_options(variant, path_options=None, interpolation=None):
+    """``(path_options, interpolation)`` of a variant: its ``local_spaces`` (and ``edge_power``)
+    and interpolation defaults, overridden by the explicit options."""
+    spec = variant_spec(variant)
+    own = {k: spec[k] for k in ("local_spaces", "edge_power") if k in spec}
+    path_options = {**own, **(path_options or {})}
+    interpolation = {**spec["interpolation"], **(interpolation or {})}
     return path_options, interpolation
+
+
+def split_path_config(path_config):
+    """``(variant, path_options)`` of the config's ``path`` entry."""
+    options = dict(path_config or {})
+    return options.pop("variant", defaults.PATH_VARIANT), options
+
+
+def variant_space_db(space_db, variant):
+    """The spaces ``variant`` searches, derived from the paper's offline stage ``space_db`` (its
+    original models are the database): ``space_db`` itself for ``paper``."""
+    if variant_spec(variant)["spaces"] == "upsampled":
+        return space_db
+    return variant_spaces(space_db.vertices[space_db.provenance[:, 1] < 0], None, variant)
 
 
 # ----------------------------------------------------------------------------------- online steps
@@ -314,6 +371,21 @@ def find_path(space_db, source, target, **path_options):
     options = {"solver": defaults.PATH_SOLVER, "max_iterations": defaults.PATH_MAX_ITERATIONS,
                "tol": defaults.PATH_TOL, **path_options}
     return space_db.finder.find(source, target, **options)
+
+
+def rigid_references(path, space_db, F, lam=defaults.FIT_LAMBDA):
+    """References of ``path`` that blend several models, projected by ARAP (Eq. 8) onto their main
+    member: the blend's pose with the member's edge lengths (a convex blend of vertex positions
+    shrinks every part that turns between members). Returns (R, n, 3); the ends are unchanged."""
+    from morphlib.fit import arap_fit
+
+    refs = np.array(path.references, dtype=np.float64)
+    for k, (members, weights) in enumerate(zip(path.members, path.weights)):
+        weights = np.asarray(weights)
+        if np.count_nonzero(weights > 1e-9) > 1:
+            main = space_db.vertices[int(np.asarray(members)[np.argmax(weights)])]
+            refs[k + 1] = arap_fit(main, F, refs[k + 1], lam=lam, V_init=refs[k + 1])
+    return refs
 
 
 def interpolate(references, F, n_frames=defaults.N_FRAMES, interpolation=None, path=None, show_progress=False):
@@ -341,7 +413,7 @@ def interpolate(references, F, n_frames=defaults.N_FRAMES, interpolation=None, p
     return MorphResult(frames=frames, times=times, method="datadriven", references=np.asarray(references),
                        reference_times=np.asarray(interpolator.times, dtype=np.float64), path=path,
                        displacement=[list(record.displacement) for record in interpolator.history],
-                       timings=timings)
+                       timings=timings, iterations=interpolator.iterations_used)
 
 
 def baseline(method, source, target, F, n_frames=defaults.N_FRAMES):
@@ -363,16 +435,27 @@ def baseline(method, source, target, F, n_frames=defaults.N_FRAMES):
                        timings={"setup_s": setup_s, "total_s": time.perf_counter() - start})
 
 
+def guided_morph(space_db, source, target, F, n_frames=defaults.N_FRAMES, variant=defaults.PATH_VARIANT,
+                 path_options=None, interpolation=None, show_progress=False):
+    """The data-driven morph of a path variant: :func:`find_path` in the variant's spaces,
+    :func:`variant_references`, :func:`interpolate`. ``space_db`` holds the variant's spaces
+    (:func:`variant_spaces` or :func:`variant_space_db`). Returns a MorphResult."""
+    options, interp = variant_options(variant, path_options, interpolation)
+    path = find_path(space_db, source, target, **options)
+    refs = variant_references(path, space_db, F, variant)
+    return interpolate(refs, F, n_frames, interp, path=path, show_progress=show_progress)
+
+
 def morph_pair(method, space_db, source, target, F, n_frames=defaults.N_FRAMES, path_options=None,
-               interpolation=None, show_progress=False):
-    """``method`` between two shapes of the aligned frame: the path and guided interpolation
+               interpolation=None, show_progress=False, variant=defaults.PATH_VARIANT):
+    """``method`` between two shapes of the aligned frame: the path variant's guided morph
     (``"datadriven"``) or a baseline. Returns a MorphResult."""
     check_method(method)
     if method != "datadriven":
         return baseline(method, source, target, F, n_frames)
     start = time.perf_counter()
-    path = find_path(space_db, source, target, **(path_options or {}))
-    result = interpolate(path.references, F, n_frames, interpolation, path=path, show_progress=show_progress)
+    result = guided_morph(space_db, source, target, F, n_frames, variant, path_options, interpolation,
+                          show_progress)
     result.timings["total_s"] = time.perf_counter() - start
     return result
 
@@ -480,7 +563,8 @@ def fit_inputs(remeshed, database_vertices, F, lam=defaults.FIT_LAMBDA):
     return FittedInputs(np.array([int(i) for i, _ in fits]), np.stack([f for _, f in fits]))
 
 
-def transfer_references(space_db, remeshed, fitted, F, path_options=None, transfer_method=defaults.TRANSFER_METHOD):
+def transfer_references(space_db, remeshed, fitted, F, path_options=None, transfer_method=defaults.TRANSFER_METHOD,
+                        variant=defaults.PATH_VARIANT):
     """The path between the Eq. 8 fits Ŝ_S, Ŝ_T (Sec. 3.3), each reference transferred [SP04] from
     the closer end onto the input.
 
@@ -501,8 +585,9 @@ def transfer_references(space_db, remeshed, fitted, F, path_options=None, transf
     N_s, N_t = remeshed
     S_s, S_t = fitted
     S_t, N_t = rigid_align(S_t, S_s), rigid_align(N_t, N_s)
-    path = find_path(space_db, S_s, S_t, **(path_options or {}))
-    inner = path.references[1:-1]
+    options, _ = variant_options(variant, path_options)
+    path = find_path(space_db, S_s, S_t, **options)
+    inner = variant_references(path, space_db, F, variant)[1:-1]
     sides, transferred = [], [N_s]
     if len(inner):
         closer = pairwise_sq_distance(inner, np.stack([S_s, S_t]))
@@ -517,12 +602,13 @@ def transfer_references(space_db, remeshed, fitted, F, path_options=None, transf
 
 
 def morph_transferred(method, references, F, n_frames=defaults.N_FRAMES, interpolation=None, path=None,
-                      show_progress=False):
-    """Frames of an input outside the database: guided by its transferred ``references (R, n, 3)``,
-    or a baseline between its ends. Returns a MorphResult."""
+                      show_progress=False, variant=defaults.PATH_VARIANT):
+    """Frames of an input outside the database: guided by its transferred ``references (R, n, 3)``
+    with the variant's interpolation, or a baseline between its ends. Returns a MorphResult."""
     check_method(method)
     if method == "datadriven":
-        return interpolate(references, F, n_frames, interpolation, path=path, show_progress=show_progress)
+        interp = variant_options(variant, interpolation=interpolation)[1]
+        return interpolate(references, F, n_frames, interp, path=path, show_progress=show_progress)
     return baseline(method, references[0], references[-1], F, n_frames)
 
 
@@ -555,7 +641,8 @@ def kept_models(database, exclude, protected=()):
 
 def morph(database, source, target, n_frames=defaults.N_FRAMES, method="datadriven", exclude=None,
           max_size=defaults.UPSAMPLE_MAX_SIZE, preference=None, seed=defaults.SEED, path_options=None,
-          interpolation=None, reference=defaults.ALIGN_REFERENCE, show_progress=True):
+          interpolation=None, reference=defaults.ALIGN_REFERENCE, show_progress=True,
+          variant=defaults.PATH_VARIANT):
     """One call: morph model ``source`` of ``database`` into model ``target``.
 
     Parameters
@@ -572,6 +659,8 @@ def morph(database, source, target, n_frames=defaults.N_FRAMES, method="datadriv
         See :func:`build_shape_spaces`, :func:`find_path` and :func:`interpolate`.
     reference : int
         Model the database is rigidly aligned to.
+    variant : str
+        Path variant (:data:`PATH_VARIANTS`).
 
     Returns
     -------
@@ -588,10 +677,10 @@ def morph(database, source, target, n_frames=defaults.N_FRAMES, method="datadriv
     space_db = None
     if method == "datadriven":
         keep = kept_models(database, exclude, protected=(i, j))
-        space_db = build_shape_spaces(aligned[keep], database.faces, max_size=max_size, preference=preference,
-                                      seed=seed, interpolation=interpolation, show_progress=show_progress)
+        space_db = variant_spaces(aligned[keep], database.faces, variant, max_size=max_size, preference=preference,
+                                  seed=seed, interpolation=interpolation, show_progress=show_progress)
     result = morph_pair(method, space_db, aligned[i], aligned[j], database.faces, n_frames, path_options,
-                        interpolation, show_progress=show_progress)
+                        interpolation, show_progress=show_progress, variant=variant)
     result.frames = place_in_source_frame(result.frames, rotations[i], translations[i])
     if result.references is not None:
         result.references = place_in_source_frame(result.references, rotations[i], translations[i])
@@ -602,7 +691,7 @@ def morph_foreign(database, source, target, landmarks=None, target_landmarks=Non
                   method="datadriven", exclude=None, max_size=defaults.UPSAMPLE_MAX_SIZE, preference=None,
                   seed=defaults.SEED, path_options=None, interpolation=None, lam=defaults.FIT_LAMBDA,
                   reference=defaults.ALIGN_REFERENCE, transfer_method=defaults.TRANSFER_METHOD, say=print,
-                  show_progress=True):
+                  show_progress=True, variant=defaults.PATH_VARIANT):
     """Morph mesh files ``source`` and ``target`` (or database models) guided by ``database``.
 
     Frames come back in the source's position, with the database connectivity.
@@ -642,13 +731,13 @@ def morph_foreign(database, source, target, landmarks=None, target_landmarks=Non
     summary = {"source": str(source), "target": str(target), "remeshing": quality, "faces": F}
     if method == "datadriven":
         keep = kept_models(database, exclude)
-        space_db = build_shape_spaces(aligned[keep], F, max_size=max_size, preference=preference, seed=seed,
-                                      interpolation=interpolation, show_progress=show_progress)
+        space_db = variant_spaces(aligned[keep], F, variant, max_size=max_size, preference=preference, seed=seed,
+                                  interpolation=interpolation, show_progress=show_progress)
         ends_V = np.stack([ends["source"], ends["target"]])
         fits = fit_inputs(ends_V, aligned[keep], F, lam=lam)
-        refs = transfer_references(space_db, ends_V, fits.fitted, F, path_options, transfer_method)
+        refs = transfer_references(space_db, ends_V, fits.fitted, F, path_options, transfer_method, variant)
         result = morph_transferred(method, refs.transferred, F, n_frames, interpolation, path=refs.path,
-                                   show_progress=show_progress)
+                                   show_progress=show_progress, variant=variant)
         kept = np.flatnonzero(keep)
         summary.update(closest_models=[database.names[kept[i]].item() for i in fits.closest],
                        transfer_from=refs.transfer_from, models=database.n_models,

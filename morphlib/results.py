@@ -92,10 +92,30 @@ def load_distances(path):
     return load_npz(path, ("dbar",))["dbar"]
 
 
-def save_experiments(path, experiments, names):
-    """Resolved experiments (dict name -> Experiment) and the database's model names."""
-    return save_json(path, {"experiments": {name: e.to_dict() for name, e in experiments.items()},
-                            "names": list(names)})
+def save_experiments(path, experiments, names, realism=None):
+    """Resolved experiments (dict name -> Experiment), the database's model names and, when the
+    dataset runs it, the visible plausibility protocol (:func:`morphlib.realism.protocol`)."""
+    data = {"experiments": {name: e.to_dict() for name, e in experiments.items()}, "names": list(names)}
+    if realism is not None:
+        data["realism"] = realism
+    return save_json(path, data)
+
+
+def load_realism(path):
+    """The realism protocol stored with a dataset's experiments (``pairs``, ``exclude``, ``heldout``)."""
+    data = load_json(path)
+    if "realism" not in data:
+        raise MorphlibError(f"{path}: the dataset has no realism protocol (add realism to its protocols)")
+    return data["realism"]
+
+
+def variant_exclusion(path, variant):
+    """Indices of the full database left out of database ``variant`` (see the experiments file)."""
+    from morphlib.experiments import variant_exclusion as exclusion
+
+    if variant == "realism":
+        return list(load_realism(path)["exclude"])
+    return exclusion(load_experiments(path), variant)
 
 
 def load_experiments(path):
@@ -158,10 +178,11 @@ def load_shape_spaces(upsampled_path, spaces_path):
 
 
 # ------------------------------------------------------------------------------ path, morph
-def save_path(path, result, discrete, source, target):
-    """References with (``result``) and without (``discrete``) local spaces, both PathResults."""
-    return save_npz(path, references=result.references, discrete_references=discrete.references,
-                    lengths=result.lengths, source=np.int64(source), target=np.int64(target))
+def save_path(path, references, lengths, discrete_references, source, target):
+    """The references (R, n, 3) the interpolation uses, the path length per iteration, and the
+    references without local spaces (Figure 3)."""
+    return save_npz(path, references=references, discrete_references=discrete_references,
+                    lengths=lengths, source=np.int64(source), target=np.int64(target))
 
 
 def load_path(path):

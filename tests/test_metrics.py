@@ -4,11 +4,13 @@ import numpy as np
 import pytest
 
 from morphlib.metrics import (DistortionMetrics, _aligned_sq_residuals, area_distortion,
-                              arap_energy, edge_length_distortion, frame_metrics, morph_metrics,
-                              nearest_distance, self_intersecting_faces, self_intersections,
-                              sequence_distance, trajectory_smoothness, volume_change)
+                              arap_energy, conformal_distortion, edge_length_distortion,
+                              frame_metrics, morph_metrics, nearest_distance,
+                              normalised_roughness, self_intersecting_faces, self_intersections,
+                              sequence_distance, trajectory_smoothness, volume_change,
+                              volume_change_symmetric)
 from morphlib.synthetic import (bend_cylinder, cylinder, icosphere, random_rotation,
-                                rotation_matrix, unit_cube)
+                                rotation_matrix, single_triangle, unit_cube)
 
 
 # --------------------------------------------------------------------------- self-intersections
@@ -100,6 +102,111 @@ def test_trajectory_smoothness():
     assert trajectory_smoothness(quad[:2]) == 0.0
 
 
+# --------------------------------------------------------------------------- scale-free comparisons
+def test_conformal_distortion_single_triangle():
+    V, F = single_triangle()
+    rng = np.random.default_rng(3)
+    R = random_rotation(rng)
+    # a similarity (rotation, uniform scale, translation): no angle distortion
+    assert conformal_distortion(2.5 * V @ R.T + [1.0, -2.0, 0.3], V, F) == pytest.approx([0.0],
+                                                                                         abs=1e-12)
+    # stretch x by 2 in the triangle's plane: sigma = 2, 1 -> 2 + 1/2 - 2
+    assert conformal_distortion(V * [2.0, 1.0, 1.0], V, F) == pytest.approx([0.5])
+    # the same after rotating and scaling the stretched triangle (angle distortion only)
+    assert conformal_distortion(3.0 * (V * [2.0, 1.0, 1.0]) @ R.T, V, F) == pytest.approx([0.5])
+    # a shear x += k y: sigma1 / sigma2 + sigma2 / sigma1 - 2 = k^2 (det = 1, trace = 2 + k^2)
+    k = 0.7
+    sheared = V.copy()
+    sheared[:, 0] += k * V[:, 1]
+    assert conformal_distortion(sheared, V, F) == pytest.approx([k**2])
+    # a collapsed face gets the clamp; a strong stretch is clamped
+    assert conformal_distortion(V * [1.0, 0.0, 1.0], V, F) == pytest.approx([10.0])
+    assert conformal_distortion(V * [100.0, 1.0, 1.0], V, F, clamp=4.0) == pytest.approx([4.0])
+
+
+def test_conformal_distortion_matches_in_plane_singular_values():
+    V, F = icosphere(2)
+    rng = np.random.default_rng(4)
+    W = V + 0.05 * rng.normal(size=V.shape)
+    c = conformal_distortion(W, V, F)
+    P, Q = V[F], W[F]
+    for f in range(0, len(F), 17):
+        E = np.stack([P[f, 1] - P[f, 0], P[f, 2] - P[f, 0]], axis=1)
+        Ed = np.stack([Q[f, 1] - Q[f, 0], Q[f, 2] - Q[f, 0]], axis=1)
+        s1, s2 = np.linalg.svd(Ed @ np.linalg.pinv(E), compute_uv=False)[:2]
+        assert c[f] == pytest.approx(s1 / s2 + s2 / s1 - 2.0, rel=1e-9, abs=1e-12)
+
+
+def test_conformal_distortion_of_cube():
+    V, F = unit_cube()
+    R = rotation_matrix([1.0, 2.0, 0.5], 0.9)
+    np.testing.assert_allclose(conformal_distortion(0.3 * V @ R.T + 4.0, V, F), 0.0, atol=1e-12)
+    # stretch x by 2: the x = 0 / x = 1 faces keep their angles, the other eight get 0.5
+    c = conformal_distortion(V * [2.0, 1.0, 1.0], V, F)
+    np.testing.assert_allclose(np.sort(c), [0.0] * 4 + [0.5] * 8, atol=1e-12)
+    D = DistortionMetrics(V, F)
+    assert D.conformal_distortion_mean(V * [2.0, 1.0, 1.0]) == pytest.approx(8 * 0.5 / 12)
+    assert D.conformal_distortion_mean(V) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_volume_change_symmetric():
+    V, F = unit_cube()
+    for s in (0.5, 1.0, 1.7, 3.0):
+        assert volume_change_symmetric(s * V, V, F) == pytest.approx(s**3 + s**-3 - 2.0)
+    # shrinking and growing by the same factor score the same
+    assert volume_change_symmetric(0.5 * V, V, F) == pytest.approx(
+        volume_change_symmetric(2.0 * V, V, F))
+    assert volume_change_symmetric(V * [1.0, 1.0, 0.5], V, F) == pytest.approx(0.5 + 2.0 - 2.0)
+    rng = np.random.default_rng(8)
+    assert volume_change_symmetric(V @ random_rotation(rng).T + 3.0, V, F) == pytest.approx(
+        0.0, abs=1e-12)
+    assert volume_change_symmetric(-V, V, F) == np.inf  # turned inside out
+    T, FT = single_triangle()  # open, encloses nothing
+    assert np.isnan(volume_change_symmetric(2.0 * T, T, FT))
+    assert DistortionMetrics(V, F).volume_change_symmetric(2.0 * V) == pytest.approx(6.125)
+
+
+def _stretch_path(s):
+    """Cube stretched linearly along x by ``s_k`` and translated: no rotation in the increments."""
+    V, _ = unit_cube()
+    return np.stack([V * [1.0 + 0.8 * t, 1.0 - 0.3 * t, 1.0] + t * np.array([0.4, 0.0, -0.2])
+                     for t in s])
+
+
+def test_normalised_roughness_linear_path_and_rigid_motions():
+    even = _stretch_path(np.linspace(0.0, 1.0, 7))
+    assert normalised_roughness(even) == pytest.approx(0.0, abs=1e-12)
+    assert normalised_roughness(even[:2]) == 0.0
+    # a purely rigid path (constant rotation, translation): nothing left after alignment
+    V, _ = unit_cube()
+    spin = np.stack([V @ rotation_matrix([0, 0, 1], 0.3 * k).T + k for k in range(6)])
+    assert normalised_roughness(spin) == 0.0
+    # stop-and-go timing along the same straight line is rough
+    stop_go = _stretch_path([0.0, 0.05, 0.1, 0.5, 0.55, 0.6, 1.0])
+    assert normalised_roughness(stop_go) > 0.1
+    # a kink: along x, then along y
+    Vc = V - 0.5
+    kink = np.stack([Vc * [1.0 + 0.2 * min(k, 3), 1.0 + 0.2 * max(k - 3, 0), 1.0]
+                     for k in range(7)])
+    assert normalised_roughness(kink) > 0.1
+
+
+def test_normalised_roughness_invariances():
+    V, _ = cylinder(n_around=8, n_along=10)
+    frames = np.stack([bend_cylinder(V, a) for a in [0.0, 0.2, 0.3, 0.7, 0.8, 1.3]])
+    r = normalised_roughness(frames)
+    assert r > 0
+    rng = np.random.default_rng(12)
+    R, t = random_rotation(rng), rng.normal(size=3)
+    assert normalised_roughness(frames @ R.T + t) == pytest.approx(r, rel=1e-9)
+    moved = np.stack([X @ random_rotation(rng).T + 3.0 * rng.normal(size=3) for X in frames])
+    assert normalised_roughness(moved) == pytest.approx(r, rel=1e-9)
+    assert normalised_roughness(7.5 * frames) == pytest.approx(r, rel=1e-9)
+    assert normalised_roughness(1e-3 * moved) == pytest.approx(r, rel=1e-9)
+    # trajectory_smoothness, in contrast, sees the per-frame rigid motions
+    assert trajectory_smoothness(moved) > 10 * trajectory_smoothness(frames)
+
+
 # --------------------------------------------------------------------------- plausibility distances
 @pytest.fixture(scope="module")
 def pool():
@@ -155,7 +262,11 @@ def test_frame_and_morph_metrics(pool):
     table = frame_metrics(frames, F, V, database=shapes, heldout=shapes[:3])
     assert list(table.columns) == ["frame", "t", "self_intersections", "arap_energy",
                                    "edge_distortion", "area_distortion", "volume_change",
+                                   "volume_change_sym", "conformal_distortion",
                                    "db_distance", "heldout_distance"]
+    assert table["volume_change_sym"].iloc[0] == pytest.approx(0.0, abs=1e-12)
+    assert table["conformal_distortion"].iloc[0] == pytest.approx(0.0, abs=1e-12)
+    assert (table["volume_change_sym"] >= 0).all() and (table["conformal_distortion"] >= 0).all()
     assert len(table) == 5 and table["t"].iloc[-1] == 1.0
     assert table["self_intersections"].iloc[0] == 0 and table["self_intersections"].iloc[-1] > 0
     assert table["arap_energy"].iloc[0] < 1e-20 and table["db_distance"].iloc[0] < 1e-12
@@ -174,5 +285,35 @@ def test_frame_and_morph_metrics(pool):
     # straight vertex paths between a cylinder and its fold shrink the middle frames
     assert summary["volume_change_excess_max_abs"] > 0
     assert summary["heldout_sequence_distance"] > 0
+    vsym = table["volume_change_sym"].to_numpy()
+    assert summary["volume_change_sym_max"] == pytest.approx(vsym.max())
+    assert summary["volume_change_sym_excess_max"] == pytest.approx(
+        max(vsym.max() - max(vsym[0], vsym[-1]), 0.0))
+    assert summary["volume_change_sym_excess_max"] > 0  # the middle frames shrink
+    conf = table["conformal_distortion"].to_numpy()
+    assert summary["conformal_distortion_max"] == pytest.approx(conf.max())
+    assert summary["conformal_distortion_excess_max"] == pytest.approx(
+        max(conf.max() - max(conf[0], conf[-1]), 0.0))
+    assert summary["roughness"] == pytest.approx(normalised_roughness(frames))
     plain = morph_metrics(frames, F, V)
     assert "db_distance_max" not in plain and plain["smoothness"] >= 0
+
+
+def test_morph_metrics_new_keys_on_a_uniform_scaling():
+    # source -> source scaled by 2 at constant speed: no excess, zero roughness and angle distortion
+    V, F = unit_cube()
+    frames = np.stack([(1.0 + t) * (V - 0.5) for t in np.linspace(0.0, 1.0, 5)])
+    out = morph_metrics(frames, F, frames[0])
+    assert out["roughness"] == pytest.approx(0.0, abs=1e-12)
+    assert out["volume_change_sym_max"] == pytest.approx(6.125)
+    assert out["volume_change_sym_excess_max"] == 0.0
+    assert out["conformal_distortion_max"] == pytest.approx(0.0, abs=1e-12)
+    assert out["conformal_distortion_excess_max"] == 0.0
+    # a cube that stays put but passes through a squashed one: excess beyond both ends
+    squash = np.stack([V - 0.5] * 5)
+    squash[2] *= [1.0, 1.0, 0.3]
+    out = morph_metrics(squash, F, squash[0])
+    assert out["volume_change_sym_excess_max"] == pytest.approx(0.3 + 1 / 0.3 - 2.0)
+    # eight faces (x = const, y = const) get sigma = 1, 0.3; the z caps keep their angles
+    assert out["conformal_distortion_excess_max"] == pytest.approx(8 / 12 * (0.3 + 1 / 0.3 - 2.0))
+    assert out["roughness"] > 0.1

@@ -21,7 +21,7 @@ def moved_db():
 
 
 def test_morph_ends_are_source_and_rigidly_moved_target(moved_db):
-    result, space_db = morph(moved_db, 0, 11, n_frames=7, show_progress=False)
+    result, space_db = morph(moved_db, 0, 11, n_frames=7, show_progress=False, variant="paper")
     assert result.frames.shape == (7, moved_db.n_vertices, 3)
     np.testing.assert_allclose(result.frames[0], moved_db.vertices[0], atol=1e-7)
     R, t = procrustes(moved_db.vertices[11], result.frames[-1])
@@ -75,6 +75,21 @@ def test_cli_morph_writes_frames_meshes_and_summary(tmp_path, moved_db, capsys):
     assert main(["morph", "--database", str(db_path), "--source", "0", "--target", "1", "--out", str(other)]) == 2
     assert "not an earlier morph output" in capsys.readouterr().err
     assert (other / "keep.txt").read_text() == "mine"
+
+
+@pytest.mark.parametrize("variant", ["paper", "discrete", "neighbourhood", "chain"])
+def test_cli_path_variants(tmp_path, moved_db, variant):
+    db_path = tmp_path / "db.npz"
+    moved_db.save_npz(db_path)
+    out = tmp_path / variant
+    assert main(["morph", "--database", str(db_path), "--source", "0", "--target", "11", "--frames", "5",
+                 "--out", str(out), "--path-variant", variant, "--quiet"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["path_variant"] == variant
+    assert summary["n_references"] == len(summary["references"]) and summary["n_references"] > 0
+    assert len(summary["iterations_per_frame"]) == 5
+    with np.load(out / "frames.npz") as data:
+        np.testing.assert_allclose(data["vertices"][0], moved_db.vertices[0], atol=1e-7)
 
 
 def test_cli_morph_bad_arguments(tmp_path, moved_db, capsys):

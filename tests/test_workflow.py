@@ -58,9 +58,15 @@ def tiny_workflow(tmp_path, n_models=8):
     config["evaluation"]["fidelity"] = {"pairs": 1, "gap": 3}
     config["catalogue"]["tiny"] = {"path": "tiny.npz", "up": "y", "sequence": [0, n_models - 1],
                                    "experiments": [{"name": "bend", "source": 1, "target": n_models - 1}],
-                                   "protocols": ["plausibility", "fidelity"]}
+                                   "protocols": ["plausibility", "fidelity", "realism"]}
+    config["realism"]["pairs_per_class"] = 2
     (tmp_path / "config.yaml").write_text(yaml.safe_dump(config))
     return ["-s", str(REPO / "Snakefile"), "-d", str(tmp_path), "--configfile", str(tmp_path / "config.yaml")]
+
+
+def config_methods(tmp_path):
+    config = yaml.safe_load((tmp_path / "config.yaml").read_text())
+    return config["realism"]["variants"] + config["realism"]["baselines"]
 
 
 @pytest.mark.slow
@@ -105,6 +111,11 @@ def test_whole_workflow_end_to_end_on_a_tiny_database(tmp_path):
     assert table1.loc[0, "models"] == 8 and table1.loc[0, "models_after_interp"] >= 8
     assert (report / "figures" / "tiny" / "bend" / "comparison.png").stat().st_size > 1000
     assert "Where the data-driven method wins" in (report / "index.md").read_text()
+    realism = pd.read_csv(results / "realism" / "tiny.csv")
+    assert set(realism["method"]) == set(config_methods(tmp_path))
+    assert len(realism) == 6 * len(set(realism["method"]))
+    assert "Targets of the default variant" in (report / "realism.md").read_text()
+    assert (results / "figures" / "realism.png").stat().st_size > 1000
     for stage in ("build_database", "align_database", "distance_matrix"):
         assert (tmp_path / "logs" / stage / "tiny.log").is_file()
         assert (tmp_path / "benchmarks" / stage / "tiny.tsv").is_file()

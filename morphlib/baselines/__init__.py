@@ -14,17 +14,19 @@ import numpy as np
 from morphlib.baselines.arap import ARAPInterpolator, arap_interpolate
 from morphlib.baselines.linear import LinearInterpolator, linear_interpolate
 from morphlib.baselines.poisson import PoissonInterpolator, poisson_interpolate
+from morphlib.baselines.spacetime import SpacetimeInterpolator, spacetime_interpolate
 from morphlib.errors import MorphlibError
 
 METHODS = {
     "linear": LinearInterpolator,
     "poisson": PoissonInterpolator,
     "arap": ARAPInterpolator,
+    "spacetime": SpacetimeInterpolator,
 }
 
 
 def make_interpolator(method, source, target, F, **options):
-    """Build the baseline interpolator ``method`` ("linear", "poisson" or "arap").
+    """Build the baseline interpolator ``method`` ("linear", "poisson", "arap" or "spacetime").
 
     Parameters
     ----------
@@ -49,6 +51,6 @@ def interpolate_pair(method, source, target, F, ts, **options):
 
 __all__ = [
     "METHODS", "make_interpolator", "interpolate_pair",
-    "LinearInterpolator", "PoissonInterpolator", "ARAPInterpolator",
-    "linear_interpolate", "poisson_interpolate", "arap_interpolate",
+    "LinearInterpolator", "PoissonInterpolator", "ARAPInterpolator", "SpacetimeInterpolator",
+    "linear_interpolate", "poisson_interpolate", "arap_interpolate", "spacetime_interpolate",
 ]

@@ -7,6 +7,7 @@ paper without a database): the purely geometric baseline in the spirit of [HAWG0
 import numpy as np
 
 from morphlib.baselines._common import PairInterpolator
+from morphlib.errors import MorphlibError
 
 
 class ARAPInterpolator(PairInterpolator):
@@ -16,6 +17,11 @@ class ARAPInterpolator(PairInterpolator):
     ----------
     source, target, F, align
         As :class:`~morphlib.baselines._common.PairInterpolator`.
+    start : {"poisson", "linear"}
+        Initial positions of every frame's iterations: the rotation-aware
+        :class:`~morphlib.baselines.poisson.PoissonInterpolator` frame at the same time (default;
+        it does not shrink under large rotations) or the linear blend of source and target (as
+        :func:`morphlib.interpolate.arap_interpolate_pair`).
     **options
         Passed to :class:`morphlib.interpolate.ReferenceGuidedInterpolator` (``gamma``,
         ``iterations``, ``weights``, ...). As in :func:`morphlib.interpolate.arap_interpolate_pair`
@@ -23,20 +29,32 @@ class ARAPInterpolator(PairInterpolator):
         otherwise.
     """
 
-    def __init__(self, source, target, F, align=True, **options):
+    def __init__(self, source, target, F, align=True, start="poisson", **options):
         from morphlib.interpolate import ReferenceGuidedInterpolator  # lazy: optional dependency
 
         super().__init__(source, target, F, align)
+        if start not in ("linear", "poisson"):
+            raise MorphlibError(f"unknown start {start!r} (use 'linear' or 'poisson')")
+        self.start = start
+        self._poisson = None
+        if start == "poisson":
+            from morphlib.baselines.poisson import PoissonInterpolator
+
+            self._poisson = PoissonInterpolator(self.source, self.target, self.F, align=False)
         options.setdefault("weights", "linear")
         self._solver = ReferenceGuidedInterpolator(
             np.stack([self.source, self.target]), self.F, times=np.array([0.0, 1.0]), **options)
 
     def frame(self, t):
         """Frame at time ``t``: (n, 3) float64."""
-        return np.asarray(self._solver.frame(float(t)), dtype=np.float64)
+        start = None if self._poisson is None else self._poisson.frame(float(t))
+        return np.asarray(self._solver.frame(float(t), start=start), dtype=np.float64)
 
     def frames(self, ts):
         ts = np.atleast_1d(np.asarray(ts, dtype=np.float64))
+        if self._poisson is not None:
+            return np.stack([self.frame(t) for t in ts]) if len(ts) else \
+                np.zeros((0,) + self.source.shape)
         return np.asarray(self._solver.frames(ts), dtype=np.float64)
 
 

@@ -12,17 +12,24 @@ from morphlib import defaults, pipeline, results
 from morphlib.stages.common import log
 
 
-def resolve_experiments(aligned, distances, output, spec, evaluation):
-    """Resolve every experiment of a dataset to model indices; write them as JSON."""
+def resolve_experiments(aligned, distances, output, spec, evaluation, realism=None):
+    """Resolve every experiment of a dataset to model indices (and, when ``realism`` options are
+    given and the dataset lists the protocol, the realism pairs); write them as JSON."""
     from morphlib.database import load_database
     from morphlib.experiments import resolve_experiments as resolve
+    from morphlib.realism import protocol
 
     database = load_database(aligned, validate=False)
-    experiments = resolve(database, spec, evaluation, dbar=results.load_distances(distances))
+    dbar = results.load_distances(distances)
+    experiments = resolve(database, spec, evaluation, dbar=dbar)
     for e in experiments.values():
         log(f"{e.name:16s} {e.protocol:12s} {database.names[e.source]} -> {database.names[e.target]} "
             f"(variant {e.variant}, {len(e.exclude)} excluded)")
-    results.save_experiments(output, experiments, database.names.tolist())
+    setup = None
+    if realism is not None and "realism" in spec.get("protocols", []):
+        setup = protocol(database, spec, dbar, realism["pairs_per_class"])
+        log(f"realism: {len(setup['pairs'])} pairs, {database.n_models - len(setup['exclude'])} database models")
+    results.save_experiments(output, experiments, database.names.tolist(), realism=setup)
 
 
 def variant_database(aligned, experiments_json, variant):
@@ -35,11 +42,10 @@ def variant_database(aligned, experiments_json, variant):
         Indices into the full database of the kept models.
     """
     from morphlib.database import load_database
-    from morphlib.experiments import variant_exclusion
 
     database = load_database(aligned, validate=False)
     keep = np.ones(database.n_models, dtype=bool)
-    keep[variant_exclusion(results.load_experiments(experiments_json), variant)] = False
+    keep[results.variant_exclusion(experiments_json, variant)] = False
     kept = np.flatnonzero(keep)
     return database.subset(kept), kept
 
@@ -87,40 +93,45 @@ def find_path(aligned, upsampled, spaces, experiments_json, dataset, experiment,
     e = results.load_experiment(experiments_json, experiment)
     database = load_database(aligned, validate=False)
     kept = results.load_upsampled(upsampled).kept
-    space_db = results.load_shape_spaces(upsampled, spaces)
+    paper_spaces = results.load_shape_spaces(upsampled, spaces)
     source, target = database.vertices[e.source], database.vertices[e.target]
-    options = dict(path_options or {})
-    result = pipeline.find_path(space_db, source, target, local_spaces=True, **options)
-    discrete = pipeline.find_path(space_db, source, target, local_spaces=False,
+    variant, options = pipeline.split_path_config(path_options)
+    space_db = pipeline.variant_space_db(paper_spaces, variant)
+    result = pipeline.find_path(space_db, source, target, **pipeline.variant_options(variant, options)[0])
+    references = pipeline.variant_references(result, space_db, database.faces, variant)
+    # Figure 3: the references of the paper's upsampled database without local spaces
+    discrete = pipeline.find_path(paper_spaces, source, target, local_spaces=False,
                                   **{k: v for k, v in options.items() if k != "max_iterations"})
-    log(f"{experiment}: {result.n_references} references, length {result.lengths[0]:.5g} -> {result.length:.5g} "
+    log(f"{experiment} ({variant}): {result.n_references} references, length {result.lengths[0]:.5g} -> {result.length:.5g} "
         f"in {result.iterations} iterations ({result.time_s:.3f} s); without local spaces "
         f"{discrete.n_references} references, length {discrete.length:.5g}")
 
-    def describe(path):
-        refs = pipeline.describe_references(path, space_db.provenance)
+    def describe(path, spaces):
+        refs = pipeline.describe_references(path, spaces.provenance)
         for entry in refs:
             entry["database_models"] = sorted({int(kept[p]) for prov in entry["provenance"] for p in prov if p >= 0})
         return refs
 
-    results.save_path(output, result, discrete, e.source, e.target)
+    results.save_path(output, references, result.lengths, discrete.references, e.source, e.target)
     results.save_json(summary, {
         "dataset": dataset, "experiment": experiment, "source": e.source, "target": e.target, "variant": e.variant,
-        "n_references": result.n_references, "references": describe(result),
+        "path_variant": variant,
+        "n_references": result.n_references, "references": describe(result, space_db),
         "path_length_per_iteration": result.lengths.tolist(), "iterations": result.iterations,
         "converged": bool(result.converged), "finding_path_s": result.time_s, "solver": result.solver,
         "without_local_spaces": {"n_references": discrete.n_references, "length": discrete.length,
-                                 "references": describe(discrete)},
+                                 "references": describe(discrete, paper_spaces)},
     })
 
 
 def interpolate_morph(path, faces_from, dataset, experiment, output, summary, n_frames=defaults.N_FRAMES,
-                      interpolation=None):
-    """Sec. 3.4: reference-guided ARAP interpolation along the found path."""
+                      interpolation=None, variant=defaults.PATH_VARIANT):
+    """Sec. 3.4: reference-guided ARAP interpolation along the found path (with the path
+    variant's interpolation options, overridden by ``interpolation``)."""
     references = results.load_path(path)["references"]
     F = results.load_faces(faces_from)
     start = time.perf_counter()
-    result = pipeline.interpolate(references, F, n_frames, interpolation)
+    result = pipeline.interpolate(references, F, n_frames, pipeline.variant_options(variant, None, interpolation)[1])
     total_s = time.perf_counter() - start
     log(f"{len(result.frames)} frames from {len(references)} references: factorisation "
         f"{result.timings['factor_s']:.3f} s, {result.timings['iteration_s']:.3f} s per iteration")
@@ -131,7 +142,8 @@ def interpolate_morph(path, faces_from, dataset, experiment, output, summary, n_
                                 "n_references": int(len(references)) - 2,
                                 "reference_times": result.reference_times.tolist(),
                                 "cholesky_s": result.timings["factor_s"], "iteration_s": result.timings["iteration_s"],
-                                "total_s": total_s, "displacement_per_iteration": result.displacement})
+                                "total_s": total_s, "displacement_per_iteration": result.displacement,
+                                "iterations_per_frame": result.iterations, "path_variant": variant})
 
 
 def morph_baseline(aligned, experiments_json, dataset, experiment, method, output, summary,

@@ -30,7 +30,9 @@ HEADLINE_METRICS = [
     ("arap_energy_excess_max", "ARAP rigidity energy against the source, beyond that of the end shapes (worst frame)"),
     ("edge_distortion_excess_max", "edge-length distortion beyond that of the end shapes (worst frame)"),
     ("volume_change_excess_max_abs", "volume change beyond that of the end shapes (worst frame)"),
-    ("smoothness", "roughness of vertex trajectories (second differences)"),
+    ("roughness", "acceleration per path length after removing each frame's rigid motion (scale-free; 0 for constant velocity)"),
+    ("volume_change_sym_excess_max", "symmetric volume change V/V0 + V0/V - 2 beyond that of the end shapes (worst frame)"),
+    ("conformal_distortion_excess_max", "area-weighted angle distortion s1/s2 + s2/s1 - 2 beyond that of the end shapes (worst frame)"),
 ]
 
 
@@ -125,8 +127,73 @@ def verdicts(metrics):
     return lines
 
 
+#: targets of the default configuration on the visible plausibility protocol
+REALISM_TARGETS = {"mean_ratio": 0.6, "worst_ratio": 0.65, "roughness_ratio": 1.2, "volume_ratio": 1.5}
+
+
+def realism_tables(tables, default_variant):
+    """The realism section: markdown of the variants x datasets table, the targets of the default
+    variant per dataset, and the plain-words lines for the index.
+
+    Parameters
+    ----------
+    tables : list of str
+        ``results/realism/{dataset}.csv`` files (:func:`morphlib.realism.run_pairs` rows).
+    default_variant : str
+        The configured path variant, judged against the targets.
+    """
+    from morphlib.realism import GEOMETRIC
+
+    table = pd.concat([pd.read_csv(t) for t in tables], ignore_index=True)
+    pair = ["dataset", "source", "target"]
+    geometric = table[table["method"].isin(GEOMETRIC)]
+    best_rough = geometric.groupby(pair)["roughness"].min().rename("best_roughness")
+    table = table.join(best_rough, on=pair)
+    table["roughness_ratio"] = table["roughness"] / table["best_roughness"]
+    medians = table.groupby(["dataset", "method"], sort=False)[
+        ["mean_ratio", "worst_ratio", "roughness_ratio", "roughness", "volume_change", "conformal",
+         "n_references"]].median().reset_index()
+    cells = medians.assign(cell=[f"{m:.3f} / {w:.3f}" for m, w in zip(medians["mean_ratio"], medians["worst_ratio"])])
+    grid = cells.pivot(index="method", columns="dataset", values="cell").reindex(
+        list(dict.fromkeys(table["method"])))
+    grid = grid.reset_index()
+    lines, checks = [], []
+    for dataset, part in medians.groupby("dataset", sort=False):
+        row = part[part["method"] == default_variant]
+        poisson = part[part["method"] == "poisson"]
+        if row.empty:
+            continue
+        row = row.iloc[0]
+        # volume change beyond the ends against Poisson's (0 / 0 counts as equal)
+        p_volume = poisson.iloc[0]["volume_change"] if not poisson.empty else np.nan
+        volume_ratio = (1.0 if row["volume_change"] <= 1e-12 and p_volume <= 1e-12 else
+                        row["volume_change"] / p_volume if p_volume > 0 else np.inf)
+        measured = {"mean_ratio": row["mean_ratio"], "worst_ratio": row["worst_ratio"],
+                    "roughness_ratio": row["roughness_ratio"], "volume_ratio": volume_ratio}
+        for key, target in REALISM_TARGETS.items():
+            value = measured[key]
+            verdict = "n/a" if not np.isfinite(value) else ("met" if value <= target else "**missed**")
+            checks.append({"dataset": dataset, "measure": key, "target": f"<= {target}", "measured": value,
+                           "verdict": verdict})
+        missed = [c["measure"] for c in checks if c["dataset"] == dataset and c["verdict"] == "**missed**"]
+        lines.append(f"- `{dataset}`: the default path variant (`{default_variant}`) is at a median "
+                     f"{row['mean_ratio']:.3f} (mean frame) and {row['worst_ratio']:.3f} (worst frame) of the best "
+                     "geometric method's distance to held-out real poses; "
+                     + (f"targets missed: {', '.join(missed)}." if missed else "every target met."))
+    md = ("# Realism: the visible plausibility protocol\n\nEven frames of each sequence form the database, odd "
+          "frames are held out (the procedural database keeps its own held-out set). Per pair, the distance of the "
+          "in-between frames to the nearest held-out real pose is divided by that of the best geometric method "
+          f"({', '.join(GEOMETRIC)}) of the pair. Cells: median over pairs of that ratio for the mean frame / "
+          "the worst frame (below 1: closer to real poses than every geometric method).\n\n"
+          + to_markdown(grid) + "\n## Medians per method\n\n`roughness_ratio`: normalised roughness over the "
+          "smoothest geometric method's of the pair; `volume_change`, `conformal`: worst excess beyond the end "
+          "shapes.\n\n" + to_markdown(medians) + f"\n## Targets of the default variant (`{default_variant}`)\n\n"
+          + to_markdown(pd.DataFrame(checks)) + "\n![](figures/realism.png)\n")
+    return md, lines
+
+
 def make_report(outdir, datasets, upsampled, paths, morphs, metric_files, figures, figure_root="results/figures",
-                transfer=(), transfer_metrics=()):
+                transfer=(), transfer_metrics=(), realism=(), default_variant=None):
     """Write ``table1.csv/md``, ``metrics.csv/md``, ``transfer.md``, ``index.md`` and copies of the
     figures.
 
@@ -168,7 +235,7 @@ def make_report(outdir, datasets, upsampled, paths, morphs, metric_files, figure
             rows.append({"experiment": data["experiment"], "method": data["method"],
                          **{k: data[k] for k in ("self_intersections_excess_max", "frames_with_self_intersections",
                                                  "arap_energy_excess_max", "edge_distortion_excess_max", "volume_change_excess_max_abs",
-                                                 "smoothness") if k in data}})
+                                                 "roughness") if k in data}})
         transfer_md = ("# Inputs outside the database (Sec. 3.5)\n\nRemeshing distances are in units of the input's "
                        "bounding-box diagonal. `n_references`: references the path found in the guiding database "
                        "(0 means the direct path was shortest: the database gave no guidance, and the morph is "
@@ -187,11 +254,18 @@ def make_report(outdir, datasets, upsampled, paths, morphs, metric_files, figure
         shutil.copyfile(figure, target)
         copied.append(target.relative_to(outdir))
 
+    realism_md = None
+    if realism:
+        realism_md, realism_lines = realism_tables(realism, default_variant)
+        save_text(outdir / "realism.md", realism_md)
+
     lines = ["# morphlib report", "",
              "Data-driven shape morphing (Gao et al. 2013) against geometric interpolation "
              "(linear, Poisson [XZWB06], ARAP with source and target only).", "",
              "- [Table 1: timings](table1.md) ([csv](table1.csv))",
              "- [Metrics per experiment and method](metrics.md) ([csv](metrics.csv))"]
+    if realism_md:
+        lines.append("- [Realism: in-between frames against held-out real poses, every path variant](realism.md)")
     if transfer_md:
         lines.append("- [Inputs outside the database: remeshing and deformation transfer](transfer.md)")
     lines += ["",
@@ -200,6 +274,8 @@ def make_report(outdir, datasets, upsampled, paths, morphs, metric_files, figure
     lines += verdicts(metrics)
     if transfer_md:
         lines += ["", "## Inputs outside the database", ""] + guidance_sentences(transfer_rows)
+    if realism_md:
+        lines += ["", "## Realism (visible plausibility protocol)", ""] + realism_lines
     lines += ["", "## Figures", ""]
     for path in copied:
         suffix = "![](" if path.suffix == ".png" else "["

@@ -86,8 +86,9 @@ def transfer_references(upsampled, spaces, remeshed, fitted, name, output, summa
     """Path between the fitted models (Sec. 3.3), references transferred onto the input [SP04]."""
     up = results.load_upsampled(upsampled)
     space_db = results.load_shape_spaces(upsampled, spaces)
-    refs = pipeline.transfer_references(space_db, results.load_remeshed(remeshed), results.load_fitted(fitted),
-                                        up.faces, path_options, transfer_method)
+    variant, options = pipeline.split_path_config(path_options)
+    refs = pipeline.transfer_references(pipeline.variant_space_db(space_db, variant), results.load_remeshed(remeshed),
+                                        results.load_fitted(fitted), up.faces, options, transfer_method, variant)
     path = refs.path
     log(f"{len(refs.transfer_from)} references in the database, transferred from {refs.transfer_from}; "
         f"path length {path.length:.5g}")
@@ -102,7 +103,8 @@ def transfer_references(upsampled, spaces, remeshed, fitted, name, output, summa
                                                for c, m, w in zip(path.clusters, path.members, path.weights)]})
 
 
-def morph_foreign(references, name, method, output, summary, n_frames=defaults.N_FRAMES, interpolation=None):
+def morph_foreign(references, name, method, output, summary, n_frames=defaults.N_FRAMES, interpolation=None,
+                  variant=defaults.PATH_VARIANT):
     """Morph the remeshed input: guided by the transferred references, or a baseline."""
     import time
 
@@ -111,7 +113,7 @@ def morph_foreign(references, name, method, output, summary, n_frames=defaults.N
     data = results.load_transferred(references)
     transferred, F = data["transferred"], data["faces"]
     start = time.perf_counter()
-    result = pipeline.morph_transferred(method, transferred, F, n_frames, interpolation)
+    result = pipeline.morph_transferred(method, transferred, F, n_frames, interpolation, variant=variant)
     seconds = time.perf_counter() - start
     metrics = morph_metrics(result.frames, F, transferred[0])
     log(f"{method}: {len(result.frames)} frames in {seconds:.2f} s; worst excess self-intersections "

@@ -41,9 +41,9 @@ PROCEDURAL_USED = sorted({spec["procedural"] for d, spec in config["catalogue"].
 
 wildcard_constraints:
     dataset="|".join(sorted(config["catalogue"])),
-    variant=r"full|plausibility|fidelity-\d+",
+    variant=r"full|plausibility|realism|fidelity-\d+",
     experiment=r"[A-Za-z0-9_.]+(-\d+)?",
-    method="datadriven|arap|poisson|linear",
+    method="datadriven|arap|poisson|linear|spacetime",
     character="|".join(PROCEDURAL) if PROCEDURAL else "none",
 
 
@@ -133,6 +133,19 @@ def variants_of(dataset):
     return variant_names(spec(dataset), config["evaluation"])
 
 
+def runs_realism(dataset):
+    return "realism" in spec(dataset).get("protocols", [])
+
+
+def realism_variant(dataset):
+    """Database variant of the realism protocol: the even frames of a sequence, or the full
+    database when it has its own held-out poses (procedural)."""
+    return "realism" if "procedural" not in spec(dataset) and runs_realism(dataset) else "full"
+
+
+REALISM_DATASETS = [d for d in DATASETS if runs_realism(d)]
+
+
 def experiment_variant(wildcards):
     """Database variant guiding an experiment: its protocol's own, or the full database."""
     name = wildcards.experiment
@@ -167,6 +180,7 @@ def metric_files():
 
 def figure_files():
     figures = ["results/figures/rank_fit.png"]
+    figures += ["results/figures/realism.png"] if REALISM_DATASETS else []
     figures += [f"results/figures/transfer/{name}/comparison.png" for name in TRANSFER]
     figures += [f"results/figures/{c}_database.png" for c in PROCEDURAL_USED]
     for d in DATASETS:

@@ -11,6 +11,7 @@ rule interpolate_morph:
     params:
         frames=config["interpolation"]["frames"],
         interpolation=interpolation_params(),
+        variant=config["path"]["variant"],
     log:
         "logs/interpolate_morph/{dataset}/{experiment}.log",
     benchmark:
@@ -29,7 +30,7 @@ rule morph_baseline:
         morph="results/morph/{dataset}/{experiment}/{method}.npz",
         summary="results/morph/{dataset}/{experiment}/{method}.json",
     wildcard_constraints:
-        method="arap|poisson|linear",
+        method="arap|poisson|linear|spacetime",
     params:
         frames=config["interpolation"]["frames"],
     log:

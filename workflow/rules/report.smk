@@ -11,6 +11,7 @@ rule make_report:
         metrics=metric_files(),
         figures=figure_files(),
         transfer=[f for name in TRANSFER for f in transfer_files(name)],
+        realism=expand("results/realism/{dataset}.csv", dataset=REALISM_DATASETS),
         transfer_metrics=[
             f"results/transfer/{name}/{method}.json" for name in TRANSFER for method in config["transfer"]["methods"]
         ],
@@ -22,6 +23,7 @@ rule make_report:
         metrics_md="results/report/metrics.md",
     params:
         datasets=DATASETS,
+        default_variant=config["path"]["variant"],
     log:
         "logs/make_report/all.log",
     benchmark:

@@ -10,6 +10,7 @@ rule resolve_experiments:
     params:
         spec=lambda wildcards: spec(wildcards.dataset),
         evaluation=config["evaluation"],
+        realism=config["realism"],
     log:
         "logs/resolve_experiments/{dataset}.log",
     benchmark:

@@ -69,6 +69,7 @@ rule morph_foreign:
     params:
         frames=config["interpolation"]["frames"],
         interpolation=interpolation_params(),
+        variant=config["path"]["variant"],
     log:
         "logs/morph_foreign/{name}/{method}.log",
     benchmark:

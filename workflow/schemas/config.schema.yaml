@@ -41,10 +41,11 @@ properties:
   path:
     type: object
     properties:
+      variant: {type: string, enum: [paper, discrete, neighbourhood, chain]}
       solver: {type: string, enum: [fast, cvxpy]}
       max_iterations: {type: integer, minimum: 1}
       tol: {type: number, minimum: 0}
-    required: [solver]
+    required: [variant, solver]
     additionalProperties: false
   interpolation:
     type: object
@@ -54,14 +55,18 @@ properties:
       gamma: {type: number, exclusiveMinimum: 0}
       iterations: {type: integer, minimum: 1}
       time_spacing: {type: string, enum: [uniform, distance]}
-    required: [frames, eps, gamma, iterations, time_spacing]
+      weights: {type: string, enum: [gaussian, bspline, linear]}
+      start: {type: string, enum: [linear, blend, previous]}
+      tol: {type: ["number", "null"], minimum: 0}
+      relative_tol: {type: boolean}
+    required: [frames, eps, gamma]
     additionalProperties: false
   evaluation:
     type: object
     properties:
       methods:
         type: array
-        items: {type: string, enum: [datadriven, arap, poisson, linear]}
+        items: {type: string, enum: [datadriven, arap, poisson, linear, spacetime]}
         minItems: 1
         uniqueItems: true
       plausibility:
@@ -99,6 +104,23 @@ properties:
           required: [database, input, source, target, landmarks]
           additionalProperties: false
     required: [lambda, methods, experiments]
+  realism:
+    type: object
+    description: the visible plausibility protocol (rule evaluate_realism)
+    properties:
+      pairs_per_class: {type: integer, minimum: 1}
+      frames: {type: integer, minimum: 3}
+      variants:
+        type: array
+        items: {type: string, enum: [paper, discrete, neighbourhood, chain]}
+        uniqueItems: true
+      baselines:
+        type: array
+        items: {type: string, enum: [linear, poisson, arap, spacetime]}
+        minItems: 1
+        uniqueItems: true
+    required: [pairs_per_class, frames, variants, baselines]
+    additionalProperties: false
   benchmark:
     type: object
     description: speed benchmark (rule benchmark_speed)
@@ -146,9 +168,18 @@ properties:
               target: [source]
         protocols:
           type: array
-          items: {type: string, enum: [plausibility, fidelity]}
+          items: {type: string, enum: [plausibility, fidelity, realism]}
+        realism:
+          type: object
+          properties:
+            sequence:
+              type: array
+              items: {type: integer, minimum: 0}
+              minItems: 2
+              maxItems: 2
+          additionalProperties: false
       oneOf:
         - required: [path]
         - required: [procedural]
 required: [datasets, dataset_root, seed, procedural, align, rank_fit, upsample, path, interpolation, evaluation,
-           transfer, benchmark, catalogue]
+           realism, transfer, benchmark, catalogue]

@@ -1,0 +1,216 @@
+"""The visible plausibility protocol: how close in-between frames come to real poses.
+
+A motion sequence is split into a database (its even frames) and a held-out set (its odd frames).
+Source/target pairs are even frames at short, medium and long distances along the sequence, so
+both ends are in the database and every pair of a dataset shares one database (and one offline
+stage). Each in-between frame is measured by its RMS distance (Eq. 1) to the nearest held-out pose
+after rigid alignment, in units of the source's bounding-box diagonal; per pair the mean and the
+worst frame are kept, and each method is compared with the best geometric baseline of the pair.
+"""
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from morphlib.errors import MorphlibError
+
+#: distance classes of the pairs, as fractions of the sequence length
+DISTANCE_CLASSES = {"short": 0.1, "medium": 0.25, "long": 0.5}
+
+#: geometric baselines a method is compared with
+GEOMETRIC = ("linear", "poisson", "arap", "spacetime")
+
+
+@dataclass
+class SequenceSplit:
+    """Indices (into the full database) of a sequence's database and held-out frames."""
+
+    database: np.ndarray
+    heldout: np.ndarray
+
+
+def split_sequence(first, last):
+    """Even frames of ``first..last`` form the database, odd frames are held out."""
+    frames = np.arange(int(first), int(last) + 1)
+    return SequenceSplit(frames[frames % 2 == 0], frames[frames % 2 == 1])
+
+
+def sequence_pairs(first, last, per_class=7):
+    """Deterministic (source, target) pairs of even frames, ``per_class`` at each distance of
+    :data:`DISTANCE_CLASSES`, their starts spread evenly over the sequence.
+
+    Returns
+    -------
+    list of (int, int, str)
+        ``(source, target, distance_class)``; the gap is at least 4 frames, so that every pair
+        has held-out frames between its ends.
+    """
+    length = int(last) - int(first)
+    pairs = []
+    for name, fraction in DISTANCE_CLASSES.items():
+        gap = max(4, 2 * int(round(fraction * length / 2)))
+        if gap > length:
+            raise MorphlibError(f"sequence {first}..{last} is too short for {name} pairs (gap {gap})")
+        starts = np.linspace(first, last - gap, per_class)
+        for s in starts:
+            a = int(np.floor(s / 2) * 2)
+            a = a + 2 if a < first else a
+            pairs.append((a, a + gap, name))
+    return pairs
+
+
+def distance_pairs(dbar, per_class=7):
+    """Pairs of a database that is not a sequence (the procedural one, with its own held-out set):
+    ``per_class`` pairs nearest to the 0.1, 0.5 and 0.9 quantiles of all Eq. 1 distances (short,
+    medium, long), no model in two pairs. Returns list of (int, int, str)."""
+    iu = np.triu_indices(len(dbar), 1)
+    values = dbar[iu]
+    pairs, used = [], set()
+    for name, q in (("short", 0.1), ("medium", 0.5), ("long", 0.9)):
+        order = np.argsort(np.abs(values - np.quantile(values, q)), kind="stable")
+        taken = 0
+        for k in order:
+            a, b = int(iu[0][k]), int(iu[1][k])
+            if a in used or b in used:
+                continue
+            used.update((a, b))
+            pairs.append((a, b, name))
+            taken += 1
+            if taken == per_class:
+                break
+    return pairs
+
+
+def protocol(database, spec, dbar, per_class=7):
+    """The protocol of one dataset: JSON-ready dict with ``pairs``, ``exclude`` (models left out of
+    the database), ``heldout`` (indices of held-out frames, or None for the database's own held-out
+    set) and ``variant`` (``"full"`` or ``"realism"``, the database variant the path searches).
+
+    ``spec["realism"]`` may give ``{"sequence": [first, last]}`` (default ``spec["sequence"]``),
+    e.g. one cycle of a cyclic sequence.
+    """
+    extras = database.extras
+    if "heldout_vertices" in extras and len(extras["heldout_vertices"]):
+        return {"variant": "full", "exclude": [], "heldout": None,
+                "pairs": [list(p) for p in distance_pairs(dbar, per_class)]}
+    first, last = (spec.get("realism") or {}).get("sequence", spec.get("sequence", [None, None]))
+    if first is None:
+        raise MorphlibError(f"{database.path}: the realism protocol needs a `sequence` or a held-out set")
+    split = split_sequence(first, last)
+    exclude = np.setdiff1d(np.arange(database.n_models), split.database)
+    return {"variant": "realism", "exclude": exclude.tolist(), "heldout": split.heldout.tolist(),
+            "pairs": [list(p) for p in sequence_pairs(first, last, per_class)]}
+
+
+def protocol_methods(vertices, F, spaces, variants=("paper", "discrete", "neighbourhood", "chain"),
+                     baselines=GEOMETRIC, n_frames=9, interpolation=None, path_options=None):
+    """The methods of :func:`run_pairs`: geometric baselines and the data-driven path variants.
+
+    Parameters
+    ----------
+    vertices : (N, n, 3) float64
+        The aligned full database.
+    spaces : dict of str -> ShapeSpaceDatabase
+        The offline stage of every variant (:func:`morphlib.pipeline.variant_spaces`).
+    interpolation, path_options : dict, optional
+        Shared by all variants (a variant's own ``time_spacing`` and ``local_spaces`` apply unless
+        given here).
+    """
+    from morphlib import pipeline
+
+    methods = {}
+    for name in baselines:
+        methods[name] = (lambda m: lambda a, b: (pipeline.baseline(m, vertices[a], vertices[b], F, n_frames).frames,
+                                                 0))(name)
+    for variant in variants:
+        options, interp = pipeline.variant_options(variant, path_options, interpolation)
+
+        def run(a, b, variant=variant, options=options, interp=interp):
+            path = pipeline.find_path(spaces[variant], vertices[a], vertices[b], **options)
+            refs = pipeline.variant_references(path, spaces[variant], F, variant)
+            return pipeline.interpolate(refs, F, n_frames, interp).frames, path.n_references
+
+        methods[variant] = run
+    return methods
+
+
+def shape_quality(frames, F):
+    """Roughness (:func:`morphlib.metrics.normalised_roughness`) and, beyond the end shapes, the
+    worst symmetric volume change and mean conformal distortion of a morph's frames (K, n, 3)."""
+    from morphlib.metrics import DistortionMetrics, _excess, normalised_roughness
+
+    D = DistortionMetrics(frames[0], F)
+    volume = [D.volume_change_symmetric(X) for X in frames]
+    conformal = [D.conformal_distortion_mean(X) for X in frames]
+    return {"roughness": normalised_roughness(frames), "volume_change": _excess(volume),
+            "conformal": _excess(conformal)}
+
+
+def frame_realism(frames, heldout, scale):
+    """Distances of the in-between frames of ``frames (K, n, 3)`` to the nearest of
+    ``heldout (H, n, 3)``: ``(mean, worst)`` in units of ``scale``."""
+    from morphlib.metrics import nearest_distance
+
+    d = nearest_distance(frames[1:-1], heldout, scale=scale)
+    return float(d.mean()), float(d.max())
+
+
+def run_pairs(vertices, F, pairs, heldout, methods, n_frames=9, say=print):
+    """Every method on every pair.
+
+    Parameters
+    ----------
+    vertices : (N, n, 3) float64
+        The aligned full sequence (pairs index into it).
+    F : (m, 3) int64
+    pairs : list of (int, int, str)
+    heldout : (H, n, 3) float64
+    methods : dict of str -> callable
+        ``method(source_index, target_index) -> (frames (K, n, 3), n_references)``.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per pair and method: ``source, target, distance_class, method, mean, worst,
+        n_references, seconds``, the :func:`shape_quality` columns, and the ratios ``mean_ratio``,
+        ``worst_ratio`` to the best geometric baseline of the pair.
+    """
+    import pandas as pd
+
+    from morphlib.geometry import bounding_box_diagonal
+
+    rows = []
+    for a, b, kind in pairs:
+        scale = bounding_box_diagonal(vertices[a])
+        for name, method in methods.items():
+            start = time.perf_counter()
+            frames, n_refs = method(a, b)
+            seconds = time.perf_counter() - start
+            mean, worst = frame_realism(frames, heldout, scale)
+            rows.append({"source": a, "target": b, "distance_class": kind, "method": name, "mean": mean,
+                         "worst": worst, "n_references": int(n_refs), "seconds": seconds,
+                         **shape_quality(frames, F)})
+        say(f"pair {a}->{b} ({kind}): " + ", ".join(f"{r['method']} {r['mean']:.4f}/{r['worst']:.4f}"
+                                                    for r in rows[-len(methods):]))
+    table = pd.DataFrame(rows)
+    return add_ratios(table)
+
+
+def add_ratios(table):
+    """``mean_ratio`` and ``worst_ratio``: each row divided by the best geometric baseline of its pair."""
+    geometric = table[table["method"].isin(GEOMETRIC)]
+    best = geometric.groupby(["source", "target"])[["mean", "worst"]].min().add_suffix("_best").reset_index()
+    keyed = table.merge(best, on=["source", "target"], how="left")
+    table = table.copy()
+    table["mean_ratio"] = (keyed["mean"] / keyed["mean_best"]).to_numpy()
+    table["worst_ratio"] = (keyed["worst"] / keyed["worst_best"]).to_numpy()
+    return table
+
+
+def summarise(table):
+    """Median over pairs per method (and dataset, when the table has a ``dataset`` column)."""
+    keys = [k for k in ("dataset", "method") if k in table]
+    columns = ["mean", "worst", "mean_ratio", "worst_ratio", "roughness", "volume_change", "conformal",
+               "n_references", "seconds"]
+    return table.groupby(keys, sort=False)[[c for c in columns if c in table]].median().reset_index()

@@ -1,0 +1,180 @@
+"""Realism: C² reference weights, reference placement, small local spaces, path variants and the
+visible plausibility protocol."""
+
+import numpy as np
+import pytest
+
+from morphlib import pipeline, realism, synthetic
+from morphlib.align import place_chain
+from morphlib.interpolate import ReferenceGuidedInterpolator, reference_weights
+from morphlib.shape_space import neighbourhood_shapes
+
+
+@pytest.fixture(scope="module")
+def sequence():
+    """A bending cylinder: 13 frames of one motion (a sequence with a natural order)."""
+    V, F = synthetic.bent_cylinder_database(angles=np.linspace(0.0, 1.6, 13))
+    return V, F
+
+
+# ----------------------------------------------------------------------------- B-spline weights
+@pytest.mark.parametrize("K", [2, 3, 4, 7])
+def test_bspline_weights_are_a_c2_partition_of_unity_with_exact_ends(K):
+    times = np.sort(np.r_[0.0, np.random.default_rng(K).uniform(0.05, 0.95, K - 2), 1.0])
+    ts = np.linspace(0, 1, 2001)
+    W = np.zeros((len(ts), K))
+    for row, t in enumerate(ts):
+        active, omega = reference_weights(t, times, kind="bspline", threshold=0.0)
+        W[row, active] = omega
+        assert np.count_nonzero(omega > 0) <= 4
+    assert np.all(W >= -1e-15)
+    np.testing.assert_allclose(W.sum(1), 1.0, atol=1e-12)
+    np.testing.assert_allclose(W[0], np.eye(K)[0], atol=1e-12)
+    np.testing.assert_allclose(W[-1], np.eye(K)[-1], atol=1e-12)
+    # C²: the second difference is O(h²) everywhere (a kink in the first derivative would leave a
+    # second difference of O(h), as the piecewise-linear hat weights do)
+    h = ts[1] - ts[0]
+    second = np.abs(W[2:] - 2 * W[1:-1] + W[:-2]).max()
+    assert second < 200 * h * h
+    hats = np.array([np.eye(K)[reference_weights(t, times, kind="linear")[0]].T
+                     @ reference_weights(t, times, kind="linear")[1] for t in ts])
+    if K > 2:
+        assert np.abs(hats[2:] - 2 * hats[1:-1] + hats[:-2]).max() > 10 * second
+
+
+@pytest.mark.parametrize("K", [3, 4, 8])
+def test_bspline_weights_change_more_evenly_than_sharpened_gaussians(K):
+    """The end-point sharpening eps / (4 t (1 - t)) bunches the change of the weights into the
+    first and last frames; the B-spline weights spread it (largest second difference, 22 frames)."""
+    times, ts = np.linspace(0, 1, K), np.linspace(0, 1, 22)
+
+    def largest_second_difference(kind):
+        W = np.zeros((len(ts), K))
+        for row, t in enumerate(ts):
+            active, omega = reference_weights(t, times, kind=kind, threshold=0.0)
+            W[row, active] = omega
+        return np.abs(W[2:] - 2 * W[1:-1] + W[:-2]).sum(1).max()
+
+    assert largest_second_difference("bspline") < 0.6 * largest_second_difference("gaussian")
+
+
+# ------------------------------------------------------------------ interpolator starts, tolerance
+def test_blend_start_and_tolerance_record_iterations(sequence):
+    V, F = sequence
+    refs = V[[0, 4, 8, 12]]
+    interp = ReferenceGuidedInterpolator(refs, F, weights="bspline", start="blend", iterations=40, tol=1e-7,
+                                         relative_tol=True, time_spacing="distance")
+    frames = interp.frames(np.linspace(0, 1, 9))
+    np.testing.assert_allclose(frames[0], refs[0], atol=1e-10)
+    np.testing.assert_allclose(frames[-1], refs[-1], atol=1e-10)
+    used = interp.iterations_used
+    assert len(used) == 9 and all(1 <= u <= 40 for u in used) and max(used) > 3
+    for record in interp.history:
+        if len(record.displacement) > 1:
+            assert record.displacement[-1] < record.displacement[0]
+    with pytest.raises(Exception, match="unknown start"):
+        ReferenceGuidedInterpolator(refs, F, start="nowhere")
+
+
+def test_previous_start_warm_starts_from_the_last_frame(sequence):
+    V, F = sequence
+    refs = V[[0, 6, 12]]
+    a = ReferenceGuidedInterpolator(refs, F, start="previous", iterations=1, warm_start=False)
+    first = a.frame(0.4)
+    b = ReferenceGuidedInterpolator(refs, F, iterations=1, warm_start=False)
+    np.testing.assert_allclose(a.frame(0.45), b.frame(0.45, start=first), atol=1e-12)
+    assert not np.allclose(a.frame(0.5), b.frame(0.5))
+
+
+# ---------------------------------------------------------------------------- reference placement
+def test_place_chain_removes_rigid_jitter_and_never_increases_the_energy(sequence):
+    V, _ = sequence
+    rng = np.random.default_rng(1)
+    jittered = V.copy()
+    for k in range(1, len(V) - 1):
+        jittered[k] = V[k] @ synthetic.random_rotation(rng).T + rng.normal(scale=0.2, size=3)
+    placed, energies = place_chain(jittered)
+    assert np.all(np.diff(energies) <= 1e-12 * energies[0])
+    np.testing.assert_array_equal(placed[0], jittered[0])
+    np.testing.assert_array_equal(placed[-1], jittered[-1])
+    assert energies[-1] <= ((V[1:] - V[:-1]) ** 2).sum() * (1 + 1e-6)
+    assert energies[-1] < 0.1 * energies[0]
+
+
+# ----------------------------------------------------------------------------- small local spaces
+def test_neighbourhood_groups_hold_only_mutually_near_models(sequence):
+    V, _ = sequence
+    spaces = neighbourhood_shapes(V, scale=2.0)
+    dbar = np.sqrt(((V[:, None] - V[None]) ** 2).sum(-1).mean(-1))
+    for members in spaces.members:
+        assert dbar[np.ix_(members, members)].max() <= spaces.preference + 1e-12
+    assert 1 < spaces.n_clusters < len(V)
+    np.testing.assert_array_equal(neighbourhood_shapes(V, scale=2.0).labels, spaces.labels)
+
+
+def test_rigid_references_keep_edge_lengths_of_the_main_member(sequence):
+    from morphlib.geometry import edges
+
+    V, F = sequence
+    space_db = pipeline.variant_spaces(V[::3], F, "neighbourhood")
+    path = pipeline.find_path(space_db, V[0], V[12], local_spaces=True)
+    blended = [k for k, w in enumerate(path.weights) if np.count_nonzero(np.asarray(w) > 1e-9) > 1]
+    if not blended:
+        pytest.skip("the path blended no references on this database")
+    rigid = pipeline.rigid_references(path, space_db, F)
+    E = edges(F)
+    length = lambda X: np.linalg.norm(X[E[:, 0]] - X[E[:, 1]], axis=1)  # noqa: E731
+    for k in blended:
+        main = space_db.vertices[np.asarray(path.members[k])[np.argmax(path.weights[k])]]
+        before = np.abs(length(path.references[k + 1]) / length(main) - 1).mean()
+        after = np.abs(length(rigid[k + 1]) / length(main) - 1).mean()
+        assert after < before
+
+
+# -------------------------------------------------------------------------------- path variants
+@pytest.mark.parametrize("variant", sorted(pipeline.PATH_VARIANTS))
+def test_every_path_variant_morphs_end_to_end(sequence, variant):
+    from morphlib.database import MeshDatabase
+
+    V, F = sequence
+    database = MeshDatabase(V[::2], F, [f"bend{i}" for i in range(0, 13, 2)])
+    result, space_db = pipeline.morph(database, 0, 6, n_frames=7, variant=variant, show_progress=False)
+    np.testing.assert_allclose(result.frames[0], database.vertices[0], atol=1e-7)
+    assert result.summary(space_db)["n_references"] == result.path.n_references
+    with pytest.raises(Exception, match="unknown path variant"):
+        pipeline.variant_spec("shortcut")
+
+
+# ------------------------------------------------------------------------------------- protocol
+def test_sequence_split_and_pairs_are_even_deterministic_and_spread():
+    split = realism.split_sequence(1, 24)
+    assert set(split.database) == set(range(2, 25, 2)) and set(split.heldout) == set(range(1, 24, 2))
+    pairs = realism.sequence_pairs(0, 174)
+    assert len(pairs) == 21 and pairs == realism.sequence_pairs(0, 174)
+    assert all(a % 2 == 0 and b % 2 == 0 and b - a >= 4 and 0 <= a < b <= 174 for a, b, _ in pairs)
+    gaps = {kind: {b - a for a, b, k in pairs if k == kind} for kind in realism.DISTANCE_CLASSES}
+    assert max(gaps["short"]) < min(gaps["medium"]) < max(gaps["medium"]) < min(gaps["long"]) or \
+        max(gaps["short"]) < min(gaps["medium"]) <= min(gaps["long"])
+
+
+def test_ratios_are_relative_to_the_best_geometric_method_of_each_pair():
+    import pandas as pd
+
+    table = pd.DataFrame({"source": [0, 0, 0, 2, 2, 2], "target": [4] * 3 + [8] * 3,
+                          "method": ["linear", "arap", "discrete"] * 2,
+                          "mean": [2.0, 1.0, 0.5, 3.0, 4.0, 3.0], "worst": [2.0, 4.0, 1.0, 1.0, 2.0, 0.5]})
+    out = realism.add_ratios(table)
+    np.testing.assert_allclose(out["mean_ratio"], [2.0, 1.0, 0.5, 1.0, 4 / 3, 1.0])
+    np.testing.assert_allclose(out["worst_ratio"], [1.0, 2.0, 0.5, 1.0, 2.0, 0.5])
+
+
+def test_protocol_on_a_bending_sequence_data_driven_beats_linear(sequence):
+    V, F = sequence
+    split = realism.split_sequence(0, 12)
+    pairs = [(0, 12, "long"), (2, 10, "medium")]
+    space = pipeline.variant_space_db(pipeline.variant_spaces(V[split.database], F, "discrete"), "discrete")
+    methods = realism.protocol_methods(V, F, {"discrete": space}, ["discrete"], ["linear"], n_frames=7)
+    table = realism.run_pairs(V, F, pairs, V[split.heldout], methods, n_frames=7, say=lambda *_: None)
+    ours = table[table["method"] == "discrete"]
+    assert (ours["mean_ratio"] < 1.0).all() and (ours["n_references"] > 0).all()
+    assert {"roughness", "volume_change", "conformal"} <= set(table.columns)

@@ -1,0 +1,72 @@
+"""The visible plausibility protocol on one dataset, outside the workflow (for tuning).
+
+    python workflow/benchmarks/realism.py DATASET.npz --first 0 --last 174 --out samba.csv
+    python workflow/benchmarks/realism.py procedural:default --out default.csv
+
+The workflow runs the same protocol (rule ``evaluate_realism``, :mod:`morphlib.realism`); this
+script adds switches to try other interpolation options or path variants on it.
+"""
+
+import argparse
+import json
+import sys
+import time
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("database")
+    parser.add_argument("--first", type=int, help="first frame of the sequence")
+    parser.add_argument("--last", type=int, help="last frame of the sequence")
+    parser.add_argument("--frames", type=int, default=9)
+    parser.add_argument("--per-class", type=int, default=7)
+    parser.add_argument("--variants", default="paper,discrete,neighbourhood")
+    parser.add_argument("--baselines", default="linear,poisson,arap,spacetime")
+    parser.add_argument("--interpolation", default="{}", help="JSON options of the interpolator (all variants)")
+    parser.add_argument("--suffix", default="", help="appended to the variant names in the table")
+    parser.add_argument("--name", default=None)
+    parser.add_argument("--out", required=True)
+    args = parser.parse_args(argv)
+
+    import numpy as np
+
+    from morphlib import pipeline, realism, results
+    from morphlib.align import align_database
+    from morphlib.database import load_database
+    from morphlib.distance import distance_matrix
+
+    def say(message):
+        print(message, file=sys.stderr, flush=True)
+
+    database = load_database(args.database)
+    aligned, _, _ = align_database(database.vertices)
+    database = database.__class__(aligned, database.faces, database.names, database.extras, database.path)
+    spec = {"sequence": [args.first, args.last]} if args.first is not None else {}
+    if "heldout_vertices" in database.extras:
+        from morphlib.align import align_to
+
+        database.extras["heldout_vertices"] = align_to(database.extras["heldout_vertices"], aligned[0])
+    setup = realism.protocol(database, spec, distance_matrix(aligned), args.per_class)
+    heldout = (database.extras["heldout_vertices"] if setup["heldout"] is None
+               else aligned[setup["heldout"]])
+    keep = np.setdiff1d(np.arange(database.n_models), setup["exclude"])
+    variants = [v for v in args.variants.split(",") if v]
+    spaces = {}
+    for variant in variants:
+        start = time.perf_counter()
+        spaces[variant] = pipeline.variant_spaces(aligned[keep], database.faces, variant, show_progress=False)
+        say(f"variant {variant}: {spaces[variant].n_models} models, {len(spaces[variant].exemplars)} spaces "
+            f"({time.perf_counter() - start:.1f} s)")
+    methods = realism.protocol_methods(aligned, database.faces, spaces, variants,
+                                       [b for b in args.baselines.split(",") if b], args.frames,
+                                       json.loads(args.interpolation))
+    methods = {name + (args.suffix if name in variants else ""): m for name, m in methods.items()}
+    table = realism.run_pairs(aligned, database.faces, [tuple(p) for p in setup["pairs"]], heldout, methods,
+                              n_frames=args.frames, say=say)
+    table.insert(0, "dataset", args.name or str(args.database))
+    results.save_table(args.out, table, sep=",")
+    say(realism.summarise(table).to_string(index=False))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,43 @@
+# The visible plausibility protocol: in-between frames against held-out real poses, every path
+# variant and geometric baseline, many pairs per dataset (morphlib.realism).
+
+
+rule evaluate_realism:
+    input:
+        aligned="results/aligned/{dataset}.npz",
+        experiments="results/experiments/{dataset}.json",
+        upsampled=lambda wildcards: f"results/upsampled/{wildcards.dataset}/{realism_variant(wildcards.dataset)}.npz",
+        spaces=lambda wildcards: f"results/shape_spaces/{wildcards.dataset}/{realism_variant(wildcards.dataset)}.npz",
+    output:
+        table=report("results/realism/{dataset}.csv", caption="../report/realism_table.rst", category="Realism"),
+        summary="results/realism/{dataset}.json",
+    params:
+        variants=config["realism"]["variants"],
+        baselines=config["realism"]["baselines"],
+        frames=config["realism"]["frames"],
+        interpolation=interpolation_params(),
+        path_options=config["path"],
+    log:
+        "logs/evaluate_realism/{dataset}.log",
+    benchmark:
+        "benchmarks/evaluate_realism/{dataset}.tsv"
+    threads: 1
+    conda:
+        "../envs/morphlib.yaml"
+    script:
+        "../scripts/evaluate_realism.py"
+
+
+rule plot_realism:
+    input:
+        expand("results/realism/{dataset}.csv", dataset=REALISM_DATASETS),
+    output:
+        report("results/figures/realism.png", caption="../report/realism.rst", category="Realism"),
+    log:
+        "logs/plot_realism/all.log",
+    benchmark:
+        "benchmarks/plot_realism/all.tsv"
+    conda:
+        "../envs/morphlib.yaml"
+    script:
+        "../scripts/plot_realism.py"

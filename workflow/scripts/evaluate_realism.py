@@ -1,0 +1,9 @@
+from morphlib.stages.common import logged
+from morphlib.stages.realism import evaluate_realism
+
+with logged(snakemake):
+    evaluate_realism(snakemake.input.aligned, snakemake.input.experiments, snakemake.input.upsampled,
+                     snakemake.input.spaces, snakemake.wildcards.dataset, snakemake.output.table,
+                     snakemake.output.summary, snakemake.params.variants, snakemake.params.baselines,
+                     n_frames=snakemake.params.frames, interpolation=snakemake.params.interpolation,
+                     path_options=snakemake.params.path_options)
