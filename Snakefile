@@ -11,6 +11,9 @@ min_version("8.0")
 configfile: "config/config.yaml"
 
 
+from morphlib.config import coerce_numbers
+
+coerce_numbers(config)  # nested --config values arrive as text
 validate(config, "workflow/schemas/config.schema.yaml")
 
 

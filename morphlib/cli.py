@@ -13,6 +13,15 @@ import numpy as np
 from morphlib.errors import MorphlibError
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """argparse with the project's error contract: one line ``morphlib: error: ...``, status 2."""
+
+    def error(self, message):
+        print(f"morphlib: error: {self.prog.split()[-1] if ' ' in self.prog else self.prog}: {message}",
+              file=sys.stderr)
+        raise SystemExit(2)
+
+
 def main(argv=None):
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -31,7 +40,7 @@ def main(argv=None):
 
 
 def build_parser():
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="morphlib",
         description="Data-driven shape morphing (Gao, Lai, Huang, Hu, Eurographics 2013).",
     )

@@ -1,6 +1,9 @@
 """Subcommands of the ``morphlib`` command line beyond ``validate`` and ``info``."""
 
+import argparse
 import json
+import os
+import re
 import shutil
 import sys
 import tempfile
@@ -10,6 +13,17 @@ import numpy as np
 
 from morphlib.errors import MorphlibError
 from morphlib.io import MESH_SUFFIXES, json_default
+
+
+def int_at_least(low):
+    """An argparse type: a whole number >= ``low`` (ASCII digits)."""
+    def parse(text):
+        if not re.fullmatch(r"[+-]?[0-9]+", str(text).strip()) or int(text) < low:
+            raise argparse.ArgumentTypeError(f"expected a whole number >= {low}, got {text!r}")
+        return int(text)
+
+    parse.__name__ = f"integer >= {low}"
+    return parse
 
 
 def add_subcommands(sub):
@@ -25,7 +39,7 @@ def add_subcommands(sub):
     p.add_argument("--database", required=True, help="folder of meshes, .npz, or procedural:NAME")
     p.add_argument("--source", required=True, help="model index or name, or a mesh file")
     p.add_argument("--target", required=True, help="model index or name, or a mesh file")
-    p.add_argument("--frames", type=int, default=defaults.N_FRAMES,
+    p.add_argument("--frames", type=int_at_least(2), default=defaults.N_FRAMES,
                    help=f"frames in all, end points included (default {defaults.N_FRAMES})")
     p.add_argument("--out", required=True, help="output folder (frames.npz, one mesh per frame, summary.json)")
     p.add_argument("--method", choices=METHODS, default="datadriven", help="default: datadriven")
@@ -36,36 +50,85 @@ def add_subcommands(sub):
                                        "for meshes outside the database")
     p.add_argument("--target-landmarks", help="landmarks for the target mesh when its connectivity differs "
                                               "from the source mesh's (default: --landmarks)")
-    p.add_argument("--max-size", type=int, default=defaults.UPSAMPLE_MAX_SIZE,
+    p.add_argument("--max-size", type=int_at_least(0), default=defaults.UPSAMPLE_MAX_SIZE,
                    help=f"upsample databases smaller than this (default {defaults.UPSAMPLE_MAX_SIZE})")
     p.add_argument("--path-variant", choices=sorted(PATH_VARIANTS), default=defaults.PATH_VARIANT,
                    help="paper: Sec. 3.2-3.3 as published; discrete: original models only; neighbourhood: small "
                         "spaces of near models; chain: original models, long jumps penalised "
                         f"(default {defaults.PATH_VARIANT})")
-    p.add_argument("--iterations", type=int, default=None,
+    p.add_argument("--iterations", type=int_at_least(1), default=None,
                    help="most interpolation iterations per frame (default: the path variant's)")
     p.add_argument("--time-spacing", choices=["uniform", "distance"], default=None,
                    help="reference times: uniform (paper) or by distance along the path (default: the variant's)")
     p.add_argument("--path-solver", choices=["fast", "cvxpy"], default=defaults.PATH_SOLVER)
-    p.add_argument("--seed", type=int, default=defaults.SEED)
+    p.add_argument("--seed", type=int_at_least(0), default=defaults.SEED)
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(handler=cmd_morph)
     return sub
 
 
-def parse_index_list(text):
-    """``"3,5-9"`` -> [3, 5, 6, 7, 8, 9]."""
-    out = []
+def parse_index_ranges(text):
+    """``"3,5-9"`` -> [(3, 3), (5, 9)]: non-negative indices, ranges ascending."""
+    ranges = []
     for part in filter(None, (p.strip() for p in str(text).split(","))):
-        try:
-            if "-" in part[1:]:
-                lo, hi = part.split("-", 1)
-                out.extend(range(int(lo), int(hi) + 1))
-            else:
-                out.append(int(part))
-        except ValueError:
-            raise MorphlibError(f"--exclude: cannot read {part!r} (expected indices or ranges like 3,5-9)") from None
+        match = re.fullmatch(r"([0-9]+)(?:-([0-9]+))?", part)
+        if match is None:
+            raise MorphlibError(f"--exclude: cannot read {part!r} (expected indices or ranges like 3,5-9)")
+        lo = int(match.group(1))
+        hi = int(match.group(2)) if match.group(2) is not None else lo
+        if hi < lo:
+            raise MorphlibError(f"--exclude: range {part!r} runs backwards (write {hi}-{lo})")
+        ranges.append((lo, hi, part))
+    return ranges
+
+
+def parse_index_list(text, n_models=None):
+    """``"3,5-9"`` -> [3, 5, 6, 7, 8, 9]; with ``n_models`` every index must be a model."""
+    out = []
+    for lo, hi, part in parse_index_ranges(text):
+        if n_models is not None and hi >= n_models:
+            raise MorphlibError(f"--exclude: {part!r} is beyond the database's models 0-{n_models - 1}")
+        if n_models is None and hi - lo > 10**6:
+            raise MorphlibError(f"--exclude: range {part!r} is larger than any database")
+        out.extend(range(lo, hi + 1))
     return out
+
+
+def resolve_model(database, text, option):
+    """A model of ``database`` given on the command line: a non-negative index (ASCII digits) into
+    the database's order, or else a model name."""
+    text = str(text)
+    if re.fullmatch(r"[0-9]+", text):
+        index = int(text)
+        if index >= database.n_models:
+            raise MorphlibError(f"{database.path}: {option} {text}: no such model (indices 0-{database.n_models - 1})")
+        return index
+    if re.fullmatch(r"-[0-9]+", text):
+        raise MorphlibError(f"{option} {text}: negative index (give 0-{database.n_models - 1} or a model name)")
+    matches = np.flatnonzero(database.names.astype(str) == text)
+    if not len(matches):
+        raise MorphlibError(f"{database.path}: no model named {text!r} ({option})")
+    return int(matches[0])
+
+
+def check_memory(n_frames, n_vertices):
+    """Refuse a morph whose frames cannot fit in memory, before computing it."""
+    need = 4 * n_frames * n_vertices * 3 * 8  # frames, their copies and writing buffers
+    available = available_memory()
+    if available is not None and need > 0.8 * available:
+        raise MorphlibError(f"--frames {n_frames}: the morph needs about {need / 2**30:.1f} GiB of memory, "
+                            f"{available / 2**30:.1f} GiB are available; use fewer frames")
+
+
+def available_memory():
+    """Bytes of memory available (Linux ``MemAvailable``), or None where unknown."""
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        return None
+    return None
 
 
 def is_mesh_file(text):
@@ -76,12 +139,15 @@ def cmd_morph(args):
     from morphlib.database import load_database
     from morphlib.pipeline import morph, morph_foreign
 
-    if args.frames < 2:
-        raise MorphlibError(f"--frames must be at least 2, got {args.frames}")
     out = Path(args.out)
     check_output_folder(out)
     say = (lambda *a: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
+    parse_index_ranges(args.exclude)
     database = load_database(args.database)
+    check_memory(args.frames, database.n_vertices)
+    exclude = parse_index_list(args.exclude, database.n_models)
+    source = args.source if is_mesh_file(args.source) else resolve_model(database, args.source, "--source")
+    target = args.target if is_mesh_file(args.target) else resolve_model(database, args.target, "--target")
     say(f"database {args.database}: {database.n_models} models, {database.n_vertices} vertices")
     interpolation = {k: v for k, v in (("iterations", args.iterations), ("time_spacing", args.time_spacing))
                      if v is not None}
@@ -89,15 +155,14 @@ def cmd_morph(args):
                    path_options={"solver": args.path_solver}, interpolation=interpolation,
                    show_progress=not args.quiet, variant=args.path_variant)
     if is_mesh_file(args.source) or is_mesh_file(args.target):
-        result, summary_extra = morph_foreign(database, args.source, args.target, landmarks=args.landmarks,
-                                              target_landmarks=args.target_landmarks, exclude=parse_index_list(args.exclude), say=say, **options)
+        result, summary_extra = morph_foreign(database, source, target, landmarks=args.landmarks,
+                                              target_landmarks=args.target_landmarks, exclude=exclude, say=say,
+                                              **options)
         faces = summary_extra.pop("faces")
     else:
-        result, space_db = morph(database, args.source, args.target, exclude=parse_index_list(args.exclude),
-                                 **options)
+        result, space_db = morph(database, source, target, exclude=exclude, **options)
         faces = database.faces
-        summary_extra = {"source": database.names[database.index(args.source)].item(),
-                         "target": database.names[database.index(args.target)].item()}
+        summary_extra = {"source": database.names[source].item(), "target": database.names[target].item()}
         if space_db is not None:
             summary_extra.update(models=database.n_models, models_after_interp=space_db.n_models,
                                  local_spaces=int(len(space_db.exemplars)))
@@ -109,35 +174,60 @@ def cmd_morph(args):
     return 0
 
 
+#: the files ``morphlib morph`` writes into its output folder
+OUTPUT_FILE = re.compile(r"^(frames\.npz|summary\.json|frame_\d{3,}\.(obj|ply|off))$")
+
+
 def check_output_folder(out):
-    """An output folder may be new, empty, or an earlier morph output (it is then replaced)."""
+    """An output folder may be new, empty, or an earlier morph output holding only the files the
+    tool writes (which are then replaced); its parent must be writable. Checked before any work."""
+    out = Path(out)
     if out.exists() and not out.is_dir():
         raise MorphlibError(f"{out}: exists and is not a folder")
-    if out.is_dir() and any(out.iterdir()) and not (out / "summary.json").is_file():
-        raise MorphlibError(f"{out}: folder exists and is not an earlier morph output (no summary.json); "
-                            "choose another --out")
+    if out.is_dir():
+        entries = sorted(p.name for p in out.iterdir())
+        if entries and "summary.json" not in entries:
+            raise MorphlibError(f"{out}: folder exists and is not an earlier morph output (no summary.json); "
+                                "choose another --out")
+        foreign = [name for name in entries if not OUTPUT_FILE.match(name)]
+        if foreign:
+            raise MorphlibError(f"{out}: holds files morphlib did not write ({', '.join(foreign[:3])}"
+                                f"{', ...' if len(foreign) > 3 else ''}); choose another --out")
+    parent = out.resolve().parent
+    probe = parent
+    while not probe.exists():
+        probe = probe.parent
+    if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
+        raise MorphlibError(f"{out}: cannot write here ({probe} is not a writable folder)")
 
 
 def write_morph_folder(out, frames, faces, summary, fmt="obj"):
-    """Write ``frames.npz``, ``frame_XXX.<fmt>`` and ``summary.json`` into ``out`` all at once:
-    everything goes to a temporary sibling folder first, which replaces ``out`` at the end."""
+    """Write ``frames.npz``, ``frame_XXX.<fmt>`` and ``summary.json`` into ``out``.
+
+    Everything is written to a temporary sibling folder first. A new ``out`` is that folder
+    renamed; an earlier morph output gets the new files moved in one by one and loses only its
+    own stale ``frame_*`` files: nothing the tool did not write is ever deleted."""
     from morphlib.io import write_mesh
 
     out = Path(out)
     check_output_folder(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    parent = out.resolve().parent
+    parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.resolve().name}.", dir=parent))
     try:
         np.savez_compressed(tmp / "frames.npz", vertices=frames, faces=faces)
         for k, V in enumerate(frames):
             write_mesh(tmp / f"frame_{k:03d}.{fmt}", V, faces)
         (tmp / "summary.json").write_text(json.dumps(summary, indent=2, default=json_default) + "\n")
-        if out.exists():
-            shutil.rmtree(out)
-        tmp.rename(out)
-    except BaseException:
+        if not out.exists():
+            tmp.rename(out)
+            return out
+        new = {p.name for p in tmp.iterdir()}
+        for name in sorted(new - {"summary.json"}) + ["summary.json"]:
+            os.replace(tmp / name, out / name)
+        for stale in out.iterdir():
+            if stale.name not in new and OUTPUT_FILE.match(stale.name):
+                stale.unlink()
+    finally:
         shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return out
-
-

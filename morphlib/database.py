@@ -2,15 +2,18 @@
 
 A database is read from
 
-- a folder of OBJ/OFF/PLY files sharing one connectivity (sorted by file name),
+- a folder of OBJ/OFF/PLY files sharing one connectivity, in the natural order of the file names
+  (numbers by value: ``1.obj, 2.obj, ..., 12.obj``),
 - an ``.npz`` with arrays ``vertices (N, n, 3)``, ``faces (m, 3)`` and ``names (N,)`` (the format of
   ``../shared/datasets/*/*.npz``; further arrays are kept in :attr:`MeshDatabase.extras`),
 - ``procedural:<character>`` (e.g. ``procedural:default``): the embedded generated database.
 """
 
 import json
+import re
 import warnings
 import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -58,24 +61,40 @@ class MeshDatabase:
         return self.vertices.shape[1]
 
     def index(self, key):
-        """Index of a model given as an int (or numeric string) or as a name."""
+        """Index of a model given as an index or as a name.
+
+        The rule is fixed and does not depend on the names: an ``int``, or a string of ASCII
+        digits (``"2"``), is an **index** into the model order (0 is the first model; for a folder
+        the order is the natural sort of the file names, see :func:`load_database`, so in a folder
+        ``1.obj ... 12.obj`` the index ``"2"`` is the model named ``"3"``). Any other string is a
+        **name**. A negative ``int`` counts from the end (Python style); a negative numeric string
+        (``"-1"``, e.g. from ``--source -1``) is refused, as is an index out of range.
+        """
+        if isinstance(key, (bool, np.bool_)):
+            raise DatabaseError(located(self.path, f"model index must be an integer or a name, got {key!r}"))
         if isinstance(key, (int, np.integer)):
             index = int(key)
-        elif isinstance(key, str) and key.lstrip("-").isdigit():
-            index = int(key)
+        elif isinstance(key, str) and re.fullmatch(r"[0-9]+", key.strip()):
+            index = int(key.strip())
+        elif isinstance(key, str) and re.fullmatch(r"-[0-9]+", key.strip()):
+            raise DatabaseError(located(self.path, f"model index {key.strip()} is negative (indices count from 0 "
+                                                   f"to {self.n_models - 1})"))
         else:
             matches = np.nonzero(self.names == str(key))[0]
             if len(matches) == 0:
-                raise DatabaseError(located(self.path, f"no model named {key!r}"))
+                shown = str(key) if len(str(key)) <= 60 else str(key)[:60] + "..."
+                raise DatabaseError(located(self.path, f"no model named {shown!r} (and it is not an index)"))
             return int(matches[0])
         if not -self.n_models <= index < self.n_models:
             raise DatabaseError(located(self.path, f"model index {index} out of range (database has {self.n_models})"))
         return index % self.n_models
 
     def experiments(self):
-        """Experiments stored with the database (list of dicts), or an empty list."""
+        """Experiments stored with the database (list of dicts), or an empty list.
+
+        Raises :class:`DatabaseError` when the stored ``experiments`` is not a JSON list."""
         raw = self.extras.get("experiments")
-        return json.loads(str(raw)) if raw is not None else []
+        return _parse_experiments(raw, self.path) if raw is not None else []
 
     def subset(self, indices):
         """A database of the given models only (extras that are per-model are not carried)."""
@@ -102,6 +121,8 @@ def load_database(source, validate=True, **procedural_options):
     Parameters
     ----------
     source : str or Path
+        A folder of OBJ/OFF/PLY files (one model each, named by the file stem), an ``.npz`` or
+        ``procedural:<character>``.
     validate : bool
         Run :func:`morphlib.validate.check_database` and raise the first problem as a
         :class:`DatabaseError`. Unreferenced vertices are dropped from every model with a warning.
@@ -111,6 +132,17 @@ def load_database(source, validate=True, **procedural_options):
     Returns
     -------
     MeshDatabase
+
+    Notes
+    -----
+    Model order. The models of a folder are in the *natural* order of their file names: runs of
+    digits compare by value, the rest as case-folded text (``1.obj, 2.obj, ..., 10.obj, 12.obj``;
+    ``a2 < a10 < b1``). An ``.npz`` keeps its stored order. Wherever a model is chosen (``--source``,
+    ``--target``, ``--exclude``, :meth:`MeshDatabase.index`), an integer is an index into that order
+    and anything else is a name, whatever the names are: in a folder ``1.obj ... 12.obj``,
+    ``--source 2`` is the third model, named ``"3"``.
+
+    Every malformed input raises a one-line :class:`DatabaseError` naming the file.
     """
     text = str(source)
     if text.startswith("procedural:"):
@@ -123,12 +155,12 @@ def load_database(source, validate=True, **procedural_options):
         path = Path(source)
         if path.is_dir():
             database = _load_folder(path)
+        elif not path.exists():
+            raise DatabaseError(located(path, "no such file or folder"))
         elif path.suffix.lower() == ".npz":
             database = _load_npz(path)
         elif path.suffix.lower() in MESH_SUFFIXES:
             raise DatabaseError(located(path, "a single mesh is not a database (give a folder of meshes or an .npz)"))
-        elif not path.exists():
-            raise DatabaseError(located(path, "no such file or folder"))
         else:
             raise DatabaseError(located(path, "not a database (expected a folder of meshes, an .npz or procedural:NAME)"))
     if validate:
@@ -150,31 +182,109 @@ def validated(database):
     return database
 
 
+def _parse_experiments(raw, path):
+    """The ``experiments`` extra (a JSON string) as a list; one-line DatabaseError otherwise."""
+    arr = np.asarray(raw)
+    if arr.ndim != 0 or arr.dtype.kind not in "US":
+        raise DatabaseError(located(path, f"array 'experiments' must be one JSON string, got {arr.dtype} "
+                                          f"of shape {arr.shape}"))
+    text = arr.item()
+    if isinstance(text, bytes):
+        text = text.decode("utf-8", errors="replace")
+    try:
+        value = json.loads(text)
+    except (ValueError, RecursionError) as exc:
+        raise DatabaseError(located(path, f"array 'experiments' is not valid JSON ({' '.join(str(exc).split())})")) \
+            from None
+    if not isinstance(value, list) or not all(isinstance(e, dict) for e in value):
+        raise DatabaseError(located(path, "array 'experiments' must be a JSON list of objects"))
+    return value
+
+
+def _check_vertices(path, vertices):
+    if vertices.dtype.kind not in "iuf":
+        raise DatabaseError(located(path, f"array 'vertices' must be numbers, got dtype {vertices.dtype}"))
+    if vertices.ndim != 3 or vertices.shape[-1] != 3:
+        raise DatabaseError(located(path, f"array 'vertices' must have shape (models, n, 3), got {vertices.shape}"))
+    return vertices.astype(np.float64, copy=False)
+
+
+def _check_faces(path, faces):
+    """Face values are checked *before* the cast to int64: a float face must be an exact integer."""
+    if faces.dtype.kind not in "iuf":
+        raise DatabaseError(located(path, f"array 'faces' must be integers, got dtype {faces.dtype}"))
+    if faces.ndim != 2 or faces.shape[-1] != 3:
+        raise DatabaseError(located(path, f"array 'faces' must have shape (m, 3), got {faces.shape}"))
+    if faces.dtype.kind == "f":
+        bad = ~np.isfinite(faces) | (faces != np.round(faces))
+        if bad.any():
+            raise DatabaseError(located(path, f"array 'faces' holds {int(bad.sum())} values that are not integers "
+                                              f"(e.g. {float(faces[bad][0])!r})"))
+        if faces.size and np.abs(faces).max() >= 2.0**62:
+            raise DatabaseError(located(path, "array 'faces' holds indices out of range"))
+    elif faces.dtype.kind == "u" and faces.size and faces.max() > np.iinfo(np.int64).max:
+        raise DatabaseError(located(path, "array 'faces' holds indices out of range"))
+    return faces.astype(np.int64)
+
+
+def _check_names(path, names, n_models):
+    if names.ndim != 1:
+        raise DatabaseError(located(path, f"array 'names' must be one-dimensional (one name per model), "
+                                          f"got shape {names.shape}"))
+    if names.dtype.kind not in "USiu":
+        raise DatabaseError(located(path, f"array 'names' must be strings, got dtype {names.dtype}"))
+    if len(names) != n_models:
+        raise DatabaseError(located(path, f"{len(names)} names for {n_models} models"))
+    if names.dtype.kind == "S":
+        names = np.array([x.decode("utf-8", errors="replace") for x in names.tolist()], dtype=str)
+    return names
+
+
 def _load_npz(path):
     try:
-        with np.load(path, allow_pickle=False) as data:
+        data = np.load(path, allow_pickle=False)
+        if not isinstance(data, np.lib.npyio.NpzFile):
+            raise DatabaseError(located(path, "not an npz archive (a single .npy array?)"))
+        with data:
             arrays = {key: data[key] for key in data.files}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
-        raise DatabaseError(located(path, f"cannot read npz ({exc})")) from None
+    except DatabaseError:
+        raise
+    except MemoryError:
+        raise DatabaseError(located(path, "cannot read npz (arrays too large for memory)")) from None
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError, zlib.error, KeyError, TypeError,
+            NotImplementedError, RuntimeError) as exc:
+        raise DatabaseError(located(path, f"cannot read npz ({' '.join(str(exc).split()) or type(exc).__name__})")) \
+            from None
     missing = [key for key in REQUIRED_ARRAYS if key not in arrays]
     if missing:
         raise DatabaseError(located(path, f"npz is missing array(s) {', '.join(missing)} "
                                           f"(has {', '.join(sorted(arrays)) or 'none'})"))
-    vertices, faces = arrays.pop("vertices"), arrays.pop("faces")
-    names = arrays.pop("names")
-    if vertices.ndim != 3 or vertices.shape[-1] != 3:
-        raise DatabaseError(located(path, f"array 'vertices' must have shape (models, n, 3), got {vertices.shape}"))
-    if faces.ndim != 2 or faces.shape[-1] != 3:
-        raise DatabaseError(located(path, f"array 'faces' must have shape (m, 3), got {faces.shape}"))
-    if len(names) != len(vertices):
-        raise DatabaseError(located(path, f"{len(names)} names for {len(vertices)} models"))
+    vertices = _check_vertices(path, arrays.pop("vertices"))
+    faces = _check_faces(path, arrays.pop("faces"))
+    names = _check_names(path, arrays.pop("names"), len(vertices))
+    if "experiments" in arrays:
+        _parse_experiments(arrays["experiments"], path)
     return MeshDatabase(vertices, faces, names, arrays, str(path))
 
 
+def natural_key(name):
+    """Sort key: digit runs compare by value, the rest as case-folded text (``a2 < a10``)."""
+    parts = re.split(r"([0-9]+)", str(name))
+    return [(0, int(p), p) if p.isdigit() else (1, p.casefold(), p) for p in parts if p != ""], str(name)
+
+
 def _load_folder(path):
-    files = sorted(p for p in path.iterdir() if p.suffix.lower() in MESH_SUFFIXES and p.is_file())
+    try:
+        entries = [p for p in path.iterdir() if p.suffix.lower() in MESH_SUFFIXES and p.is_file()]
+    except OSError as exc:
+        raise DatabaseError(located(path, f"cannot read folder ({exc.strerror or exc})")) from None
+    files = sorted(entries, key=lambda p: natural_key(p.name))
     if not files:
         raise DatabaseError(located(path, f"folder has no mesh files ({', '.join(MESH_SUFFIXES)})"))
+    stems = [f.stem for f in files]
+    if len(set(stems)) < len(stems):
+        twice = next(s for s in stems if stems.count(s) > 1)
+        raise DatabaseError(located(path, f"two mesh files are named {twice!r} (model names must be unique)"))
     models, faces = [], None
     for file in files:
         try:
@@ -188,4 +298,4 @@ def _load_folder(path):
         elif F.shape != faces.shape or not np.array_equal(F, faces):
             raise DatabaseError(located(file, f"face array differs from {files[0].name} (connectivity must be identical)"))
         models.append(V)
-    return MeshDatabase(np.stack(models), faces, [f.stem for f in files], {}, str(path))
+    return MeshDatabase(np.stack(models), faces, stems, {}, str(path))

@@ -11,6 +11,10 @@ from morphlib.errors import MorphlibError
 
 _TINY = 1e-300
 
+#: A face whose doubled area is at most this fraction of its longest squared edge counts as
+#: degenerate (zero area) in :func:`corner_cotangents`: its cotangent weights are zero.
+DEGENERATE_FACE_TOLERANCE = 1e-12
+
 
 def as_mesh_arrays(V, F, what=None, error=MorphlibError):
     """``V (n, 3) float64`` and ``F (m, 3) int64`` as C-contiguous arrays; raises on bad shapes or
@@ -98,16 +102,29 @@ def corner_cotangents(V, F):
     -------
     C : (m, 3) float64
         ``C[f, k]`` is the cotangent of the angle at corner ``k`` of face ``f``, i.e. the angle
-        opposite the edge ``(F[f, k+1], F[f, k+2])``. Degenerate faces give huge finite values.
+        opposite the edge ``(F[f, k+1], F[f, k+2])``.
+
+    Notes
+    -----
+    A face of (relative) zero area, ``|cross| <= DEGENERATE_FACE_TOLERANCE * (longest edge)^2`` (its
+    corners collinear or coincident to within rounding), has no defined angles: all three of its
+    cotangents are set to **0**, so it contributes nothing to the cotangent weights and the
+    Laplacian and ARAP systems stay finite (instead of weights near 1e300). Every other face gets
+    exactly ``dot / |cross|``.
     """
     V, F = as_mesh_arrays(V, F)
     P = V[F]  # (m, 3, 3)
     C = np.empty(F.shape)
+    longest = np.max([np.einsum("ij,ij->i", d, d) for d in (P[:, 1] - P[:, 0], P[:, 2] - P[:, 1],
+                                                              P[:, 0] - P[:, 2])], axis=0)
+    double_area = np.linalg.norm(np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]), axis=1)
+    degenerate = ~(double_area > DEGENERATE_FACE_TOLERANCE * longest)
     for k in range(3):
         u = P[:, (k + 1) % 3] - P[:, k]
         v = P[:, (k + 2) % 3] - P[:, k]
         cross = np.linalg.norm(np.cross(u, v), axis=1)
         C[:, k] = np.einsum("ij,ij->i", u, v) / np.maximum(cross, _TINY)
+    C[degenerate] = 0.0
     return C
 
 

@@ -45,7 +45,10 @@ def validate_landmarks(landmarks, n_template, n_target, path=None, names=None):
         Wrong shape, non-integer values, fewer than :data:`MIN_LANDMARKS` rows, an index out of
         range, or a repeated template or target index.
     """
-    arr = np.asarray(landmarks)
+    try:
+        arr = np.asarray(landmarks)
+    except (ValueError, TypeError, OverflowError):
+        raise LandmarkError(located(path, "landmarks must be (L, 2) [template, target] integer pairs")) from None
     if arr.ndim != 2 or arr.shape[1] != 2:
         raise LandmarkError(located(path, f"landmarks must be (L, 2) [template, target] pairs, "
                                           f"got shape {arr.shape}"))
@@ -54,6 +57,9 @@ def validate_landmarks(landmarks, n_template, n_target, path=None, names=None):
             raise LandmarkError(located(path, "landmark indices must be integers"))
     elif arr.dtype.kind not in "iu":
         raise LandmarkError(located(path, f"landmark indices must be integers, got {arr.dtype}"))
+    if arr.size and (arr.max() >= 2**62 or arr.min() <= -2**62):
+        raise LandmarkError(located(path, f"landmark index {arr.max() if arr.max() >= 2**62 else arr.min()} "
+                                          f"is out of range"))
     arr = arr.astype(np.int64)
     if len(arr) < MIN_LANDMARKS:
         raise LandmarkError(located(path, f"too few landmarks: {len(arr)} (need at least "
@@ -84,11 +90,16 @@ def _read_json(path):
         raise LandmarkError(located(path, f"cannot read landmark file: {exc}")) from None
     except json.JSONDecodeError as exc:
         raise LandmarkError(located(path, f"not valid JSON: {exc}")) from None
+    except (RecursionError, ValueError) as exc:
+        raise LandmarkError(located(path, f"not valid JSON: {' '.join(str(exc).split())}")) from None
     if not isinstance(data, dict):
         raise LandmarkError(located(path, "landmark JSON must be an object"))
     if "pairs" in data:
         pairs = data["pairs"]
         names = data.get("names")
+        if not isinstance(pairs, list):
+            raise LandmarkError(located(path, f"'pairs' must be a list of [template_index, target_index] "
+                                              f"pairs, got {type(pairs).__name__}"))
         if names is not None and (not isinstance(names, list) or len(names) != len(pairs)):
             raise LandmarkError(located(path, "'names' must be a list as long as 'pairs'"))
     else:
@@ -98,8 +109,13 @@ def _read_json(path):
         if (not isinstance(p, (list, tuple)) or len(p) != 2
                 or not all(isinstance(x, int) and not isinstance(x, bool) for x in p)):
             what = f"landmark {names[k]!r}" if names is not None else f"pair {k}"
+            shown = repr(p) if len(repr(p)) <= 60 else repr(p)[:60] + "..."
             raise LandmarkError(located(path, f"{what} must be [template_index, target_index] "
-                                              f"integers, got {p!r}"))
+                                              f"integers, got {shown}"))
+        big = next((x for x in p if abs(x) >= 2**62), None)
+        if big is not None:
+            what = f"landmark {names[k]!r}" if names is not None else f"pair {k}"
+            raise LandmarkError(located(path, f"{what}: index {big} is out of range"))
     return np.array(pairs, dtype=np.int64).reshape(-1, 2), names
 
 
@@ -117,7 +133,10 @@ def _read_csv(path):
     pairs, names = [], [] if "name" in fields else None
     for line, row in enumerate(rows, start=2):
         try:
-            pairs.append([int(row[fields["template"]]), int(row[fields["target"]])])
+            pair = [int(row[fields["template"]]), int(row[fields["target"]])]
+            if any(abs(x) >= 2**62 for x in pair):
+                raise LandmarkError(located(path, f"line {line}: landmark index out of range"))
+            pairs.append(pair)
         except (TypeError, ValueError):
             raise LandmarkError(located(path, f"line {line}: template/target must be integers, "
                                               f"got {row[fields['template']]!r}, "

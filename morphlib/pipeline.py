@@ -256,7 +256,7 @@ PAPER_INTERPOLATION = {"weights": "gaussian", "time_spacing": "uniform", "start"
 #: interpolation measured best on the visible plausibility protocol (C² B-spline weights, t_k by
 #: distance along the path, start from the weighted blend, iterate to a tolerance)
 REALISM_INTERPOLATION = {"weights": "bspline", "time_spacing": "distance", "start": "blend", "iterations": 30,
-                         "tol": 1e-5, "relative_tol": True}
+                         "tol": 1e-4, "relative_tol": True}
 
 #: path variants: which offline spaces (Sec. 3.2), whether the path blends inside them (Sec. 3.3),
 #: whether blended references are made rigid (:func:`rigid_references`) and placed with the least

@@ -43,20 +43,40 @@ def sequence_pairs(first, last, per_class=7):
     Returns
     -------
     list of (int, int, str)
-        ``(source, target, distance_class)``; the gap is at least 4 frames, so that every pair
-        has held-out frames between its ends.
+        ``(source, target, distance_class)``, all distinct; the gap is at least 4 frames, so that
+        every pair has held-out frames between its ends.
     """
     length = int(last) - int(first)
-    pairs = []
+    pairs, used = [], set()
     for name, fraction in DISTANCE_CLASSES.items():
         gap = max(4, 2 * int(round(fraction * length / 2)))
         if gap > length:
             raise MorphlibError(f"sequence {first}..{last} is too short for {name} pairs (gap {gap})")
-        starts = np.linspace(first, last - gap, per_class)
-        for s in starts:
-            a = int(np.floor(s / 2) * 2)
-            a = a + 2 if a < first else a
-            pairs.append((a, a + gap, name))
+        # gaps tried in turn: the class's own, then the nearest even gaps (>= 4), so that a short
+        # sequence still gives per_class distinct pairs
+        gaps = sorted({g for g in range(4, length + 1, 2)}, key=lambda g: (abs(g - gap), -g))
+        chosen = []
+        for g in gaps:
+            evens = np.arange(first + (first % 2), last - g + 1, 2)
+            for target in np.linspace(first, last - g, per_class) if len(evens) else []:
+                # the even frame at or below the spread start (the next one if that is before
+                # `first`), else the nearest unused one
+                snap = int(np.floor(target / 2) * 2)
+                snap = snap + 2 if snap < first else snap
+                order = np.argsort(np.abs(evens - snap), kind="stable")
+                for k in order:
+                    pair = (int(evens[k]), int(evens[k]) + g)
+                    if pair not in used:
+                        used.add(pair)
+                        chosen.append(pair)
+                        break
+                if len(chosen) == per_class:
+                    break
+            if len(chosen) == per_class:
+                break
+        if len(chosen) < per_class:
+            raise MorphlibError(f"sequence {first}..{last} has too few distinct pairs for {per_class} per class")
+        pairs += [(a, b, name) for a, b in chosen]
     return pairs
 
 
@@ -156,7 +176,7 @@ def frame_realism(frames, heldout, scale):
     return float(d.mean()), float(d.max())
 
 
-def run_pairs(vertices, F, pairs, heldout, methods, n_frames=9, say=print):
+def run_pairs(vertices, F, pairs, heldout, methods, n_frames=9, say=print, ratios=True):
     """Every method on every pair.
 
     Parameters
@@ -174,7 +194,7 @@ def run_pairs(vertices, F, pairs, heldout, methods, n_frames=9, say=print):
     pandas.DataFrame
         One row per pair and method: ``source, target, distance_class, method, mean, worst,
         n_references, seconds``, the :func:`shape_quality` columns, and the ratios ``mean_ratio``,
-        ``worst_ratio`` to the best geometric baseline of the pair.
+        ``worst_ratio`` to the best geometric baseline of the pair (with ``ratios``).
     """
     import pandas as pd
 
@@ -194,7 +214,7 @@ def run_pairs(vertices, F, pairs, heldout, methods, n_frames=9, say=print):
         say(f"pair {a}->{b} ({kind}): " + ", ".join(f"{r['method']} {r['mean']:.4f}/{r['worst']:.4f}"
                                                     for r in rows[-len(methods):]))
     table = pd.DataFrame(rows)
-    return add_ratios(table)
+    return add_ratios(table) if ratios else table
 
 
 def add_ratios(table):

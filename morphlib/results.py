@@ -203,6 +203,12 @@ def load_morph(path):
     return data["frames"], data["faces"]
 
 
+def n_references(path):
+    """Intermediate references a morph artifact was guided by (0 for a baseline)."""
+    with np.load(path, allow_pickle=False) as data:
+        return int(len(data["references"])) - 2 if "references" in data.files else 0
+
+
 def load_faces(path):
     """The ``faces`` of any artifact that stores them."""
     return load_npz(path, ("faces",))["faces"]

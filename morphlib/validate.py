@@ -11,9 +11,19 @@ import numpy as np
 
 from morphlib.errors import DatabaseError, located
 from morphlib.geometry import edge_face_counts, face_areas
+from morphlib.io import MAX_ABS_COORDINATE
 
 #: A face counts as degenerate when its area is below this fraction of the mean face area.
 DEGENERATE_AREA_FRACTION = 1e-12
+
+#: A face is a sliver (a warning) when its area is below this fraction of the squared bounding-box
+#: diagonal of its model, or when one of its angles exceeds :data:`SLIVER_ANGLE_DEGREES`.
+SLIVER_AREA_FRACTION = 1e-12
+SLIVER_ANGLE_DEGREES = 179.0
+
+#: Signed volumes smaller than this fraction of the cubed bounding-box diagonal count as zero (no
+#: orientation can be read from them).
+VOLUME_FRACTION = 1e-9
 
 
 @dataclass
@@ -83,6 +93,12 @@ def check_database(vertices, faces, names=None, path=None):
         report.problems.append(f"{names[i]}: {count} vertices with NaN or infinite coordinates")
     if not finite.all():
         return report
+    scale = np.abs(vertices).max(axis=(1, 2))
+    for i in np.nonzero(scale > MAX_ABS_COORDINATE)[0][:5]:
+        report.problems.append(f"{names[i]}: coordinates up to {scale[i]:.3g} would overflow squared distances "
+                               f"(limit {MAX_ABS_COORDINATE:g}); rescale the database")
+    if (scale > MAX_ABS_COORDINATE).any():
+        return report
 
     if len(np.unique(np.sort(faces, axis=1), axis=0)) < len(faces):
         report.problems.append("duplicate faces (the same three vertices twice)")
@@ -95,6 +111,13 @@ def check_database(vertices, faces, names=None, path=None):
     degenerate = areas <= threshold
     for i in np.nonzero(degenerate.any(axis=1))[0][:5]:
         report.problems.append(f"{names[i]}: {int(degenerate[i].sum())} zero-area faces")
+    slivers = np.array([_sliver_mask(V, faces) for V in vertices]) & ~degenerate
+    if slivers.any():
+        worst = int(np.argmax(slivers.sum(axis=1)))
+        report.warnings.append(f"{int(slivers.sum())} sliver faces in {int(slivers.any(axis=1).sum())} models "
+                               f"(area below {SLIVER_AREA_FRACTION:g} x bbox diagonal^2 or an angle above "
+                               f"{SLIVER_ANGLE_DEGREES:g} degrees; most in {names[worst]}: "
+                               f"{int(slivers[worst].sum())})")
 
     edges, counts, forward = edge_face_counts(faces, n)
     non_manifold = counts > 2
@@ -108,10 +131,62 @@ def check_database(vertices, faces, names=None, path=None):
         report.problems.append(f"inconsistent winding: {int(inconsistent.sum())} edges are traversed in the same "
                                f"direction by both faces (e.g. edge {i}-{j})")
 
+    if not inconsistent.any() and not non_manifold.any():
+        closed = bool(np.all(counts == 2))
+        _check_orientation(report, vertices, faces, names, closed)
+
     unreferenced = n - len(np.unique(faces))
     if unreferenced:
         report.warnings.append(f"{unreferenced} unreferenced vertices (dropped from every model)")
     return report
+
+
+def _sliver_mask(V, faces):
+    """(m,) bool: faces of ``V`` with a tiny area relative to the model or an angle near 180 deg."""
+    P = V[faces]
+    diag2 = float(np.sum((V.max(axis=0) - V.min(axis=0)) ** 2))
+    small = face_areas(V, faces) < SLIVER_AREA_FRACTION * diag2
+    cos_limit = np.cos(np.radians(SLIVER_ANGLE_DEGREES))
+    obtuse = np.zeros(len(faces), dtype=bool)
+    for k in range(3):
+        u = P[:, (k + 1) % 3] - P[:, k]
+        v = P[:, (k + 2) % 3] - P[:, k]
+        norms = np.linalg.norm(u, axis=1) * np.linalg.norm(v, axis=1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            cos = np.einsum("ij,ij->i", u, v) / norms
+        obtuse |= (norms > 0) & (cos < cos_limit)
+    return small | obtuse
+
+
+def signed_volumes(vertices, faces):
+    """Signed volume of each model about its own centroid: (N,) float64 (positive for a closed,
+    outward-oriented mesh; for an open mesh its sign still flips when the model is mirrored)."""
+    out = np.empty(len(vertices))
+    for i, V in enumerate(vertices):
+        P = (V - V.mean(axis=0))[faces]
+        out[i] = np.einsum("ij,ij->i", P[:, 0], np.cross(P[:, 1], P[:, 2])).sum() / 6.0
+    return out
+
+
+def _check_orientation(report, vertices, faces, names, closed):
+    """Report inside-out (closed mesh, negative volume) or mirrored (sign opposite to model 0) models."""
+    volumes = signed_volumes(vertices, faces)
+    diag = np.linalg.norm(vertices.max(axis=1) - vertices.min(axis=1), axis=1)
+    significant = np.abs(volumes) > VOLUME_FRACTION * diag ** 3
+    if closed:
+        bad = np.nonzero(significant & (volumes < 0))[0]
+        for i in bad[:5]:
+            report.problems.append(f"{names[i]}: inside out (negative signed volume {volumes[i]:.3g} of a closed "
+                                   f"mesh: mirrored or with reversed faces; a morph would turn it inside out)")
+    elif significant[0]:
+        bad = np.nonzero(significant & (np.sign(volumes) != np.sign(volumes[0])))[0]
+        for i in bad[:5]:
+            report.problems.append(f"{names[i]}: mirrored (signed volume {volumes[i]:.3g} has the opposite sign to "
+                                   f"the reference model {names[0]}; a morph would turn it inside out)")
+    else:
+        bad = []
+    if len(bad) > 5:
+        report.problems.append(f"{len(bad) - 5} more {'inside-out' if closed else 'mirrored'} models")
 
 
 def require_valid(vertices, faces, names=None, path=None):

@@ -133,3 +133,42 @@ def test_cli_morph_of_meshes_outside_the_database(tmp_path, capsys):
     assert d.max() < 0.05
     summary = json.loads((out / "summary.json").read_text())
     assert summary["remeshing"][0]["mean_distance"] < 0.01
+
+
+def test_cli_never_deletes_files_it_did_not_write(tmp_path, moved_db, capsys, monkeypatch):
+    """`--out .` in a folder with a summary.json and other files is refused, and nothing is deleted."""
+    db_path = tmp_path / "db.npz"
+    moved_db.save_npz(db_path)
+    work = tmp_path / "d"
+    work.mkdir()
+    (work / "summary.json").write_text("{}")
+    (work / "precious.txt").write_text("keep")
+    monkeypatch.chdir(work)
+    assert main(["morph", "--database", str(db_path), "--source", "0", "--target", "5", "--frames", "4",
+                 "--out", ".", "--quiet"]) == 2
+    assert "did not write (precious.txt)" in capsys.readouterr().err
+    assert sorted(p.name for p in work.iterdir()) == ["precious.txt", "summary.json"]
+    assert (work / "precious.txt").read_text() == "keep" and (work / "summary.json").read_text() == "{}"
+
+
+def test_cli_replaces_only_its_own_files_and_checks_the_output_first(tmp_path, moved_db, capsys, monkeypatch):
+    db_path = tmp_path / "db.npz"
+    moved_db.save_npz(db_path)
+    out = tmp_path / "out"
+    args = ["morph", "--database", str(db_path), "--source", "0", "--target", "5", "--method", "linear",
+            "--quiet", "--out", str(out)]
+    assert main(args + ["--frames", "6"]) == 0
+    assert main(args + ["--frames", "3"]) == 0  # an earlier output: replaced, stale frames gone
+    assert sorted(p.name for p in out.iterdir()) == ["frame_000.obj", "frame_001.obj", "frame_002.obj",
+                                                     "frames.npz", "summary.json"]
+    # the same into the current folder when it is an earlier output
+    monkeypatch.chdir(out)
+    assert main(args[:-1] + [".", "--frames", "4"]) == 0
+    assert len(list(out.glob("frame_*.obj"))) == 4 and not list(tmp_path.glob(".*"))
+    # an output under a regular file fails at once, before any work
+    (tmp_path / "file").write_text("x")
+    import morphlib.database
+
+    monkeypatch.setattr(morphlib.database, "load_database", lambda *a, **k: pytest.fail("computed first"))
+    assert main(args[:-1] + [str(tmp_path / "file" / "sub"), "--frames", "3"]) == 2
+    assert "cannot write here" in capsys.readouterr().err

@@ -151,6 +151,10 @@ def test_sequence_split_and_pairs_are_even_deterministic_and_spread():
     assert set(split.database) == set(range(2, 25, 2)) and set(split.heldout) == set(range(1, 24, 2))
     pairs = realism.sequence_pairs(0, 174)
     assert len(pairs) == 21 and pairs == realism.sequence_pairs(0, 174)
+    # one gallop cycle is short: the long class borrows neighbouring gaps to stay distinct
+    cycle = realism.sequence_pairs(1, 24)
+    assert len({(a, b) for a, b, _ in cycle}) == 21
+    assert all(a % 2 == 0 and b % 2 == 0 and b - a >= 4 and 1 <= a < b <= 24 for a, b, _ in cycle)
     assert all(a % 2 == 0 and b % 2 == 0 and b - a >= 4 and 0 <= a < b <= 174 for a, b, _ in pairs)
     gaps = {kind: {b - a for a, b, k in pairs if k == kind} for kind in realism.DISTANCE_CLASSES}
     assert max(gaps["short"]) < min(gaps["medium"]) < max(gaps["medium"]) < min(gaps["long"]) or \

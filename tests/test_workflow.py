@@ -59,7 +59,7 @@ def tiny_workflow(tmp_path, n_models=8):
     config["catalogue"]["tiny"] = {"path": "tiny.npz", "up": "y", "sequence": [0, n_models - 1],
                                    "experiments": [{"name": "bend", "source": 1, "target": n_models - 1}],
                                    "protocols": ["plausibility", "fidelity", "realism"]}
-    config["realism"]["pairs_per_class"] = 2
+    config["realism"]["pairs_per_class"] = 1
     (tmp_path / "config.yaml").write_text(yaml.safe_dump(config))
     return ["-s", str(REPO / "Snakefile"), "-d", str(tmp_path), "--configfile", str(tmp_path / "config.yaml")]
 
@@ -113,7 +113,7 @@ def test_whole_workflow_end_to_end_on_a_tiny_database(tmp_path):
     assert "Where the data-driven method wins" in (report / "index.md").read_text()
     realism = pd.read_csv(results / "realism" / "tiny.csv")
     assert set(realism["method"]) == set(config_methods(tmp_path))
-    assert len(realism) == 6 * len(set(realism["method"]))
+    assert len(realism) == 3 * len(set(realism["method"]))
     assert "Targets of the default variant" in (report / "realism.md").read_text()
     assert (results / "figures" / "realism.png").stat().st_size > 1000
     for stage in ("build_database", "align_database", "distance_matrix"):
@@ -122,3 +122,30 @@ def test_whole_workflow_end_to_end_on_a_tiny_database(tmp_path):
     # a second run has nothing to do
     again = run_snakemake(*args, "--cores", "2", "-n")
     assert "Nothing to be done" in again.stdout + again.stderr
+
+
+def test_nested_config_values_given_as_text_are_numbers():
+    run_snakemake("-n", "--cores", "2", "--config", 'interpolation={"eps": 2}')
+    from morphlib.config import coerce_numbers
+
+    config = coerce_numbers({"seed": "3", "interpolation": {"eps": "2", "gamma": "1e-3", "frames": "22"},
+                             "catalogue": {"x": {"up": "y", "sequence": ["1", "24"]}}})
+    assert config["seed"] == "3"  # top level: Snakemake's own
+    assert config["interpolation"] == {"eps": 2, "gamma": 1e-3, "frames": 22}
+    assert config["catalogue"]["x"] == {"up": "y", "sequence": [1, 24]}
+
+
+def test_a_misspelt_top_level_key_is_refused():
+    result = subprocess.run([*SNAKEMAKE, "-n", "--cores", "2", "--config", "interpolaton=3"], cwd=REPO,
+                            capture_output=True, text=True, timeout=300)
+    assert result.returncode != 0
+    assert "'interpolaton' was unexpected" in result.stdout + result.stderr
+
+
+def test_alignment_reference_beyond_the_database_is_a_clear_error(tiny_database, tmp_path):
+    from morphlib.errors import MorphlibError
+    from morphlib.stages.database import align_database
+
+    with pytest.raises(MorphlibError, match=r"align.reference is 500, but the database has 7 models"):
+        align_database(tiny_database, tmp_path / "aligned.npz", reference=500)
+    assert not (tmp_path / "aligned.npz").exists()

@@ -30,7 +30,12 @@ def align_database(source, output, reference=0):
     from morphlib.align import align_database as align, align_to
     from morphlib.database import MeshDatabase, load_database
 
+    from morphlib.errors import MorphlibError
+
     database = load_database(source)
+    if not 0 <= int(reference) < database.n_models:
+        raise MorphlibError(f"{source}: config align.reference is {reference}, but the database has "
+                            f"{database.n_models} models (0-{database.n_models - 1})")
     aligned, rotations, translations = align(database.vertices, reference=reference)
     residual = np.sqrt(((aligned - aligned[reference]) ** 2).sum(-1).mean(-1))
     log(f"aligned {database.n_models} models to model {reference}; RMS residual "

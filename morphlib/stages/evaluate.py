@@ -41,7 +41,8 @@ def evaluate_morph(morph, aligned, upsampled, experiments_json, dataset, experim
     log(f"{experiment} / {method}: " + ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
                                                  for k, v in metrics.items()))
     results.save_json(output, {"dataset": dataset, "experiment": experiment, "protocol": e.protocol, "method": method,
-                       "source": e.source, "target": e.target, "variant": e.variant, **metrics})
+                       "source": e.source, "target": e.target, "variant": e.variant,
+                       "n_references": results.n_references(morph), **metrics})
     results.save_table(frame_table, table)
 
 

@@ -6,31 +6,40 @@ from morphlib import pipeline, realism, results
 from morphlib.stages.common import log
 
 
-def evaluate_realism(aligned, experiments_json, upsampled, spaces, dataset, output, summary, variants, baselines,
-                     n_frames=9, interpolation=None, path_options=None):
-    """Every pair of the dataset's protocol with every path variant and geometric baseline."""
+def evaluate_realism(aligned, experiments_json, upsampled, spaces, dataset, method, output, n_frames=9,
+                     interpolation=None, path_options=None):
+    """One method (a path variant or a geometric baseline) on every pair of the dataset's
+    protocol: rows of :func:`morphlib.realism.run_pairs` without the ratios."""
     from morphlib.database import load_database
 
     database = load_database(aligned, validate=False)
     setup = results.load_realism(experiments_json)
     heldout = (np.asarray(database.extras["heldout_vertices"], dtype=np.float64) if setup["heldout"] is None
                else database.vertices[setup["heldout"]])
-    kept = results.load_upsampled(upsampled).kept
-    paper_spaces = results.load_shape_spaces(upsampled, spaces)
+    variants = [method] if method in pipeline.PATH_VARIANTS else []
     space_dbs = {}
-    for variant in variants:
-        space_dbs[variant] = pipeline.variant_space_db(paper_spaces, variant)
-        log(f"{variant}: {space_dbs[variant].n_models} models in {len(space_dbs[variant].exemplars)} spaces")
-    methods = realism.protocol_methods(database.vertices, database.faces, space_dbs, variants, baselines, n_frames,
-                                       interpolation, pipeline.split_path_config(path_options)[1])
+    if variants:
+        space_dbs[method] = pipeline.variant_space_db(results.load_shape_spaces(upsampled, spaces), method)
+        log(f"{method}: {space_dbs[method].n_models} models in {len(space_dbs[method].exemplars)} spaces")
+    methods = realism.protocol_methods(database.vertices, database.faces, space_dbs, variants,
+                                       [] if variants else [method], n_frames, interpolation,
+                                       pipeline.split_path_config(path_options)[1])
     table = realism.run_pairs(database.vertices, database.faces, [tuple(p) for p in setup["pairs"]], heldout,
-                              methods, n_frames=n_frames, say=log)
+                              methods, n_frames=n_frames, say=log, ratios=False)
     table.insert(0, "dataset", dataset)
+    results.save_table(output, table, sep=",")
+
+
+def summarise_realism(tables, dataset, output, summary):
+    """The protocol table of one dataset: every method's rows with the ratios to the best
+    geometric method of each pair, and the medians."""
+    import pandas as pd
+
+    table = realism.add_ratios(pd.concat([pd.read_csv(t) for t in tables], ignore_index=True))
     medians = realism.summarise(table)
     log(medians.to_string(index=False))
     results.save_table(output, table, sep=",")
-    results.save_json(summary, {"dataset": dataset, "pairs": len(setup["pairs"]), "database_models": int(len(kept)),
-                                "heldout": int(len(heldout)), "frames": n_frames,
+    results.save_json(summary, {"dataset": dataset, "pairs": int(len(table[["source", "target"]].drop_duplicates())),
                                 "medians": medians.to_dict(orient="records")})
 
 

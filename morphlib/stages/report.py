@@ -75,7 +75,7 @@ def table1(datasets, upsampled, paths, morphs):
 def metrics_table(metric_files):
     """One row per experiment and method with every metric (each file names its dataset)."""
     frame = pd.DataFrame([read_json(path) for path in metric_files])
-    first = ["dataset", "experiment", "protocol", "method", "source", "target", "variant"]
+    first = ["dataset", "experiment", "protocol", "method", "source", "target", "variant", "n_references"]
     return frame[first + [c for c in frame.columns if c not in first]]
 
 
@@ -147,12 +147,15 @@ def realism_tables(tables, default_variant):
     table = pd.concat([pd.read_csv(t) for t in tables], ignore_index=True)
     pair = ["dataset", "source", "target"]
     geometric = table[table["method"].isin(GEOMETRIC)]
-    best_rough = geometric.groupby(pair)["roughness"].min().rename("best_roughness")
-    table = table.join(best_rough, on=pair)
+    best_rough = geometric.groupby(pair)["roughness"].min().rename("best_roughness").reset_index()
+    rotation_aware = geometric[geometric["method"] != "linear"]
+    best_rot = rotation_aware.groupby(pair)["roughness"].min().rename("best_rotation_aware").reset_index()
+    table = table.merge(best_rough, on=pair, how="left").merge(best_rot, on=pair, how="left")
     table["roughness_ratio"] = table["roughness"] / table["best_roughness"]
+    table["roughness_ratio_rot"] = table["roughness"] / table["best_rotation_aware"]
     medians = table.groupby(["dataset", "method"], sort=False)[
-        ["mean_ratio", "worst_ratio", "roughness_ratio", "roughness", "volume_change", "conformal",
-         "n_references"]].median().reset_index()
+        ["mean_ratio", "worst_ratio", "roughness_ratio", "roughness_ratio_rot", "roughness", "volume_change",
+         "conformal", "n_references"]].median().reset_index()
     cells = medians.assign(cell=[f"{m:.3f} / {w:.3f}" for m, w in zip(medians["mean_ratio"], medians["worst_ratio"])])
     grid = cells.pivot(index="method", columns="dataset", values="cell").reindex(
         list(dict.fromkeys(table["method"])))
@@ -186,8 +189,10 @@ def realism_tables(tables, default_variant):
           f"({', '.join(GEOMETRIC)}) of the pair. Cells: median over pairs of that ratio for the mean frame / "
           "the worst frame (below 1: closer to real poses than every geometric method).\n\n"
           + to_markdown(grid) + "\n## Medians per method\n\n`roughness_ratio`: normalised roughness over the "
-          "smoothest geometric method's of the pair; `volume_change`, `conformal`: worst excess beyond the end "
-          "shapes.\n\n" + to_markdown(medians) + f"\n## Targets of the default variant (`{default_variant}`)\n\n"
+          "smoothest geometric method's of the pair. That is nearly always linear interpolation, whose frames move "
+          "at constant velocity along a straight line and so have a roughness near 0 by construction; "
+          "`roughness_ratio_rot` compares with the smoothest rotation-aware method (Poisson, ARAP, space-time) "
+          "instead. `volume_change`, `conformal`: worst excess beyond the end shapes.\n\n" + to_markdown(medians) + f"\n## Targets of the default variant (`{default_variant}`)\n\n"
           + to_markdown(pd.DataFrame(checks)) + "\n![](figures/realism.png)\n")
     return md, lines
 

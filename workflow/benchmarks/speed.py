@@ -143,6 +143,15 @@ def bench_mesh(name, refs, F, rows, repeats=5, frames=20, iterations=3):
     rows.append(make_row(f"morph_{frames}_frames", name, n, ours,
                          f"igl ARAP {frames} frames x {iterations} iter", peer))
 
+    # (d) the same morph with the default path variant's interpolation (C² weights, started from
+    # the weighted blend and iterated to its tolerance): what `morphlib morph` runs
+    from morphlib import defaults, pipeline
+
+    options = pipeline.variant_options(defaults.PATH_VARIANT)[1]
+    ours, peer = side_by_side(lambda: pipeline.interpolate(refs, F, frames, options), peer_morph, morph_repeats)
+    rows.append(make_row(f"morph_{frames}_frames[{defaults.PATH_VARIANT}]", name, n, ours,
+                         f"igl ARAP {frames} frames x {iterations} iter", peer))
+
 
 def run(out=None, quick=False, repeats=5, hooks=None, database=None, mesh=None):
     """Run every benchmark, write the CSV to ``out`` (if given) and return the rows.

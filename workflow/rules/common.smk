@@ -44,6 +44,7 @@ wildcard_constraints:
     variant=r"full|plausibility|realism|fidelity-\d+",
     experiment=r"[A-Za-z0-9_.]+(-\d+)?",
     method="datadriven|arap|poisson|linear|spacetime",
+    realism_method="|".join(config["realism"]["variants"] + config["realism"]["baselines"]) or "none",
     character="|".join(PROCEDURAL) if PROCEDURAL else "none",
 
 

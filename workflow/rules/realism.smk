@@ -9,23 +9,38 @@ rule evaluate_realism:
         upsampled=lambda wildcards: f"results/upsampled/{wildcards.dataset}/{realism_variant(wildcards.dataset)}.npz",
         spaces=lambda wildcards: f"results/shape_spaces/{wildcards.dataset}/{realism_variant(wildcards.dataset)}.npz",
     output:
-        table=report("results/realism/{dataset}.csv", caption="../report/realism_table.rst", category="Realism"),
-        summary="results/realism/{dataset}.json",
+        "results/realism/{dataset}/{realism_method}.csv",
     params:
-        variants=config["realism"]["variants"],
-        baselines=config["realism"]["baselines"],
         frames=config["realism"]["frames"],
         interpolation=interpolation_params(),
         path_options=config["path"],
     log:
-        "logs/evaluate_realism/{dataset}.log",
+        "logs/evaluate_realism/{dataset}/{realism_method}.log",
     benchmark:
-        "benchmarks/evaluate_realism/{dataset}.tsv"
-    threads: 1
+        "benchmarks/evaluate_realism/{dataset}/{realism_method}.tsv"
     conda:
         "../envs/morphlib.yaml"
     script:
         "../scripts/evaluate_realism.py"
+
+
+rule summarise_realism:
+    input:
+        expand(
+            "results/realism/{{dataset}}/{realism_method}.csv",
+            realism_method=config["realism"]["variants"] + config["realism"]["baselines"],
+        ),
+    output:
+        table=report("results/realism/{dataset}.csv", caption="../report/realism_table.rst", category="Realism"),
+        summary="results/realism/{dataset}.json",
+    log:
+        "logs/summarise_realism/{dataset}.log",
+    benchmark:
+        "benchmarks/summarise_realism/{dataset}.tsv"
+    conda:
+        "../envs/morphlib.yaml"
+    script:
+        "../scripts/summarise_realism.py"
 
 
 rule plot_realism:

@@ -183,3 +183,4 @@ properties:
         - required: [procedural]
 required: [datasets, dataset_root, seed, procedural, align, rank_fit, upsample, path, interpolation, evaluation,
            realism, transfer, benchmark, catalogue]
+additionalProperties: false
