@@ -5,6 +5,7 @@ Every error is reported as one line ``morphlib: error: <file>: <problem>`` with 
 
 import argparse
 import json
+import signal
 import sys
 import warnings
 
@@ -29,6 +30,7 @@ def main(argv=None):
         parser.print_help()
         return 2
     warnings.showwarning = _one_line_warning
+    previous = signal.signal(signal.SIGTERM, _terminate)
     try:
         return args.handler(args) or 0
     except MorphlibError as exc:
@@ -37,6 +39,11 @@ def main(argv=None):
     except KeyboardInterrupt:
         print("morphlib: interrupted", file=sys.stderr)
         return 130
+    except Terminated:
+        print("morphlib: terminated", file=sys.stderr)
+        return 143
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def build_parser():
@@ -108,6 +115,14 @@ def cmd_info(args):
         for key, value in info.items():
             print(f"{key:14s} {value}")
     return 0
+
+
+class Terminated(BaseException):
+    """SIGTERM, raised where the command is, so that its clean-up (temporary output) runs."""
+
+
+def _terminate(signum, frame):
+    raise Terminated()
 
 
 def _one_line_warning(message, category, filename, lineno, file=None, line=None):

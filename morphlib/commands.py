@@ -220,8 +220,14 @@ def write_morph_folder(out, frames, faces, summary, fmt="obj"):
             write_mesh(tmp / f"frame_{k:03d}.{fmt}", V, faces)
         (tmp / "summary.json").write_text(json.dumps(summary, indent=2, default=json_default) + "\n")
         if not out.exists():
-            tmp.rename(out)
-            return out
+            try:
+                tmp.rename(out)
+                return out
+            except OSError:
+                # another morph created `out` meanwhile: treat it as an earlier output
+                if not out.is_dir():
+                    raise MorphlibError(f"{out}: could not be created") from None
+                check_output_folder(out)
         new = {p.name for p in tmp.iterdir()}
         for name in sorted(new - {"summary.json"}) + ["summary.json"]:
             os.replace(tmp / name, out / name)

@@ -172,3 +172,49 @@ def test_cli_replaces_only_its_own_files_and_checks_the_output_first(tmp_path, m
     monkeypatch.setattr(morphlib.database, "load_database", lambda *a, **k: pytest.fail("computed first"))
     assert main(args[:-1] + [str(tmp_path / "file" / "sub"), "--frames", "3"]) == 2
     assert "cannot write here" in capsys.readouterr().err
+
+
+def test_an_interrupted_write_leaves_nothing_behind(tmp_path, moved_db, monkeypatch):
+    import morphlib.io
+    from morphlib.cli import Terminated, _terminate
+
+    db_path = tmp_path / "db.npz"
+    moved_db.save_npz(db_path)
+    calls = []
+
+    def interrupted(path, V, F):
+        calls.append(path)
+        if len(calls) == 2:
+            _terminate(15, None)  # what SIGTERM does while frames are written
+        return original(path, V, F)
+
+    original = morphlib.io.write_mesh
+    monkeypatch.setattr(morphlib.io, "write_mesh", interrupted)
+    out = tmp_path / "out"
+    assert main(["morph", "--database", str(db_path), "--source", "0", "--target", "5", "--method", "linear",
+                 "--frames", "4", "--out", str(out), "--quiet"]) == 143
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["db.npz"]
+    assert issubclass(Terminated, BaseException) and not issubclass(Terminated, Exception)
+
+
+def test_a_folder_created_meanwhile_by_another_morph_is_joined(tmp_path, moved_db, monkeypatch):
+    from pathlib import Path
+
+    from morphlib import commands
+
+    db_path = tmp_path / "db.npz"
+    moved_db.save_npz(db_path)
+    out = tmp_path / "out"
+    rename = Path.rename
+
+    def race(self, target):
+        if Path(target) == out and not out.exists():  # the other morph wins the race
+            out.mkdir()
+            (out / "summary.json").write_text("{}")
+        return rename(self, target)
+
+    monkeypatch.setattr(Path, "rename", race)
+    commands.write_morph_folder(out, moved_db.vertices[:2], moved_db.faces, {"ok": 1})
+    assert sorted(p.name for p in out.iterdir()) == ["frame_000.obj", "frame_001.obj", "frames.npz", "summary.json"]
+    assert '"ok": 1' in (out / "summary.json").read_text()
+    assert not list(tmp_path.glob(".out.*"))

@@ -147,6 +147,16 @@ def realism_variant(dataset):
 REALISM_DATASETS = [d for d in DATASETS if runs_realism(d)]
 
 
+def upsample_max_size(dataset, variant):
+    """Upsampling (Sec. 3.2) of a database variant: always for the full database (Figures 2-3,
+    the paper variant of the realism protocol) and the realism variant; for the protocol
+    variants only when the configured path variant searches upsampled spaces."""
+    from morphlib.pipeline import variant_spec
+
+    needed = variant in ("full", realism_variant(dataset)) or variant_spec(config["path"]["variant"])["spaces"] == "upsampled"
+    return config["upsample"]["max_size"] if needed else 0
+
+
 def experiment_variant(wildcards):
     """Database variant guiding an experiment: its protocol's own, or the full database."""
     name = wildcards.experiment

@@ -29,7 +29,7 @@ rule upsample_database:
         database="results/upsampled/{dataset}/{variant}.npz",
         summary="results/upsampled/{dataset}/{variant}.json",
     params:
-        max_size=config["upsample"]["max_size"],
+        max_size=lambda wildcards: upsample_max_size(wildcards.dataset, wildcards.variant),
         preference=config["upsample"]["preference"],
         seed=config["seed"],
         interpolation=interpolation_params(),
