@@ -638,3 +638,73 @@ def test_zero_area_face_gets_zero_cotangent_weight():
     with np.errstate(divide="ignore", invalid="ignore"):
         expected = np.einsum("ij,ij->i", u, v) / np.linalg.norm(np.cross(u, v), axis=1)
     assert np.array_equal(C[1:, 0], expected[1:])
+
+
+# --- configuration ---------------------------------------------------------------------------------
+def _config_with(path, value):
+    import copy
+
+    import yaml
+
+    config = yaml.safe_load((REPO_ROOT / "config" / "config.yaml").read_text())
+    config = copy.deepcopy(config)
+    node = config
+    for key in path[:-1]:
+        node = node[key]
+    if value is _DELETE:
+        del node[path[-1]]
+    else:
+        node[path[-1]] = value
+    return config
+
+
+_DELETE = object()
+REPO_ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
+
+CONFIG_CASES = [
+    ("misspelt-top-level-key", ["interpolaton"], 3, "'interpolaton' was unexpected"),
+    ("missing-datasets", ["datasets"], _DELETE, "'datasets' is a required property"),
+    ("empty-datasets", ["datasets"], [], "should be non-empty"),
+    ("negative-seed", ["seed"], -1, "less than the minimum"),
+    ("unknown-path-variant", ["path", "variant"], "shortcut", "'shortcut' is not one of"),
+    ("unknown-solver", ["path", "solver"], "magic", "'magic' is not one of"),
+    ("frames-one", ["interpolation", "frames"], 1, "less than the minimum"),
+    ("eps-zero", ["interpolation", "eps"], 0, "less than or equal to the minimum"),
+    ("eps-text", ["interpolation", "eps"], "wide", "'wide' is not of type 'number'"),
+    ("unknown-weights", ["interpolation", "weights"], "cubic", "'cubic' is not one of"),
+    ("unknown-method", ["evaluation", "methods"], ["datadriven", "magic"], "'magic' is not one of"),
+    ("realism-no-baselines", ["realism", "baselines"], [], "should be non-empty"),
+    ("realism-unknown-variant", ["realism", "variants"], ["paper", "shortcut"], "'shortcut' is not one of"),
+    ("realism-pairs-zero", ["realism", "pairs_per_class"], 0, "less than the minimum"),
+    ("upsample-negative", ["upsample", "max_size"], -5, "less than the minimum"),
+    ("align-negative", ["align", "reference"], -1, "less than the minimum"),
+    ("unknown-protocol", ["catalogue", "default", "protocols"], ["realism", "guesswork"], "'guesswork' is not one of"),
+    ("dataset-without-source", ["catalogue", "nowhere"], {"up": "y"}, "is not valid under any of the given schemas"),
+    ("bad-up-axis", ["catalogue", "default", "up"], "w", "'w' is not one of"),
+    ("transfer-extra-key", ["transfer", "experiments", "stocky_arms_overhead", "colour"], "red",
+     "'colour' was unexpected"),
+]
+
+
+@pytest.mark.parametrize("case", CONFIG_CASES, ids=[c[0] for c in CONFIG_CASES])
+def test_config_is_refused_with_the_reason(case):
+    import yaml
+    from jsonschema import Draft202012Validator
+
+    from morphlib.config import coerce_numbers
+
+    _, path, value, phrase = case
+    schema = yaml.safe_load((REPO_ROOT / "workflow" / "schemas" / "config.schema.yaml").read_text())
+    errors = [e.message for e in Draft202012Validator(schema).iter_errors(coerce_numbers(_config_with(path, value)))]
+    assert errors and any(phrase in message for message in errors), errors
+
+
+def test_the_shipped_configs_are_valid():
+    import yaml
+    from jsonschema import Draft202012Validator
+
+    schema = yaml.safe_load((REPO_ROOT / "workflow" / "schemas" / "config.schema.yaml").read_text())
+    base = yaml.safe_load((REPO_ROOT / "config" / "config.yaml").read_text())
+    assert not list(Draft202012Validator(schema).iter_errors(base))
+    paper = dict(base, **yaml.safe_load((REPO_ROOT / "config" / "paper.yaml").read_text()))
+    assert not list(Draft202012Validator(schema).iter_errors(paper))
