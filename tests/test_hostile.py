@@ -7,7 +7,6 @@ traceback and no new file.
 """
 
 import json
-import struct
 import warnings
 
 import numpy as np
