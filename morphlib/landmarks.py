@@ -7,6 +7,9 @@ ignored, e.g. ``"_comment"``) or ``{"pairs": [[i, j], ...], "names": [...] (opti
 (other keys ignored).
 
 CSV, a header row with the columns ``template`` and ``target`` and optionally ``name``.
+
+Naming convention: ``left`` and ``right`` are the anatomical sides of the character itself (its
+own left hand, left ear), not the viewer's left, whatever the coordinate axes.
 """
 
 import csv

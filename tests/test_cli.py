@@ -58,3 +58,29 @@ def test_validate_every_shared_dataset(capsys):
     for path in paths:
         assert main(["validate", str(path)]) == 0, path
     assert capsys.readouterr().out.count(": valid (") == len(paths)
+
+
+def test_python_dash_m_morphlib_is_the_command():
+    import subprocess
+    import sys
+
+    result = subprocess.run([sys.executable, "-m", "morphlib", "--version"], capture_output=True, text=True,
+                            timeout=120)
+    assert result.returncode == 0 and result.stdout.startswith("morphlib ")
+
+
+def test_lion_to_cat_landmarks_use_the_animals_own_sides():
+    """The animals face +z with y up, so their own left is +x: every `left` landmark of the cat
+    template lies at larger x than its `right` counterpart."""
+    import json
+
+    import numpy as np
+
+    from tests.conftest import REPO, real_dataset
+
+    cat = np.load(real_dataset("sumner_cat_poses"))["vertices"][0]
+    pairs = json.loads((REPO / "config" / "landmarks" / "lion_to_cat.json").read_text())
+    lefts = [k for k in pairs if "left" in k]
+    assert len(lefts) == 5
+    for name in lefts:
+        assert cat[pairs[name][0], 0] > cat[pairs[name.replace("left", "right")][0], 0], name
