@@ -3,7 +3,8 @@
 The command line, the Python API and the workflow stages all call these functions::
 
     database -> align_database -> build_shape_spaces (upsample, cluster)      offline, Sec. 3.1-3.2
-             -> find_path                                                     online,  Sec. 3.3
+                                  or variant_spaces (the path variant's)
+             -> find_path -> variant_references                               online,  Sec. 3.3
              -> [remesh_inputs -> fit_inputs -> transfer_references]          inputs outside, Sec. 3.5
              -> interpolate (or baseline)                                     Sec. 3.4
              -> place_in_source_frame
@@ -283,8 +284,9 @@ def variant_spaces(vertices, F, variant=defaults.PATH_VARIANT, max_size=defaults
                    preference=None, seed=defaults.SEED, interpolation=None, show_progress=True):
     """The offline stage of a :data:`PATH_VARIANTS` entry: a ShapeSpaceDatabase.
 
-    ``paper`` runs :func:`build_shape_spaces`; ``discrete`` and ``neighbourhood`` use the original
-    models only, each its own space or grouped by :func:`morphlib.shape_space.neighbourhood_shapes`.
+    ``paper`` runs :func:`build_shape_spaces`; the other variants use the original models only,
+    each its own space (``discrete``, ``chain``) or grouped by
+    :func:`morphlib.shape_space.neighbourhood_shapes` (``neighbourhood``).
     """
     from morphlib.shape_space import neighbourhood_shapes
 

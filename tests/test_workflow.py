@@ -148,3 +148,18 @@ def test_alignment_reference_beyond_the_database_is_a_clear_error(tiny_database,
     with pytest.raises(MorphlibError, match=r"align.reference is 500, but the database has 7 models"):
         align_database(tiny_database, tmp_path / "aligned.npz", reference=500)
     assert not (tmp_path / "aligned.npz").exists()
+
+
+def test_a_workflow_script_error_is_one_line_and_status_2(tmp_path, capfd):
+    from types import SimpleNamespace
+
+    from morphlib.errors import MorphlibError
+    from morphlib.stages.common import logged
+
+    log = tmp_path / "logs" / "job.log"
+    with pytest.raises(SystemExit) as exit_info:
+        with logged(SimpleNamespace(log=[str(log)])):
+            raise MorphlibError("data.npz: something is wrong")
+    assert exit_info.value.code == 2
+    assert capfd.readouterr().err.splitlines() == ["morphlib: error: data.npz: something is wrong"]
+    assert log.read_text().endswith("morphlib: error: data.npz: something is wrong\n")

@@ -12,7 +12,7 @@ def log(message):
 class logged:
     """Context manager for Snakemake scripts: stderr (and stdout) go to the rule's log, and a
     :class:`~morphlib.errors.MorphlibError` ends the script with its one-line message (also
-    printed to the console's stderr) and exit status 1."""
+    printed to the console's stderr) and exit status 2 (the error contract of the CLI)."""
 
     def __init__(self, snakemake):
         self.log_path = snakemake.log[0] if len(snakemake.log) else None
@@ -37,7 +37,7 @@ class logged:
             if self.log_path:
                 with open(self.log_path, "a") as handle:
                     handle.write(message + "\n")
-            raise SystemExit(1)
+            raise SystemExit(2)
         if exc_type is not None and self.log_path:
             import traceback
 
