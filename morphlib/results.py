@@ -168,11 +168,12 @@ def save_shape_spaces(path, spaces):
     return save_npz(path, labels=spaces.labels, exemplars=spaces.exemplars)
 
 
-def load_shape_spaces(upsampled_path, spaces_path):
-    """The :class:`~morphlib.pipeline.ShapeSpaceDatabase` of an upsampled variant and its spaces."""
+def load_shape_spaces(upsampled, spaces_path):
+    """The :class:`~morphlib.pipeline.ShapeSpaceDatabase` of an upsampled variant (its path, or
+    the :class:`Upsampled` already loaded) and its spaces."""
     from morphlib.pipeline import ShapeSpaceDatabase
 
-    up = load_upsampled(upsampled_path)
+    up = upsampled if isinstance(upsampled, Upsampled) else load_upsampled(upsampled)
     spaces = load_npz(spaces_path, ("labels", "exemplars"))
     return ShapeSpaceDatabase(up.vertices, up.provenance, spaces["labels"], spaces["exemplars"], up.labels)
 

@@ -92,8 +92,9 @@ def find_path(aligned, upsampled, spaces, experiments_json, dataset, experiment,
 
     e = results.load_experiment(experiments_json, experiment)
     database = load_database(aligned, validate=False)
-    kept = results.load_upsampled(upsampled).kept
-    paper_spaces = results.load_shape_spaces(upsampled, spaces)
+    up = results.load_upsampled(upsampled)
+    kept = up.kept
+    paper_spaces = results.load_shape_spaces(up, spaces)
     source, target = database.vertices[e.source], database.vertices[e.target]
     variant, options = pipeline.split_path_config(path_options)
     space_db = pipeline.variant_space_db(paper_spaces, variant)

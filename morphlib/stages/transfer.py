@@ -85,7 +85,7 @@ def transfer_references(upsampled, spaces, remeshed, fitted, name, output, summa
                         transfer_method=defaults.TRANSFER_METHOD):
     """Path between the fitted models (Sec. 3.3), references transferred onto the input [SP04]."""
     up = results.load_upsampled(upsampled)
-    space_db = results.load_shape_spaces(upsampled, spaces)
+    space_db = results.load_shape_spaces(up, spaces)
     variant, options = pipeline.split_path_config(path_options)
     refs = pipeline.transfer_references(pipeline.variant_space_db(space_db, variant), results.load_remeshed(remeshed),
                                         results.load_fitted(fitted), up.faces, options, transfer_method, variant)
