@@ -82,14 +82,12 @@ def parse_index_ranges(text):
     return ranges
 
 
-def parse_index_list(text, n_models=None):
-    """``"3,5-9"`` -> [3, 5, 6, 7, 8, 9]; with ``n_models`` every index must be a model."""
+def parse_index_list(text, n_models):
+    """``"3,5-9"`` -> [3, 5, 6, 7, 8, 9]; every index must be one of the ``n_models`` models."""
     out = []
     for lo, hi, part in parse_index_ranges(text):
-        if n_models is not None and hi >= n_models:
+        if hi >= n_models:
             raise MorphlibError(f"--exclude: {part!r} is beyond the database's models 0-{n_models - 1}")
-        if n_models is None and hi - lo > 10**6:
-            raise MorphlibError(f"--exclude: range {part!r} is larger than any database")
         out.extend(range(lo, hi + 1))
     return out
 

@@ -380,7 +380,7 @@ def normalised_roughness(frames, rtol=1e-9):
     return float(acc / length)
 
 
-def _excess(vals):
+def excess_beyond_ends(vals):
     """``max(0, max(vals) - max(vals[0], vals[-1]))``; nan if any value is nan."""
     vals = np.asarray(vals, dtype=np.float64)
     if np.isnan(vals).any():
@@ -589,7 +589,7 @@ def morph_metrics(frames, F, source, database=None, heldout=None, times=None,
         if col in table:
             vals = table[col].to_numpy(dtype=np.float64)
             out[f"{col}_max"] = float(vals.max())
-            out[f"{col}_excess_max"] = _excess(vals)
+            out[f"{col}_excess_max"] = excess_beyond_ends(vals)
     for col in ("db_distance", "heldout_distance"):
         if col in table:
             vals = table[col].to_numpy()

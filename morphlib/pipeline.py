@@ -289,13 +289,14 @@ def variant_spaces(vertices, F, variant=defaults.PATH_VARIANT, max_size=defaults
     :func:`morphlib.shape_space.neighbourhood_shapes` (``neighbourhood``).
     """
     from morphlib.shape_space import neighbourhood_shapes
+    from morphlib.upsample import original_provenance
 
     spec = variant_spec(variant)
     if spec["spaces"] == "upsampled":
         return build_shape_spaces(vertices, F, max_size, preference, seed, interpolation, show_progress)
     vertices = np.asarray(vertices, dtype=np.float64)
     N = len(vertices)
-    provenance = np.stack([np.arange(N), np.full(N, -1)], axis=1).astype(np.int64)
+    provenance = original_provenance(N)
     start = time.perf_counter()
     if spec["spaces"] == "originals":
         labels, exemplars = np.arange(N, dtype=np.int64), np.arange(N, dtype=np.int64)

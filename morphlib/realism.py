@@ -158,13 +158,13 @@ def protocol_methods(vertices, F, spaces, variants=("paper", "discrete", "neighb
 def shape_quality(frames, F):
     """Roughness (:func:`morphlib.metrics.normalised_roughness`) and, beyond the end shapes, the
     worst symmetric volume change and mean conformal distortion of a morph's frames (K, n, 3)."""
-    from morphlib.metrics import DistortionMetrics, _excess, normalised_roughness
+    from morphlib.metrics import DistortionMetrics, excess_beyond_ends, normalised_roughness
 
     D = DistortionMetrics(frames[0], F)
     volume = [D.volume_change_symmetric(X) for X in frames]
     conformal = [D.conformal_distortion_mean(X) for X in frames]
-    return {"roughness": normalised_roughness(frames), "volume_change": _excess(volume),
-            "conformal": _excess(conformal)}
+    return {"roughness": normalised_roughness(frames), "volume_change": excess_beyond_ends(volume),
+            "conformal": excess_beyond_ends(conformal)}
 
 
 def frame_realism(frames, heldout, scale):

@@ -52,6 +52,11 @@ class UpsampleResult:
         return self.clusters is not None
 
 
+def original_provenance(N):
+    """Provenance rows ``(i, -1)`` of ``N`` original models: (N, 2) int64."""
+    return np.stack([np.arange(N), np.full(N, -1)], axis=1).astype(np.int64)
+
+
 def _default_interpolator():
     try:
         from .interpolate import arap_interpolate_pair
@@ -94,7 +99,7 @@ def upsample_database(vertices, F, max_size=defaults.UPSAMPLE_MAX_SIZE, interpol
     if vertices.ndim != 3 or vertices.shape[2] != 3 or len(vertices) == 0:
         raise MorphlibError(f"vertices must be a non-empty (N, n, 3) stack, got {vertices.shape}")
     N = len(vertices)
-    originals = np.stack([np.arange(N), np.full(N, -1)], axis=1).astype(np.int64)
+    originals = original_provenance(N)
     if N >= max_size:
         return UpsampleResult(vertices.copy(), originals, None, None, float(t))
     if interpolate is None:
