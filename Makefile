@@ -5,13 +5,17 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.morphlib-installed
 CORES  ?= 2
 
-.PHONY: run test setup dry-run lint bench clean
+.PHONY: run test setup dry-run lint bench slurm-check clean test-browser
 
 run: $(STAMP)
 	$(BIN)/snakemake --cores $(CORES)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest
+
+# The viewer page in headless Chromium (Debian: apt-get install chromium); skips where it is absent.
+test-browser: $(STAMP)
+	MORPHLIB_BROWSER=1 $(BIN)/python -m pytest tests/browser -v -rs
 
 setup: $(STAMP)
 
@@ -23,6 +27,11 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/snakemake --cores $(CORES) results/benchmarks/speed.csv
+
+# Default workflow on a one-node SLURM (installs slurm-wlm, munge, mariadb; needs root and minutes),
+# compared with a local run; LOCAL_METRICS=path/to/metrics.csv skips the local run.
+slurm-check: $(STAMP)
+	VENV=$(abspath $(VENV)) CORES=$(CORES) bash workflow/cluster/slurm_check.sh $(LOCAL_METRICS)
 
 $(BIN)/python:
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "morphlib needs Python >= 3.11, found " + sys.version.split()[0])'

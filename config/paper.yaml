@@ -17,3 +17,10 @@ path:
   solver: fast
   max_iterations: 50
   tol: 1.0e-9
+
+# Peer library (morphomatics 4.x geodesics in differential and fundamental coordinates), compared
+# beside the others when the extra is installed (pip install 'morphlib[peers]'); skipped otherwise.
+evaluation:
+  optional_methods: [morphomatics-dcm, morphomatics-fcm]
+realism:
+  optional_baselines: [morphomatics-dcm, morphomatics-fcm]

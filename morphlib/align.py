@@ -142,9 +142,14 @@ def place_chain(shapes, sweeps=200, tol=1e-9):
     """Rigid placement of the inner shapes of a sequence with the least motion between neighbours.
 
     Minimises ``sum_k ||S_{k+1} - S_k||^2`` over one rigid motion per inner shape, the first and
-    last shape fixed, by block coordinate descent: each inner shape is moved by :func:`procrustes`
-    onto the midpoint of its two neighbours, which minimises its two terms exactly, so the sum
-    never increases. Used to place reference models without whole-body jitter.
+    last shape fixed, by block coordinate descent: each inner shape is moved by Procrustes onto
+    the midpoint of its two neighbours, which minimises its two terms exactly, so the sum never
+    increases. Used to place reference models without whole-body jitter.
+
+    A pass costs O(K) 3×3 operations: with centred shapes ``S̄_k``, rotations ``R_k`` and
+    centroids ``p_k``, the covariance of shape ``k`` with its neighbours' midpoint is
+    ``(C_{k-1}ᵀ R_{k-1}ᵀ + C_k R_{k+1}ᵀ) / 2`` for ``C_k = S̄_kᵀ S̄_{k+1}``, and the sum is
+    ``sum_k |S̄_k|² + |S̄_{k+1}|² - 2 tr(R_k C_k R_{k+1}ᵀ) + n |p_{k+1} - p_k|²``.
 
     Parameters
     ----------
@@ -157,19 +162,33 @@ def place_chain(shapes, sweeps=200, tol=1e-9):
     Returns
     -------
     placed : (K, n, 3) float64
+        The first and last shape unchanged.
     energies : list of float
         The sum before the first pass and after each pass.
     """
-    X = np.array(shapes, dtype=np.float64)
+    S = np.array(shapes, dtype=np.float64)
+    K, n = S.shape[:2]
+    centres = S.mean(axis=1)
+    centred = S - centres[:, None]
+    norms = (centred ** 2).sum(axis=(1, 2))
+    C = np.einsum("kni,knj->kij", centred[:-1], centred[1:])
+    R = np.tile(np.eye(3), (K, 1, 1))
+    p = centres.copy()
 
     def energy():
-        return float(((X[1:] - X[:-1]) ** 2).sum())
+        cross = np.einsum("kij,kij->k", R[:-1] @ C, R[1:])
+        return float(max((norms[:-1] + norms[1:] - 2.0 * cross).sum(), 0.0) + n * ((p[1:] - p[:-1]) ** 2).sum())
 
     energies = [energy()]
-    for _ in range(sweeps if len(X) > 2 else 0):
-        for k in range(1, len(X) - 1):
-            X[k] = rigid_align(X[k], 0.5 * (X[k - 1] + X[k + 1]))
+    for _ in range(sweeps if K > 2 else 0):
+        for k in range(1, K - 1):
+            H = 0.5 * (C[k - 1].T @ R[k - 1].T + C[k] @ R[k + 1].T)
+            U, _, Vt = np.linalg.svd(H)
+            R[k] = _proper_rotation(Vt.T, U.T)[0]
+            p[k] = 0.5 * (p[k - 1] + p[k + 1])
         energies.append(energy())
         if energies[-2] - energies[-1] <= tol * max(energies[-2], 1e-300):
             break
+    X = S.copy()
+    X[1:-1] = np.einsum("kni,kji->knj", centred[1:-1], R[1:-1]) + p[1:-1, None, :]
     return X, energies

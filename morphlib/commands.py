@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from morphlib.errors import MorphlibError
-from morphlib.io import MESH_SUFFIXES, json_default
+from morphlib.io import MESH_SUFFIXES, WRITE_SUFFIXES, json_default
 
 
 def int_at_least(low):
@@ -36,35 +36,137 @@ def add_subcommands(sub):
         description="Morph SOURCE into TARGET. Both are model indices or names of the database, or "
                     "mesh files (OBJ/OFF/PLY) outside it, which are remeshed to the database "
                     "connectivity and handled by deformation transfer (Sec. 3.5).")
-    p.add_argument("--database", required=True, help="folder of meshes, .npz, or procedural:NAME")
+    p.add_argument("--database", help="folder of meshes, .npz, or procedural:NAME (needed unless --spaces)")
+    p.add_argument("--spaces", help="prepared shape spaces (morphlib prepare): no offline stage on this call; "
+                                    "with --database, it must be the database they were prepared from")
     p.add_argument("--source", required=True, help="model index or name, or a mesh file")
     p.add_argument("--target", required=True, help="model index or name, or a mesh file")
     p.add_argument("--frames", type=int_at_least(2), default=defaults.N_FRAMES,
                    help=f"frames in all, end points included (default {defaults.N_FRAMES})")
     p.add_argument("--out", required=True, help="output folder (frames.npz, one mesh per frame, summary.json)")
     p.add_argument("--method", choices=METHODS, default="datadriven", help="default: datadriven")
-    p.add_argument("--exclude", default="", help="models to leave out of the database, e.g. 3,5-9")
-    p.add_argument("--format", choices=[s[1:] for s in MESH_SUFFIXES], default="obj",
-                   help="format of the per-frame meshes (default obj)")
+    p.add_argument("--exclude", default=None, help="models to leave out of the database, e.g. 3,5-9")
+    p.add_argument("--format", choices=[s[1:] for s in WRITE_SUFFIXES] + ["glb"], default="obj",
+                   help="format of the per-frame meshes (default obj); glb: one animated glTF 2.0 binary, "
+                        "morph.glb, with a morph target per frame instead")
     p.add_argument("--landmarks", help="JSON or CSV landmark pairs (database template index, input mesh index) "
                                        "for meshes outside the database")
     p.add_argument("--target-landmarks", help="landmarks for the target mesh when its connectivity differs "
                                               "from the source mesh's (default: --landmarks)")
-    p.add_argument("--max-size", type=int_at_least(0), default=defaults.UPSAMPLE_MAX_SIZE,
+    p.add_argument("--max-size", type=int_at_least(0), default=None,
                    help=f"upsample databases smaller than this (default {defaults.UPSAMPLE_MAX_SIZE})")
-    p.add_argument("--path-variant", choices=sorted(PATH_VARIANTS), default=defaults.PATH_VARIANT,
+    p.add_argument("--path-variant", choices=sorted(PATH_VARIANTS), default=None,
                    help="paper: Sec. 3.2-3.3 as published; discrete: original models only; neighbourhood: small "
                         "spaces of near models; chain: original models, long jumps penalised "
-                        f"(default {defaults.PATH_VARIANT})")
+                        f"(default {defaults.PATH_VARIANT}, or the variant --spaces were prepared for)")
     p.add_argument("--iterations", type=int_at_least(1), default=None,
                    help="most interpolation iterations per frame (default: the path variant's)")
     p.add_argument("--time-spacing", choices=["uniform", "distance"], default=None,
                    help="reference times: uniform (paper) or by distance along the path (default: the variant's)")
     p.add_argument("--path-solver", choices=["fast", "cvxpy"], default=defaults.PATH_SOLVER)
-    p.add_argument("--seed", type=int_at_least(0), default=defaults.SEED)
-    p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.add_argument("--seed", type=int_at_least(0), default=None, help=f"default {defaults.SEED}")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress output (progress bars are drawn only when stderr is a terminal)")
     p.set_defaults(handler=cmd_morph)
+
+    p = sub.add_parser(
+        "prepare", help="prepare a database's shape spaces once, for many morphs",
+        description="Align DATABASE and build the shape spaces of a path variant (upsampling and clustering "
+                    "for the paper's variant), and write them to one file for morphlib morph --spaces.")
+    p.add_argument("--database", required=True, help="folder of meshes, .npz, or procedural:NAME")
+    p.add_argument("--out", required=True, help="the prepared-spaces file to write (.npz)")
+    p.add_argument("--path-variant", choices=sorted(PATH_VARIANTS), default=defaults.PATH_VARIANT,
+                   help=f"default {defaults.PATH_VARIANT}")
+    p.add_argument("--exclude", default="", help="models to leave out of the spaces, e.g. 3,5-9")
+    p.add_argument("--max-size", type=int_at_least(0), default=defaults.UPSAMPLE_MAX_SIZE,
+                   help=f"upsample databases smaller than this (default {defaults.UPSAMPLE_MAX_SIZE})")
+    p.add_argument("--seed", type=int_at_least(0), default=defaults.SEED)
+    p.add_argument("--cores", type=int_at_least(1), default=None,
+                   help="processes for the upsampling (default: every available core)")
+    p.add_argument("--scalable", action="store_true", default=None,
+                   help="for large databases: float32 models, a sparse graph of near models, no upsampling "
+                        "(default above 5000 models)")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.set_defaults(handler=cmd_prepare)
     return sub
+
+
+def available_cores():
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
+def check_output_file(out, suffix=".npz"):
+    """A file the tool will write: ``suffix``, not a folder, in a writable (or creatable) folder."""
+    out = Path(out)
+    if out.suffix.lower() != suffix:
+        raise MorphlibError(f"{out}: the prepared spaces are written as {suffix} (name the file *{suffix})")
+    if out.is_dir():
+        raise MorphlibError(f"{out}: is a folder; give a file name")
+    probe = out.resolve().parent
+    while not probe.exists():
+        probe = probe.parent
+    if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
+        raise MorphlibError(f"{out}: cannot write here ({probe} is not a writable folder)")
+
+
+def cmd_prepare(args):
+    from morphlib import results
+    from morphlib.database import load_database
+    from morphlib.pipeline import prepare
+
+    check_output_file(args.out)
+    say = (lambda *a: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
+    parse_index_ranges(args.exclude)
+    database = load_database(args.database)
+    exclude = parse_index_list(args.exclude, database.n_models)
+    say(f"database {args.database}: {database.n_models} models, {database.n_vertices} vertices")
+    prepared = prepare(database, variant=args.path_variant, max_size=args.max_size, seed=args.seed, exclude=exclude,
+                       workers=args.cores or available_cores(), show_progress=not args.quiet, scalable=args.scalable)
+    results.save_spaces(args.out, prepared)
+    meta = prepared.meta
+    say(f"wrote {args.out}: variant {args.path_variant}, {meta['models_after_interp']} models in "
+        f"{meta['local_spaces']} local spaces ({meta['timings']['total_s']:.1f} s)")
+    return 0
+
+
+def open_spaces(args):
+    """``(database, prepared)`` of ``morphlib morph``: the prepared spaces of ``--spaces`` (None
+    without it) and the database (``--database``, checked against the spaces, or the spaces' own
+    aligned database). Options of the offline stage must agree with the spaces'."""
+    from morphlib import results
+    from morphlib.database import load_database
+    from morphlib.pipeline import content_hash
+
+    if args.spaces is None:
+        if args.database is None:
+            raise MorphlibError("morph: give --database (or --spaces from morphlib prepare)")
+        return load_database(args.database), None
+    prepared = results.load_spaces(args.spaces, mmap=True)
+    config = prepared.meta["config"]
+    for option, value, stored in (("--max-size", args.max_size, config["max_size"]),
+                                  ("--seed", args.seed, config["seed"])):
+        if value is not None and value != stored:
+            raise MorphlibError(f"{args.spaces}: prepared with {option} {stored}, not {value} "
+                                f"(run morphlib prepare {option} {value}, or leave it out)")
+    if args.exclude is not None:
+        wanted = parse_index_list(args.exclude, prepared.aligned.n_models)
+        if sorted(set(wanted)) != config["exclude"]:
+            raise MorphlibError(f"{args.spaces}: prepared excluding {config['exclude'] or 'no models'}; --exclude "
+                                "must match (or be left out)")
+    if args.database is None:
+        database = prepared.aligned
+    else:
+        database = load_database(args.database)
+        if content_hash(database) != prepared.meta["content_hash"]:
+            raise MorphlibError(f"{args.spaces}: prepared from another database than {args.database} (content "
+                                "hash differs); run morphlib prepare on it")
+    args.max_size, args.seed = config["max_size"], config["seed"]
+    args.exclude = ",".join(map(str, config["exclude"]))
+    args.path_variant = args.path_variant or prepared.variant
+    return database, prepared
 
 
 def parse_index_ranges(text):
@@ -134,19 +236,25 @@ def is_mesh_file(text):
 
 
 def cmd_morph(args):
-    from morphlib.database import load_database
     from morphlib.pipeline import morph, morph_foreign
+
+    from morphlib import defaults
 
     out = Path(args.out)
     check_output_folder(out)
     say = (lambda *a: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
-    parse_index_ranges(args.exclude)
-    database = load_database(args.database)
+    parse_index_ranges(args.exclude or "")
+    database, prepared = open_spaces(args)
+    args.exclude = args.exclude or ""
+    args.max_size = defaults.UPSAMPLE_MAX_SIZE if args.max_size is None else args.max_size
+    args.seed = defaults.SEED if args.seed is None else args.seed
+    args.path_variant = args.path_variant or defaults.PATH_VARIANT
     check_memory(args.frames, database.n_vertices)
     exclude = parse_index_list(args.exclude, database.n_models)
     source = args.source if is_mesh_file(args.source) else resolve_model(database, args.source, "--source")
     target = args.target if is_mesh_file(args.target) else resolve_model(database, args.target, "--target")
-    say(f"database {args.database}: {database.n_models} models, {database.n_vertices} vertices")
+    say(f"database {args.spaces or args.database}: {database.n_models} models, {database.n_vertices} vertices" +
+        (f" (prepared spaces, variant {prepared.variant})" if prepared is not None else ""))
     interpolation = {k: v for k, v in (("iterations", args.iterations), ("time_spacing", args.time_spacing))
                      if v is not None}
     options = dict(n_frames=args.frames, method=args.method, max_size=args.max_size, seed=args.seed,
@@ -155,16 +263,17 @@ def cmd_morph(args):
     if is_mesh_file(args.source) or is_mesh_file(args.target):
         result, summary_extra = morph_foreign(database, source, target, landmarks=args.landmarks,
                                               target_landmarks=args.target_landmarks, exclude=exclude, say=say,
-                                              **options)
+                                              prepared=prepared, **options)
         faces = summary_extra.pop("faces")
     else:
-        result, space_db = morph(database, source, target, exclude=exclude, **options)
+        result, space_db = morph(database, source, target, exclude=exclude, prepared=prepared, **options)
         faces = database.faces
         summary_extra = {"source": database.names[source].item(), "target": database.names[target].item()}
         if space_db is not None:
             summary_extra.update(models=database.n_models, models_after_interp=space_db.n_models,
                                  local_spaces=int(len(space_db.exemplars)))
-    summary = {"database": str(args.database), "path_variant": args.path_variant, **summary_extra,
+    summary = {"database": str(args.database or prepared.meta.get("database")),
+               **({"spaces": str(args.spaces)} if args.spaces else {}), "path_variant": args.path_variant, **summary_extra,
                **result.summary(space_db if not is_mesh_file(args.source) and not is_mesh_file(args.target) else None)}
     write_morph_folder(out, result.frames, faces, summary, fmt=args.format)
     say(f"wrote {len(result.frames)} frames to {out}/ ({args.method}; " +
@@ -173,7 +282,7 @@ def cmd_morph(args):
 
 
 #: the files ``morphlib morph`` writes into its output folder
-OUTPUT_FILE = re.compile(r"^(frames\.npz|summary\.json|frame_\d{3,}\.(obj|ply|off))$")
+OUTPUT_FILE = re.compile(r"^(frames\.npz|summary\.json|morph\.glb|frame_\d{3,}\.(obj|ply|off))$")
 
 
 def check_output_folder(out):
@@ -200,7 +309,8 @@ def check_output_folder(out):
 
 
 def write_morph_folder(out, frames, faces, summary, fmt="obj"):
-    """Write ``frames.npz``, ``frame_XXX.<fmt>`` and ``summary.json`` into ``out``.
+    """Write ``frames.npz``, ``frame_XXX.<fmt>`` (or, for ``fmt="glb"``, one animated ``morph.glb``:
+    :func:`morphlib.gltf.write_morph_glb`) and ``summary.json`` into ``out``.
 
     Everything is written to a temporary sibling folder first. A new ``out`` is that folder
     renamed; an earlier morph output gets the new files moved in one by one and loses only its
@@ -214,7 +324,11 @@ def write_morph_folder(out, frames, faces, summary, fmt="obj"):
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.resolve().name}.", dir=parent))
     try:
         np.savez_compressed(tmp / "frames.npz", vertices=frames, faces=faces)
-        for k, V in enumerate(frames):
+        if fmt == "glb":
+            from morphlib.gltf import write_morph_glb
+
+            write_morph_glb(tmp / "morph.glb", frames, faces)
+        for k, V in enumerate(frames if fmt != "glb" else []):
             write_mesh(tmp / f"frame_{k:03d}.{fmt}", V, faces)
         (tmp / "summary.json").write_text(json.dumps(summary, indent=2, default=json_default) + "\n")
         if not out.exists():

@@ -1,4 +1,5 @@
-"""Shortest paths on a dense complete graph: the Dijkstra step (a) of Sec. 3.3 (Eq. 4).
+"""Shortest paths: the Dijkstra step (a) of Sec. 3.3 (Eq. 4), on a dense complete graph or a
+sparse one (:func:`dijkstra_sparse`, the kNN graphs of :mod:`morphlib.scalable`).
 
 The graph has ``V`` nodes (source, the local shape spaces, target) and a dense ``(V, V)`` float64
 weight matrix ``W[i, j] = f_ij = d̄(cs_i, cs_j)²``; :func:`dijkstra_dense` returns the node
@@ -49,6 +50,43 @@ def dijkstra_dense(W, source, target):
         better = (~done) & (cand < dist)
         dist[better] = cand[better]
         prev[better] = u
+    if not np.isfinite(dist[target]):
+        raise MorphlibError("dijkstra: target not reachable")
+    path = [int(target)]
+    while path[-1] != source:
+        path.append(int(prev[path[-1]]))
+    return path[::-1], float(dist[target])
+
+
+def dijkstra_sparse(C, source, target):
+    """Shortest path on a sparse undirected graph with non-negative edge costs.
+
+    Parameters
+    ----------
+    C : (V, V) scipy.sparse matrix
+        ``C[i, j]`` cost of edge i–j; stored entries are edges (explicit zeros included), the
+        pattern symmetric.
+    source, target : int
+
+    Returns
+    -------
+    path : list of int
+        Node sequence from ``source`` to ``target``.
+    length : float
+        Sum of its edge costs.
+    """
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import dijkstra
+
+    C = sp.csr_matrix(C)
+    V = C.shape[0]
+    if C.shape != (V, V):
+        raise MorphlibError(f"dijkstra: cost matrix must be square, got {C.shape}")
+    if C.nnz and np.any(C.data < 0):
+        raise MorphlibError("dijkstra: negative edge weight")
+    if not (0 <= source < V and 0 <= target < V):
+        raise MorphlibError(f"dijkstra: source {source} or target {target} is not a node (0..{V - 1})")
+    dist, prev = dijkstra(C, directed=True, indices=int(source), return_predecessors=True)
     if not np.isfinite(dist[target]):
         raise MorphlibError("dijkstra: target not reachable")
     path = [int(target)]

@@ -373,8 +373,22 @@ class ReferenceGuidedInterpolator:
             X = self.linear_start(t)
         else:
             X = self.blend_start(t)
+        X = self.solve_weighted(X, active, omega, t)
+        self._previous = X
+        return X
+
+    def solve_weighted(self, X, active, omega, t=float("nan")):
+        """Minimise ``sum_k omega_k E_k`` (Eq. 6) over the references ``active (K',)`` with weights
+        ``omega (K',)``, by local/global iterations from positions ``X (n, 3)``.
+
+        Returns the positions (n, 3) float64; a :class:`FrameRecord` (with time ``t``) is appended
+        to ``self.history``.
+        """
+        X = np.array(X, dtype=np.float64)
+        active = np.asarray(active, dtype=np.int64)
+        omega = np.asarray(omega, dtype=np.float64)
         anchor = self.gamma * np.tensordot(omega, self.references[active], axes=1)
-        record = FrameRecord(t=t, active=active, omega=omega)
+        record = FrameRecord(t=float(t), active=active, omega=omega)
         for _ in range(self.iterations):
             tic = time.perf_counter()
             b = anchor.copy()
@@ -391,7 +405,6 @@ class ReferenceGuidedInterpolator:
             if self.tol is not None and step < self.tol:
                 break
         self.history.append(record)
-        self._previous = X
         return X
 
     def frames(self, ts, start=None):
@@ -439,6 +452,46 @@ def arap_interpolate_pair(V0, V1, F, t, weights="linear", **kw):
     if np.ndim(t) == 0:
         return interp.frame(float(t))
     return interp.frames(t)
+
+
+class PairInterpolator:
+    """Two-shape ARAP interpolation between any pair of one set of models, with one factorisation.
+
+    Database upsampling (Sec. 3.2) interpolates every pair of a cluster. The models share their
+    connectivity, so one system ``2 L + gamma I`` (cotangent weights of ``models[weights_from]``)
+    and one set of weighted rest edges per model serve every pair; each pair then costs only its
+    local/global iterations. Rotations of a model are warm-started from its previous pair
+    (:class:`ReferenceGuidedInterpolator` ``warm_start``) until :meth:`reset` is called.
+
+    Parameters
+    ----------
+    models : (N, n, 3) float
+    F : (m, 3) int
+    weights_from : int
+        Model whose cotangent weights define the system.
+    **kw
+        ``gamma``, ``iterations``, ``tol``, ``clamp``, ``compiled``, ``backend`` of
+        :class:`ReferenceGuidedInterpolator` (``eps`` and weights do not apply to a pair).
+    """
+
+    def __init__(self, models, F, weights_from=0, **kw):
+        kw = {k: v for k, v in kw.items() if k not in ("eps", "weights", "time_spacing", "start")}
+        self.interpolator = ReferenceGuidedInterpolator(models, F, weights_from=weights_from, **kw)
+        self.factor_s = self.interpolator.factor_s
+
+    def reset(self):
+        """Forget the warm-start rotations (the next pair starts from SVD rotations)."""
+        self.interpolator._rotations.clear()
+        self.interpolator.history.clear()
+
+    def pair(self, i, j, t=0.5):
+        """Model ``i`` and model ``j`` interpolated at time ``t``: minimises
+        ``(1 - t) E_i + t E_j`` (Eq. 5-6, two references) from the linear blend. Returns (n, 3)."""
+        S = self.interpolator.references
+        t = float(t)
+        if t <= 0.0 or t >= 1.0:
+            return S[i if t <= 0.0 else j].copy()
+        return self.interpolator.solve_weighted((1.0 - t) * S[i] + t * S[j], [i, j], [1.0 - t, t], t)
 
 
 def arap_interpolate_pairs(pairs_V0, pairs_V1, F, t=0.5, **kw):

@@ -1,7 +1,11 @@
-"""Reading and writing triangle meshes: OBJ, OFF and PLY (ascii and binary).
+"""Reading and writing triangle meshes: OBJ, OFF, PLY (ascii and binary) and STL (read only).
 
-Vertex order is kept exactly as stored: no merging, no reordering, no removal. Polygons with more
-than three corners are fan-triangulated and reported through ``warnings``. Every error is a
+Reading goes through trimesh (:mod:`morphlib.io_library`, ``process=False``) for plain triangle
+OBJ and OFF files and for STL; anything else (quads, relative OBJ indices, comments, every
+malformed file) and PLY go through the strict readers below, which name the problem. Vertex order is kept exactly as
+stored: no merging, no reordering, no removal (STL, which stores three corners per triangle, has
+its identical corners merged in order of first appearance). Polygons with more than three corners
+are fan-triangulated and reported through ``warnings``. Every error is a
 :class:`~morphlib.errors.MeshFormatError` whose message names the file and the problem.
 """
 
@@ -14,7 +18,13 @@ import numpy as np
 
 from morphlib.errors import MeshFormatError, located
 
-MESH_SUFFIXES = (".obj", ".off", ".ply")
+#: suffixes :func:`read_mesh` reads
+MESH_SUFFIXES = (".obj", ".off", ".ply", ".stl")
+#: suffixes :func:`write_mesh` writes
+WRITE_SUFFIXES = (".obj", ".off", ".ply")
+#: suffixes read through trimesh first; binary PLY stays with the numpy reader below, which reads
+#: it 6-8x faster than trimesh (workflow/benchmarks/read_speed.py --format ply)
+LIBRARY_SUFFIXES = (".obj", ".off")
 
 _PLY_TYPES = {
     "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1",
@@ -32,7 +42,7 @@ def _one_line(text):
     return " ".join(str(text).split())
 
 
-def read_mesh(path):
+def read_mesh(path, strict=False):
     """Read a triangle mesh.
 
     Every malformed file (unknown PLY property types such as ``float128``, missing ``x/y/z`` or face
@@ -44,7 +54,10 @@ def read_mesh(path):
     Parameters
     ----------
     path : str or Path
-        ``.obj``, ``.off`` or ``.ply`` file.
+        ``.obj``, ``.off``, ``.ply`` or ``.stl`` file.
+    strict : bool
+        Skip the trimesh fast path and read with the project's own parser (the reader before
+        trimesh; kept for files outside the fast path and for comparisons).
 
     Returns
     -------
@@ -53,15 +66,16 @@ def read_mesh(path):
     """
     path = Path(path)
     suffix = path.suffix.lower()
-    readers = {".obj": _read_obj, ".off": _read_off, ".ply": _read_ply}
+    readers = {".obj": _read_obj, ".off": _read_off, ".ply": _read_ply, ".stl": _read_stl}
     if suffix not in readers:
-        raise MeshFormatError(located(path, f"unsupported mesh format {suffix!r} (use .obj, .off or .ply)"))
+        raise MeshFormatError(located(path, f"unsupported mesh format {suffix!r} (use .obj, .off, .ply or .stl)"))
     if not path.exists():
         raise MeshFormatError(located(path, "file not found"))
     if not path.is_file():
         raise MeshFormatError(located(path, "not a regular file"))
     try:
-        V, polygons = readers[suffix](path)
+        got = None if strict else _library_read(path, suffix)
+        V, polygons = got if got is not None else readers[suffix](path)
     except MeshFormatError:
         raise
     except UnicodeDecodeError as exc:
@@ -152,10 +166,45 @@ class atomic_output:
 
     def __exit__(self, exc_type, exc, tb):
         if exc_type is None:
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(self.tmp, 0o666 & ~umask)  # as open() would have created it, not mkstemp's 0600
             os.replace(self.tmp, self.path)
         else:
             self.tmp.unlink(missing_ok=True)
         return False
+
+
+def _library_read(path, suffix):
+    """trimesh's (V, F) of a plain file, or None: outside the guarded fast path, trimesh missing or
+    failing (the strict reader then reads the file or names its problem). STL has no strict reader."""
+    if suffix not in LIBRARY_SUFFIXES:
+        return None
+    from morphlib.io_library import library_read
+
+    try:
+        return library_read(path, suffix)
+    except MemoryError:
+        raise
+    except Exception:  # the library's own exceptions: the strict reader gives the one-line message
+        return None
+
+
+def _read_stl(path):
+    """STL (ascii or binary) through trimesh: its exceptions become one-line errors."""
+    from morphlib.io_library import library_read
+
+    try:
+        return library_read(path, ".stl")
+    except MeshFormatError:
+        raise
+    except ImportError:
+        raise MeshFormatError(located(path, "reading STL needs trimesh: pip install trimesh")) from None
+    except MemoryError:
+        raise
+    except Exception as exc:
+        raise MeshFormatError(located(path, f"cannot parse STL file ({type(exc).__name__}: "
+                                            f"{_one_line(exc)[:200]})")) from None
 
 
 def _triangulate(path, polygons, n_vertices):

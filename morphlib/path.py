@@ -102,11 +102,15 @@ class ReferencePathFinder:
     labels : (N,) int
         Cluster of every model (local shape spaces, :func:`morphlib.shape_space.cluster_shapes`).
     gram : (N, N) float64, optional
-        ``X Xᵀ`` of the flattened models (e.g. :func:`morphlib.distance.gram_matrix`). When
-        omitted it is computed from mean-centred models (better conditioned distances).
+        ``X Xᵀ`` of the flattened models (e.g. :func:`morphlib.distance.gram_matrix`), or of the
+        models less ``centre``. When omitted it is computed from mean-centred models (better
+        conditioned distances).
+    centre : (3 n,) float64, optional
+        The vector subtracted from every flattened model before ``gram`` was computed (default
+        zero); see :attr:`centre`.
     """
 
-    def __init__(self, vertices, labels, gram=None):
+    def __init__(self, vertices, labels, gram=None, centre=None):
         vertices = np.asarray(vertices, dtype=np.float64)
         if vertices.ndim != 3 or vertices.shape[2] != 3 or len(vertices) == 0:
             raise MorphlibError(f"vertices must be a non-empty (N, n, 3) stack, got {vertices.shape}")
@@ -123,7 +127,7 @@ class ReferencePathFinder:
             K = np.asarray(gram, dtype=np.float64)
             if K.shape != (self.N, self.N):
                 raise MorphlibError(f"gram must be ({self.N}, {self.N}), got {K.shape}")
-            self.centre = np.zeros(self.X.shape[1])
+            self.centre = np.zeros(self.X.shape[1]) if centre is None else np.asarray(centre, dtype=np.float64)
             self._K = 0.5 * (K + K.T)
         self.cluster_labels, inverse = np.unique(labels, return_inverse=True)
         self.labels = inverse.astype(np.int64)
@@ -377,3 +381,185 @@ def find_reference_path(source, target, vertices, labels, solver="fast", local_s
     finder = ReferencePathFinder(vertices, labels, gram=gram)
     return finder.find(source, target, solver=solver, local_spaces=local_spaces,
                        max_iterations=max_iterations, tol=tol)
+
+
+#: largest database whose local-space paths the sparse finder hands to the dense one (Gram matrix)
+DENSE_LIMIT = 5000
+
+
+class SparseReferencePathFinder:
+    """Paths over the original models on a sparse kNN graph (databases of 10^5 models).
+
+    The discrete path of :meth:`ReferencePathFinder.find` with ``local_spaces=False`` (variants
+    ``discrete`` and ``chain``) without the (N, N) Gram matrix: Dijkstra
+    (:func:`morphlib.graph.dijkstra_sparse`) on the edges of ``graph``, each costing
+    ``(d̄²)^edge_power`` (Eq. 4). A source or target that is a database model is that model's
+    node; any other shape becomes a new node joined to its ``k`` nearest models (candidates from
+    the principal coordinates when a reduction is given, else from inner products with every
+    model; then exact Eq. 1 distances). Source and target are also joined directly, as in the
+    complete graph. On a complete graph the path equals the dense finder's. Paths through local
+    spaces (``local_spaces=True``) go to a dense :class:`ReferencePathFinder` of the same models
+    (databases up to :data:`DENSE_LIMIT` models).
+
+    Parameters
+    ----------
+    vertices : (N, n, 3) float32 or float64
+        Aligned original models (a memory map is read, not copied).
+    graph : (N, N) scipy.sparse matrix
+        Symmetric Eq. 1 distances d̄ on the edges (:func:`morphlib.scalable.knn_graph`).
+    labels : (N,) int, optional
+        Local space of every model (default: each model its own).
+    reduction : morphlib.scalable.Reduction, optional
+        Principal coordinates of ``vertices``, to attach outside shapes quickly.
+    k, n_candidates : int
+        Edges of an outside shape; candidates re-measured exactly for them.
+    """
+
+    def __init__(self, vertices, graph, labels=None, reduction=None, k=10, n_candidates=30):
+        import scipy.sparse as sp
+
+        if vertices.ndim != 3 or vertices.shape[2] != 3 or len(vertices) == 0:
+            raise MorphlibError(f"vertices must be a non-empty (N, n, 3) stack, got {vertices.shape}")
+        self.N, self.n = vertices.shape[:2]
+        G = sp.csr_matrix(graph, dtype=np.float64)
+        if G.shape != (self.N, self.N):
+            raise MorphlibError(f"graph must be ({self.N}, {self.N}), got {G.shape}")
+        if G.nnz and (np.any(G.data < 0) or not np.all(np.isfinite(G.data))):
+            raise MorphlibError("graph distances must be finite and non-negative")
+        G.sort_indices()
+        self.graph = G
+        labels = np.arange(self.N) if labels is None else np.asarray(labels)
+        if labels.shape != (self.N,):
+            raise MorphlibError(f"labels must have shape ({self.N},), got {labels.shape}")
+        self.labels = labels.astype(np.int64)
+        self.vertices = vertices
+        self.X = vertices.reshape(self.N, -1)
+        self.reduction = reduction
+        self.k, self.n_candidates = int(k), int(n_candidates)
+        self._costs = {}
+        self._sq_norms = None
+        self._dense = None
+
+    def _check_shape(self, V, name):
+        V = np.asarray(V, dtype=np.float64)
+        if V.shape != (self.n, 3):
+            raise MorphlibError(f"{name} must have shape ({self.n}, 3), got {V.shape}")
+        if not np.all(np.isfinite(V)):
+            raise MorphlibError(f"{name} has non-finite coordinates")
+        return V.reshape(-1)
+
+    def costs(self, edge_power=1.0):
+        """(N, N) CSR edge costs ``max((d̄²)^edge_power, tiny)`` (no edge cost is exactly zero)."""
+        if edge_power not in self._costs:
+            C = self.graph.copy()
+            C.data = np.maximum((C.data ** 2) ** edge_power, np.finfo(np.float64).tiny)
+            self._costs[edge_power] = C
+        return self._costs[edge_power]
+
+    def nearest(self, Q, k=None):
+        """The ``k`` nearest models of shapes ``Q (q, 3n)`` by Eq. 1.
+
+        Returns
+        -------
+        idx : (q, k) int64
+        d : (q, k) float64
+            d = d̄², nearest first.
+        """
+        from .scalable import exact_sq_distances, reduced_candidates
+
+        Q = np.atleast_2d(np.asarray(Q, dtype=np.float64))
+        k = int(min(k or self.k, self.N))
+        c = int(min(max(self.n_candidates, k), self.N))
+        if self.reduction is not None:
+            cand = reduced_candidates(self.reduction.coords, c, queries=self.reduction.project(Q))
+        else:
+            if self._sq_norms is None:
+                self._sq_norms = np.concatenate([
+                    np.einsum("ij,ij->i", x, x, dtype=np.float64)
+                    for x in (np.asarray(self.X[lo:lo + 4096]) for lo in range(0, self.N, 4096))])
+            q = Q.astype(self.X.dtype)
+            ip = np.concatenate([np.asarray(self.X[lo:lo + 4096]) @ q.T for lo in range(0, self.N, 4096)])
+            d2 = self._sq_norms[:, None] - 2.0 * ip
+            cand = np.argsort(d2, axis=0, kind="stable")[:c].T
+        d = exact_sq_distances(self.X, None, cand, self.n, queries=Q)
+        order = np.argsort(d, axis=1, kind="stable")[:, :k]
+        return np.take_along_axis(cand, order, axis=1), np.take_along_axis(d, order, axis=1)
+
+    def find(self, source, target, solver="fast", local_spaces=False, max_iterations=None, tol=None,
+             qp_tol=None, edge_power=1.0, max_references=None):
+        """The discrete path from ``source`` to ``target`` (arguments as
+        :meth:`ReferencePathFinder.find`; ``max_iterations``, ``tol``, ``qp_tol`` do not apply).
+
+        ``max_references``: keep at most this many intermediate models of the path, the ones
+        nearest to even steps of its arc length (cumulative d̄). On a dense database the chain
+        path passes through thousands of near-identical models; the interpolation of a few tens
+        of frames needs a few tens of references. ``lengths`` stays the full path's.
+
+        Raises
+        ------
+        MorphlibError
+            For ``local_spaces=True`` on more than :data:`DENSE_LIMIT` models.
+        """
+        import scipy.sparse as sp
+
+        from .graph import dijkstra_sparse
+
+        if local_spaces:
+            if self.N > DENSE_LIMIT:
+                raise MorphlibError(f"paths through local spaces need the dense finder, limited to {DENSE_LIMIT} "
+                                    f"models (got {self.N}); use path variant 'chain' or 'discrete'")
+            if self._dense is None:
+                self._dense = ReferencePathFinder(np.asarray(self.vertices, dtype=np.float64), self.labels)
+            return self._dense.find(source, target, solver=solver, local_spaces=True,
+                                    **{k: v for k, v in (("max_iterations", max_iterations), ("tol", tol),
+                                                         ("qp_tol", qp_tol)) if v is not None},
+                                    edge_power=edge_power)
+        if solver not in ("fast", "cvxpy"):
+            raise MorphlibError(f"unknown path solver {solver!r} (use 'fast' or 'cvxpy')")
+        start = time.perf_counter()
+        ends = np.stack([self._check_shape(source, "source"), self._check_shape(target, "target")])
+        idx, d = self.nearest(ends, self.k)
+        nodes, rows, cols, vals = [], [], [], []
+        tiny = np.finfo(np.float64).tiny
+        for a, (end, near, dist) in enumerate(zip(ends, idx, d)):
+            member = dist[0] == 0.0 and np.array_equal(np.asarray(self.X[near[0]], dtype=np.float64), end)
+            if member:
+                nodes.append(int(near[0]))
+                continue
+            node = self.N + a
+            nodes.append(node)
+            cost = np.maximum(dist ** edge_power, tiny)
+            rows += [np.full(len(near), node), near]
+            cols += [near, np.full(len(near), node)]
+            vals += [cost, cost]
+        s, t = nodes
+        if s != t and not (s < self.N and t < self.N and self.graph[s, t] != 0):
+            direct = max((float(np.sum((ends[0] - ends[1]) ** 2)) / self.n) ** edge_power, tiny)
+            rows += [np.array([s, t])]
+            cols += [np.array([t, s])]
+            vals += [np.array([direct, direct])]
+        C = self.costs(edge_power).copy()
+        C.resize((self.N + 2, self.N + 2))
+        if rows:
+            C = (C + sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                                   shape=C.shape)).tocsr()
+        if s == t:
+            path, length = [s, t], 0.0
+        else:
+            path, length = dijkstra_sparse(C, s, t)
+        if max_references is not None and len(path) - 2 > int(max_references):
+            step = np.asarray(C[path[:-1], path[1:]]).ravel() ** (0.5 / edge_power)  # d̄ per step
+            arc = np.concatenate([[0.0], np.cumsum(step)])
+            goals = np.linspace(0.0, arc[-1], int(max_references) + 2)[1:-1]
+            keep = np.unique(np.clip(np.searchsorted(arc, goals), 1, len(path) - 2))
+            path = [path[0]] + [path[p] for p in keep] + [path[-1]]
+        inner = path[1:-1]
+        refs = [ends[0]] + [np.asarray(self.X[p], dtype=np.float64) for p in inner] + [ends[1]]
+        labels = tuple(int(self.labels[p]) for p in inner)
+        return PathResult(
+            references=np.stack(refs).reshape(len(refs), self.n, 3),
+            clusters=np.array([self.labels[p] for p in inner], dtype=np.int64),
+            members=[np.array([p], dtype=np.int64) for p in inner],
+            weights=[np.ones(1) for _ in inner],
+            lengths=np.array([length]), paths=[labels], iterations=0, converged=True,
+            time_s=time.perf_counter() - start, solver=solver, local_spaces=False)

@@ -15,7 +15,8 @@ aligned onto that template, and the target end (input and Eq. 8 fit alike) is ri
 the source end. The workflow stores frames in that frame, so that every method of an experiment
 shares one set of coordinates. :func:`morph` and :func:`morph_foreign` (CLI and API) then move the
 frames by one rigid motion into the source's own position: for a database model the inverse of
-its alignment, for a mesh file the Procrustes motion of its landmarks.
+its alignment, for a mesh file the inverse of the similarity (scale, rotation, translation) of its
+landmarks that brought it to the database (:func:`remesh_inputs`).
 """
 
 import time
@@ -26,7 +27,9 @@ import numpy as np
 from morphlib import defaults
 from morphlib.errors import MorphlibError
 
-METHODS = ("datadriven", "arap", "poisson", "linear", "spacetime")
+METHODS = ("datadriven", "arap", "poisson", "linear", "spacetime", "morphomatics-dcm", "morphomatics-fcm")
+#: peer-library methods of METHODS, available with the optional extra ``[peers]``
+PEER_METHODS = ("morphomatics-dcm", "morphomatics-fcm")
 
 
 # ---------------------------------------------------------------------------------------- results
@@ -49,6 +52,9 @@ class ShapeSpaceDatabase:
         Clusters used for upsampling (None when the database was large enough).
     upsample_s, cluster_s : float
         Wall-clock seconds of the two offline steps.
+    graph : (M, M) scipy.sparse CSR float64 or None
+        Eq. 1 distances d̄ between near models (:func:`scalable_spaces`); when set, paths are
+        searched on it (:class:`~morphlib.path.SparseReferencePathFinder`).
     """
 
     vertices: np.ndarray = field(repr=False)
@@ -58,6 +64,7 @@ class ShapeSpaceDatabase:
     upsample_labels: object = None
     upsample_s: float = 0.0
     cluster_s: float = 0.0
+    graph: object = field(default=None, repr=False, compare=False)
     _finder: object = field(default=None, repr=False, compare=False)
 
     @property
@@ -70,12 +77,77 @@ class ShapeSpaceDatabase:
 
     @property
     def finder(self):
-        """The :class:`~morphlib.path.ReferencePathFinder` of these spaces (Gram matrix computed once)."""
+        """The :class:`~morphlib.path.ReferencePathFinder` of these spaces (Gram matrix computed once),
+        or the :class:`~morphlib.path.SparseReferencePathFinder` on ``graph`` when it is set."""
         if self._finder is None:
-            from morphlib.path import ReferencePathFinder
+            from morphlib.path import ReferencePathFinder, SparseReferencePathFinder
 
-            self._finder = ReferencePathFinder(self.vertices, self.labels)
+            if self.graph is not None:
+                self._finder = SparseReferencePathFinder(self.vertices, self.graph, self.labels)
+            else:
+                self._finder = ReferencePathFinder(self.vertices, self.labels)
         return self._finder
+
+
+@dataclass
+class PreparedSpaces:
+    """The offline stage of one database, prepared once for any number of morphs (Sec. 3.1-3.2).
+
+    Written by ``morphlib prepare`` and the workflow's ``build_shape_spaces`` rule, read by
+    ``morphlib morph --spaces`` (:func:`morphlib.results.save_spaces`, :func:`~morphlib.results.
+    load_spaces`).
+
+    Attributes
+    ----------
+    aligned : morphlib.database.MeshDatabase
+        The whole database, every model rigidly aligned onto the reference model; extras
+        ``align_rotations (N, 3, 3)`` and ``align_translations (N, 3)`` with
+        ``aligned = V @ R.T + t``.
+    kept : (K,) int64
+        Models of ``aligned`` in the spaces (the rest were excluded).
+    space_db : ShapeSpaceDatabase
+        Its first ``K`` models are ``aligned.vertices[kept]``.
+    meta : dict
+        ``variant``, ``config`` (the options of the offline stage), ``content_hash`` of the input
+        database (:func:`content_hash`), ``database`` (where it was read), ``timings``.
+    path : str or None
+        The file they were read from (for messages).
+    """
+
+    aligned: object = field(repr=False)
+    kept: np.ndarray = field(repr=False)
+    space_db: ShapeSpaceDatabase = field(repr=False)
+    meta: dict = field(default_factory=dict)
+    path: object = None
+
+    @property
+    def variant(self):
+        return self.meta["variant"]
+
+    def spaces_for(self, variant):
+        """The ShapeSpaceDatabase ``variant`` searches: the stored spaces, or for a variant of the
+        original models only those derived from stored ``paper`` spaces (:func:`variant_space_db`)."""
+        if variant == self.variant:
+            return self.space_db
+        if self.variant == "paper" and variant_spec(variant)["spaces"] != "upsampled":
+            return variant_space_db(self.space_db, variant)
+        where = f"{self.path}: " if self.path else ""
+        raise MorphlibError(f"{where}prepared for path variant {self.variant!r}, not {variant!r}: run morphlib "
+                            f"prepare --path-variant {variant}, or leave out --path-variant")
+
+
+def content_hash(database):
+    """SHA-256 of a database's vertices (float64), faces (int64) and names: the identity of the
+    input of :func:`prepare`. Returns a hex string."""
+    import hashlib
+
+    digest = hashlib.sha256()
+    V = np.ascontiguousarray(database.vertices, dtype=np.float64)
+    for chunk in range(0, len(V), 256):
+        digest.update(V[chunk:chunk + 256].tobytes())
+    digest.update(np.ascontiguousarray(database.faces, dtype=np.int64).tobytes())
+    digest.update("\0".join(map(str, database.names)).encode())
+    return digest.hexdigest()
 
 
 @dataclass
@@ -191,7 +263,7 @@ def describe_references(path, provenance=None):
 
 # ---------------------------------------------------------------------------------- offline steps
 def upsample(vertices, F, max_size=defaults.UPSAMPLE_MAX_SIZE, preference=None, seed=defaults.SEED,
-             interpolation=None, show_progress=True):
+             interpolation=None, show_progress=True, workers=1):
     """Sec. 3.2 step 1: :func:`morphlib.upsample.upsample_database` with ARAP pair interpolation.
 
     Parameters
@@ -205,17 +277,18 @@ def upsample(vertices, F, max_size=defaults.UPSAMPLE_MAX_SIZE, preference=None, 
         Affinity Propagation preference (default: median similarity).
     interpolation : dict, optional
         Options of the ARAP pair interpolation.
+    workers : int
+        Processes interpolating the pairs (one factorisation per cluster; the result does not
+        depend on ``workers``).
 
     Returns
     -------
     morphlib.upsample.UpsampleResult
     """
-    from morphlib.interpolate import arap_interpolate_pair
     from morphlib.upsample import upsample_database
 
-    return upsample_database(vertices, F, max_size=max_size, interpolate=arap_interpolate_pair,
-                             preference=preference, random_state=seed, show_progress=show_progress,
-                             **pair_interpolation(interpolation))
+    return upsample_database(vertices, F, max_size=max_size, preference=preference, random_state=seed,
+                             show_progress=show_progress, workers=workers, **pair_interpolation(interpolation))
 
 
 def cluster(upsampled, preference=None, seed=defaults.SEED, upsample_s=0.0):
@@ -239,7 +312,7 @@ def cluster(upsampled, preference=None, seed=defaults.SEED, upsample_s=0.0):
 
 
 def build_shape_spaces(vertices, F, max_size=defaults.UPSAMPLE_MAX_SIZE, preference=None, seed=defaults.SEED,
-                       interpolation=None, show_progress=True):
+                       interpolation=None, show_progress=True, workers=1):
     """The whole offline stage (Sec. 3.2): :func:`upsample`, then :func:`cluster`.
 
     Returns
@@ -247,7 +320,7 @@ def build_shape_spaces(vertices, F, max_size=defaults.UPSAMPLE_MAX_SIZE, prefere
     ShapeSpaceDatabase
     """
     start = time.perf_counter()
-    upsampled = upsample(vertices, F, max_size, preference, seed, interpolation, show_progress)
+    upsampled = upsample(vertices, F, max_size, preference, seed, interpolation, show_progress, workers)
     return cluster(upsampled, preference, seed, upsample_s=time.perf_counter() - start)
 
 
@@ -281,7 +354,7 @@ PATH_VARIANTS = {
 
 
 def variant_spaces(vertices, F, variant=defaults.PATH_VARIANT, max_size=defaults.UPSAMPLE_MAX_SIZE,
-                   preference=None, seed=defaults.SEED, interpolation=None, show_progress=True):
+                   preference=None, seed=defaults.SEED, interpolation=None, show_progress=True, workers=1):
     """The offline stage of a :data:`PATH_VARIANTS` entry: a ShapeSpaceDatabase.
 
     ``paper`` runs :func:`build_shape_spaces`; the other variants use the original models only,
@@ -293,7 +366,7 @@ def variant_spaces(vertices, F, variant=defaults.PATH_VARIANT, max_size=defaults
 
     spec = variant_spec(variant)
     if spec["spaces"] == "upsampled":
-        return build_shape_spaces(vertices, F, max_size, preference, seed, interpolation, show_progress)
+        return build_shape_spaces(vertices, F, max_size, preference, seed, interpolation, show_progress, workers)
     vertices = np.asarray(vertices, dtype=np.float64)
     N = len(vertices)
     provenance = original_provenance(N)
@@ -304,6 +377,53 @@ def variant_spaces(vertices, F, variant=defaults.PATH_VARIANT, max_size=defaults
         spaces = neighbourhood_shapes(vertices)
         labels, exemplars = spaces.labels, spaces.exemplars
     return ShapeSpaceDatabase(vertices, provenance, labels, exemplars, None, 0.0, time.perf_counter() - start)
+
+
+def scalable_spaces(vertices, variant=defaults.PATH_VARIANT, k=10, n_candidates=30, n_components=48,
+                    preference=None, seed=defaults.SEED, aligned=True, out=None, on_stage=None):
+    """The offline stage of a :data:`PATH_VARIANTS` entry for large databases (10^5 models).
+
+    :func:`morphlib.scalable.prepare_scalable`: randomized PCA, kNN candidates in the principal
+    coordinates, Eq. 1 re-measured on them, a sparse d̄ graph; for ``neighbourhood``/``paper``
+    spaces, Affinity Propagation on that graph
+    (:func:`morphlib.shape_space.sparse_affinity_propagation`, no upsampling). Paths are searched
+    on the graph (:class:`~morphlib.path.SparseReferencePathFinder`) for the variants without
+    local spaces (``discrete``, ``chain``); paths through local spaces use the dense finder, up to
+    :data:`morphlib.path.DENSE_LIMIT` models.
+
+    Parameters
+    ----------
+    vertices : (N, n, 3) float32 or float64 (may be a memory map)
+        Aligned models (``aligned=True``), else aligned here onto model 0 (float32 storage).
+    k, n_candidates, n_components
+        Graph neighbours, candidates per model, principal coordinates.
+    out : (N, n, 3) float32 array, optional
+        Storage of the aligned models when ``aligned=False``.
+
+    Returns
+    -------
+    ShapeSpaceDatabase
+        ``vertices`` (float32 when aligned here), ``graph`` set, its finder holding the reduction.
+    """
+    from morphlib.path import SparseReferencePathFinder
+    from morphlib.scalable import prepare_scalable
+    from morphlib.upsample import original_provenance
+
+    spec = variant_spec(variant)
+    start = time.perf_counter()
+    prep = prepare_scalable(vertices, k=k, n_candidates=n_candidates, n_components=n_components,
+                            cluster=spec["spaces"] != "originals", preference=preference, seed=seed,
+                            out=out, align=not aligned, on_stage=on_stage)
+    N = len(prep.aligned)
+    if prep.spaces is None:
+        labels, exemplars = np.arange(N, dtype=np.int64), np.arange(N, dtype=np.int64)
+    else:
+        labels, exemplars = prep.spaces.labels, prep.spaces.exemplars
+    space_db = ShapeSpaceDatabase(prep.aligned, original_provenance(N), labels, exemplars, None, 0.0,
+                                  time.perf_counter() - start, graph=prep.graph)
+    space_db._finder = SparseReferencePathFinder(prep.aligned, prep.graph, labels, prep.reduction, k=k,
+                                                 n_candidates=n_candidates)
+    return space_db
 
 
 def pair_interpolation(interpolation):
@@ -352,6 +472,72 @@ def variant_space_db(space_db, variant):
     if variant_spec(variant)["spaces"] == "upsampled":
         return space_db
     return variant_spaces(space_db.vertices[space_db.provenance[:, 1] < 0], None, variant)
+
+
+#: path options of morphs on scalable spaces: intermediate models kept along a path through
+#: thousands of near-identical models (:meth:`~morphlib.path.SparseReferencePathFinder.find`)
+SCALABLE_PATH_OPTIONS = {"max_references": 20}
+
+
+def prepare(database, variant=defaults.PATH_VARIANT, max_size=defaults.UPSAMPLE_MAX_SIZE, preference=None,
+            seed=defaults.SEED, interpolation=None, exclude=None, reference=defaults.ALIGN_REFERENCE, workers=1,
+            show_progress=True, scalable=None):
+    """The whole offline stage of ``database`` for path ``variant``: alignment (Sec. 3.1) and the
+    variant's spaces (:func:`variant_spaces`: upsampling and clustering for ``paper``).
+
+    Parameters
+    ----------
+    database : MeshDatabase
+    exclude : sequence of int or str, optional
+        Models left out of the spaces (they stay in the aligned database).
+    workers : int
+        Processes for the upsampling.
+    scalable : bool, optional
+        Prepare for large databases instead (:func:`scalable_spaces`: float32 models, a sparse
+        kNN graph of Eq. 1 distances, no upsampling). Default: when the database has more than
+        :data:`morphlib.path.DENSE_LIMIT` models.
+
+    Returns
+    -------
+    PreparedSpaces
+    """
+    from morphlib.align import align_database
+    from morphlib.database import MeshDatabase
+    from morphlib.path import DENSE_LIMIT
+
+    start = time.perf_counter()
+    keep = kept_models(database, exclude)
+    scalable = bool(database.n_models > DENSE_LIMIT if scalable is None else scalable)
+    if scalable:
+        from morphlib.scalable import align_chunked
+
+        aligned, rotations, translations = align_chunked(database.vertices, reference=reference)
+    else:
+        aligned, rotations, translations = align_database(database.vertices, reference=reference)
+    align_s = time.perf_counter() - start
+    if scalable:
+        space_db = scalable_spaces(aligned if keep.all() else aligned[keep], variant, preference=preference,
+                                   seed=seed)
+    else:
+        space_db = variant_spaces(aligned[keep], database.faces, variant, max_size=max_size, preference=preference,
+                                  seed=seed, interpolation=interpolation, show_progress=show_progress,
+                                  workers=workers)
+    aligned_db = MeshDatabase(aligned, database.faces, database.names,
+                              {"align_rotations": rotations, "align_translations": translations}, database.path)
+    config = {"max_size": int(max_size), "preference": preference, "seed": int(seed), "reference": int(reference),
+              "exclude": [int(i) for i in np.flatnonzero(~keep)],
+              "interpolation": pair_interpolation(interpolation)}
+    if scalable:
+        finder = space_db.finder
+        config.update(scalable=True, k=int(finder.k), n_candidates=int(finder.n_candidates))
+    meta = {"variant": variant, "config": config, "content_hash": content_hash(database),
+            "path_options": dict(SCALABLE_PATH_OPTIONS) if scalable else {},
+            "database": str(database.path) if database.path is not None else None,
+            "models": int(database.n_models), "vertices": int(database.n_vertices),
+            "models_after_interp": int(space_db.n_models), "local_spaces": int(len(space_db.exemplars)),
+            "timings": {"align_s": align_s, "upsample_s": space_db.upsample_s, "cluster_s": space_db.cluster_s,
+                        "total_s": time.perf_counter() - start}}
+    return PreparedSpaces(aligned_db, np.flatnonzero(keep).astype(np.int64), space_db, meta)
 
 
 # ----------------------------------------------------------------------------------- online steps
@@ -420,7 +606,9 @@ def interpolate(references, F, n_frames=defaults.N_FRAMES, interpolation=None, p
 
 
 def baseline(method, source, target, F, n_frames=defaults.N_FRAMES):
-    """A geometric baseline ("arap", "poisson", "linear") between two shapes already in one frame.
+    """A geometric baseline ("arap", "poisson", "linear", "spacetime") or a peer library's
+    ("morphomatics-dcm", "morphomatics-fcm": needs the ``[peers]`` extra) between two shapes
+    already in one frame.
 
     Returns
     -------
@@ -430,7 +618,12 @@ def baseline(method, source, target, F, n_frames=defaults.N_FRAMES):
 
     check_frames(n_frames)
     start = time.perf_counter()
-    interpolator = make_interpolator(method, source, target, F, align=False)
+    if method in PEER_METHODS:
+        from morphlib.baselines.morphomatics import MorphomaticsInterpolator
+
+        interpolator = MorphomaticsInterpolator(source, target, F, method=method, align=False)
+    else:
+        interpolator = make_interpolator(method, source, target, F, align=False)
     setup_s = time.perf_counter() - start
     times = np.linspace(0.0, 1.0, int(n_frames))
     frames = interpolator.frames(times)
@@ -495,10 +688,44 @@ def closest_pose_by_landmarks(models, V, pairs):
     return int(np.argmin(rms)), rms
 
 
-def remesh_inputs(templates, F, inputs, landmarks, template=0, say=print, **remesh_options):
-    """Remesh each input mesh to the database connectivity, registering from the database model
-    closest to it in pose (:func:`closest_pose_by_landmarks`), then align it onto
-    ``templates[template]``.
+#: grid of :func:`snap_to_grid`: 2**-SNAP_BITS of the template's bounding-box diagonal
+SNAP_BITS = 20
+
+
+def snap_to_grid(V, template):
+    """``V (p, 3)`` rounded to a grid of the database frame, ``2**-SNAP_BITS`` (about 1e-6) of the
+    template's bounding-box diagonal, rounded down to a power of two (so the rounding is exact).
+
+    Registration is a discontinuous function of its input (closest-point and inlier decisions):
+    the rounding differences (1e-16) of the similarity transforms of two copies of an input at
+    different scales could move its result by 1e-3. On the grid both copies are the same numbers
+    (unless a coordinate straddles a grid boundary, chance about 1e-9 per coordinate), so the
+    whole morph is the same in the database frame; the geometry moves by at most 1e-6 diagonals.
+    """
+    from morphlib.geometry import bounding_box_diagonal
+
+    q = 2.0 ** (np.floor(np.log2(bounding_box_diagonal(template))) - SNAP_BITS)
+    return np.round(np.asarray(V, dtype=np.float64) / q) * q
+
+
+def remesh_inputs(templates, F, inputs, landmarks, template=0, say=print, names=None, **remesh_options):
+    """Remesh each input mesh to the database connectivity in the database's frame.
+
+    Each input is first brought to the database by the similarity transform (scale, rotation,
+    translation; Umeyama) that takes its landmarks onto those of the database model closest to it
+    in pose (:func:`closest_pose_by_landmarks`); every input after the first gets the first's
+    scale (one morph, one size). Then:
+
+    * the first input is registered from that closest model (:class:`~morphlib.remesh.
+      CorrespondenceRemesher`);
+    * a later input with the first's connectivity is not registered again: the first's
+      barycentric correspondence is carried to it (:meth:`~morphlib.remesh.
+      CorrespondenceRemesher.carry`);
+    * a later input of another connectivity is registered starting from the first's remeshing,
+      carried into its pose by deformation transfer of the pose change between the two closest
+      database models.
+
+    Finally each remeshed input is moved rigidly onto ``templates[template]``.
 
     Parameters
     ----------
@@ -510,39 +737,87 @@ def remesh_inputs(templates, F, inputs, landmarks, template=0, say=print, **reme
         Per input, pairs (template vertex, input vertex).
     template : int
         The model the remeshed inputs are aligned onto (the database's alignment reference).
+    names : list of str, optional
+        Per input, its role and file for messages (``"source mesh lion0.obj"``).
 
     Returns
     -------
     remeshed : (len(inputs), n, 3) float64
         In the aligned database frame.
     quality : list of dict
-        Per input: registration distances, flipped and degenerate faces, landmark error, seconds,
-        and ``template``, the index of the model registered from.
+        Per input: registration distances, the figures of :func:`morphlib.remesh.
+        remeshing_quality` (self-intersections of input, template and remeshed input, flipped
+        faces, Hausdorff distance in bbox diagonals), degenerate faces, unprojected vertices,
+        landmark error, ``scale`` (of the similarity), seconds, ``template`` (the model
+        registered from, or -1 when carried), ``mode`` (``"registered"``, ``"carried"``, ``"registered_from_source"``)
+        and ``to_input`` (4, 4): the similarity taking the remeshed input back onto the input's
+        own scale and placement, ``[V_input, 1]^T ≈ to_input @ [remeshed, 1]^T``.
     """
-    from morphlib.align import rigid_align
-    from morphlib.remesh import CorrespondenceRemesher
+    from morphlib.align import procrustes, similarity_transform
+    from morphlib.remesh import CorrespondenceRemesher, remeshing_quality
+    from morphlib.transfer import DeformationTransfer
 
+    names = names or [f"input mesh {k + 1}" for k in range(len(inputs))]
     remeshers = {}
     out, quality = [], []
+    first, first_choice = None, None  # (remesher, result, (V, F_in), to_db) of the first input, its model
+    scale = None
     for k, ((V, F_in), pairs) in enumerate(zip(inputs, landmarks)):
         start = time.perf_counter()
+        V, F_in = np.asarray(V, dtype=np.float64), np.asarray(F_in, dtype=np.int64)
         choice = closest_pose_by_landmarks(templates, V, pairs)[0]
-        if choice not in remeshers:
-            remeshers[choice] = CorrespondenceRemesher(templates[choice], F, **remesh_options)
-        result = remeshers[choice].remesh(V, F_in, pairs)
-        out.append(rigid_align(result.V, templates[template]))
+        P, Q = V[pairs[:, 1]], templates[choice][pairs[:, 0]]
+        if scale is None:
+            to_db = similarity_transform(P, Q)
+            scale = float(np.cbrt(np.linalg.det(to_db[:3, :3])))
+        else:
+            to_db = similarity_transform(scale * P, Q, scale=False) @ np.diag([scale, scale, scale, 1.0])
+        V_db = snap_to_grid(V @ to_db[:3, :3].T + to_db[:3, 3], templates[choice])
+        same = first is not None and len(V) == len(first[2][0]) and np.array_equal(F_in, first[2][1])
+        if same:
+            mode = "carried"
+            result = first[0].carry(first[1], V_db, F_in, pairs, name=names[k])
+            choice = -1
+        elif first is not None:
+            # start from the source's remeshing, carried into this input's pose: the deformation
+            # from the source's closest database pose to this input's, transferred onto it [SP04]
+            mode = "registered_from_source"
+            start_shape = DeformationTransfer(templates[first_choice], first[1].V, F).transfer(templates[choice])
+            result = CorrespondenceRemesher(start_shape, F, **remesh_options).remesh(V_db, F_in, pairs, name=names[k])
+        else:
+            mode = "registered"
+            if choice not in remeshers:
+                remeshers[choice] = CorrespondenceRemesher(templates[choice], F, **remesh_options)
+            result = remeshers[choice].remesh(V_db, F_in, pairs, name=names[k])
+        if first is None:
+            first, first_choice = (remeshers[choice], result, (V, F_in), to_db), choice
+        R, t = procrustes(result.V, templates[template])
+        placed = result.V @ R.T + t
+        rigid = np.eye(4)
+        rigid[:3, :3], rigid[:3, 3] = R, t
+        out.append(placed)
+        to_input = np.linalg.inv(rigid @ to_db)
+        figures = remeshing_quality(V, F_in, placed @ to_input[:3, :3].T + to_input[:3, 3], F,
+                                    templates[first_choice if choice < 0 else choice])
         quality.append({
-            "template": choice,
+            "template": int(choice),
+            "mode": mode,
+            **{key: figures[key] for key in ("self_intersections_input", "self_intersections_template",
+                                             "self_intersections_remeshed", "self_intersection_excess")},
             "mean_distance": float(result.mean_template_to_target),
             "max_distance": float(result.max_template_to_target),
             "mean_distance_back": float(result.mean_target_to_template),
             "max_distance_back": float(result.max_target_to_template),
-            "flipped_faces": int(result.n_flipped),
+            "hausdorff": figures["hausdorff"],
+            "flipped_faces": figures["flipped_faces"],
             "degenerate_faces": int(result.n_degenerate),
+            "unprojected_vertices": int(result.n_unprojected),
             "landmark_error": float(result.landmark_error),
+            "scale": scale,
+            "to_input": to_input.tolist(),
             "seconds": time.perf_counter() - start,
         })
-        say(f"remeshed input {k + 1}/{len(inputs)}: {result.summary()}")
+        say(f"remeshed {names[k]} ({mode}): {result.summary()}")
     return np.stack(out), quality
 
 
@@ -645,7 +920,7 @@ def kept_models(database, exclude, protected=()):
 def morph(database, source, target, n_frames=defaults.N_FRAMES, method="datadriven", exclude=None,
           max_size=defaults.UPSAMPLE_MAX_SIZE, preference=None, seed=defaults.SEED, path_options=None,
           interpolation=None, reference=defaults.ALIGN_REFERENCE, show_progress=True,
-          variant=defaults.PATH_VARIANT):
+          variant=defaults.PATH_VARIANT, prepared=None):
     """One call: morph model ``source`` of ``database`` into model ``target``.
 
     Parameters
@@ -664,6 +939,9 @@ def morph(database, source, target, n_frames=defaults.N_FRAMES, method="datadriv
         Model the database is rigidly aligned to.
     variant : str
         Path variant (:data:`PATH_VARIANTS`).
+    prepared : PreparedSpaces, optional
+        The offline stage of ``database``, done before (:func:`prepare`); ``exclude``,
+        ``max_size``, ``preference``, ``seed`` and ``reference`` are then those it was prepared with.
 
     Returns
     -------
@@ -676,9 +954,17 @@ def morph(database, source, target, n_frames=defaults.N_FRAMES, method="datadriv
     check_method(method)
     check_frames(n_frames)
     i, j = database.index(source), database.index(target)
-    aligned, rotations, translations = align_database(database.vertices, reference=reference)
     space_db = None
-    if method == "datadriven":
+    if prepared is not None:
+        aligned = prepared.aligned.vertices
+        rotations = prepared.aligned.extras["align_rotations"]
+        translations = prepared.aligned.extras["align_translations"]
+        if method == "datadriven":
+            space_db = prepared.spaces_for(variant)
+            path_options = {**prepared.meta.get("path_options", {}), **(path_options or {})}
+    else:
+        aligned, rotations, translations = align_database(database.vertices, reference=reference)
+    if method == "datadriven" and space_db is None:
         keep = kept_models(database, exclude, protected=(i, j))
         space_db = variant_spaces(aligned[keep], database.faces, variant, max_size=max_size, preference=preference,
                                   seed=seed, interpolation=interpolation, show_progress=show_progress)
@@ -694,10 +980,15 @@ def morph_foreign(database, source, target, landmarks=None, target_landmarks=Non
                   method="datadriven", exclude=None, max_size=defaults.UPSAMPLE_MAX_SIZE, preference=None,
                   seed=defaults.SEED, path_options=None, interpolation=None, lam=defaults.FIT_LAMBDA,
                   reference=defaults.ALIGN_REFERENCE, transfer_method=defaults.TRANSFER_METHOD, say=print,
-                  show_progress=True, variant=defaults.PATH_VARIANT):
-    """Morph mesh files ``source`` and ``target`` (or database models) guided by ``database``.
+                  show_progress=True, variant=defaults.PATH_VARIANT, prepared=None):
+    """Morph mesh files ``source`` and ``target`` (or database models) guided by ``database``
+    (with ``prepared`` spaces, as :func:`morph`).
 
-    Frames come back in the source's position, with the database connectivity.
+    Mesh files may be open (holes, borders) and of any scale and placement: each is brought to the
+    database by the similarity transform of its landmarks (:func:`remesh_inputs`), every step
+    runs in the database's frame, and the frames come back in the source's own scale and
+    placement, so a similarity transform of the inputs moves the frames by just that transform.
+    Frames have the database connectivity.
 
     Returns
     -------
@@ -705,37 +996,55 @@ def morph_foreign(database, source, target, landmarks=None, target_landmarks=Non
     summary : dict
         JSON-ready description (closest models, remeshing quality, transfer sides) and ``faces``.
     """
-    from morphlib.align import align_database, procrustes, rigid_align
+    from morphlib.align import align_database, rigid_align
+    from morphlib.errors import LandmarkError
     from morphlib.io import MESH_SUFFIXES, read_mesh
     from morphlib.landmarks import read_landmarks
 
     check_method(method)
     check_frames(n_frames)
-    aligned, rotations, translations = align_database(database.vertices, reference=reference)
+    if prepared is not None:
+        aligned = prepared.aligned.vertices
+        rotations = prepared.aligned.extras["align_rotations"]
+        translations = prepared.aligned.extras["align_translations"]
+        reference = prepared.meta["config"]["reference"]
+    else:
+        aligned, rotations, translations = align_database(database.vertices, reference=reference)
     F = database.faces
-    ends, files, inputs, pairs = {}, {}, [], []
+    ends, files, inputs, pairs, names = {}, {}, [], [], []
     for role, item, lm in (("source", source, landmarks), ("target", target, target_landmarks or landmarks)):
         if str(item).lower().endswith(MESH_SUFFIXES):
             V, F_in = read_mesh(item)
             if lm is None:
-                raise MorphlibError(f"{item}: a mesh outside the database needs --landmarks "
+                raise MorphlibError(f"{item}: the {role} mesh is outside the database and needs --landmarks "
                                     "(pairs of database template vertex and input vertex)")
             files[role] = (V, F_in)
             inputs.append((V, F_in))
-            pairs.append(read_landmarks(lm, aligned.shape[1], len(V)))
+            names.append(f"{role} mesh {item}")
+            try:
+                pairs.append(read_landmarks(lm, aligned.shape[1], len(V)))
+            except LandmarkError as error:
+                raise LandmarkError(f"{error} (landmarks of the {role} mesh {item}: columns database template "
+                                    "vertex, input vertex; give --target-landmarks when the target mesh's "
+                                    "connectivity differs from the source's)") from None
         else:
             ends[role] = aligned[database.index(item)]
     if inputs:
-        remeshed, quality = remesh_inputs(aligned, F, inputs, pairs, template=reference, say=say)
+        remeshed, quality = remesh_inputs(aligned, F, inputs, pairs, template=reference, say=say, names=names)
     else:
         remeshed, quality = np.zeros((0,)), []
     for k, role in enumerate(role for role in ("source", "target") if role in files):
         ends[role] = remeshed[k]
     summary = {"source": str(source), "target": str(target), "remeshing": quality, "faces": F}
     if method == "datadriven":
-        keep = kept_models(database, exclude)
-        space_db = variant_spaces(aligned[keep], F, variant, max_size=max_size, preference=preference, seed=seed,
-                                  interpolation=interpolation, show_progress=show_progress)
+        if prepared is not None:
+            keep = np.zeros(len(aligned), dtype=bool)
+            keep[prepared.kept] = True
+            space_db = prepared.spaces_for(variant)
+        else:
+            keep = kept_models(database, exclude)
+            space_db = variant_spaces(aligned[keep], F, variant, max_size=max_size, preference=preference,
+                                      seed=seed, interpolation=interpolation, show_progress=show_progress)
         ends_V = np.stack([ends["source"], ends["target"]])
         fits = fit_inputs(ends_V, aligned[keep], F, lam=lam)
         refs = transfer_references(space_db, ends_V, fits.fitted, F, path_options, transfer_method, variant)
@@ -749,10 +1058,12 @@ def morph_foreign(database, source, target, landmarks=None, target_landmarks=Non
         ends_V = np.stack([ends["source"], rigid_align(ends["target"], ends["source"])])
         result = morph_transferred(method, ends_V, F, n_frames)
     if "source" in files:
-        # the remeshed source has the database connectivity: move it onto the input by its landmarks
-        lm = pairs[0]
-        R, t = procrustes(result.frames[0][lm[:, 0]], files["source"][0][lm[:, 1]])
-        result.frames = result.frames @ R.T + t
+        # every step ran in the database's frame: the similarity that brought the source there,
+        # inverted, returns the frames to the source's own scale and placement
+        M = np.asarray(quality[0]["to_input"])
+        result.frames = result.frames @ M[:3, :3].T + M[:3, 3]
+        if result.references is not None:
+            result.references = result.references @ M[:3, :3].T + M[:3, 3]
     else:
         i = database.index(source)
         result.frames = place_in_source_frame(result.frames, rotations[i], translations[i])

@@ -1,36 +1,44 @@
-"""Minimal progress output on standard error for long steps."""
+"""Progress bars on standard error for long steps (tqdm, with an ETA).
+
+A bar is drawn only when the stream is a terminal: in workflow logs, pipes and redirected output
+nothing is printed (the stages log their own lines), and ``--quiet`` turns progress off where it
+is called (``show_progress=False``).
+"""
 
 import sys
-import time
 
 
 def progress(iterable, desc="", total=None, stream=None, min_interval=0.5):
-    """Yield from ``iterable`` while printing ``desc: i/total`` lines to stderr.
+    """Yield from ``iterable`` while a tqdm bar (count, rate, ETA) runs on a terminal stream.
 
     Parameters
     ----------
     iterable : iterable
     desc : str
-        Label printed before the counter.
+        Label printed before the bar.
     total : int, optional
-        Number of items; taken from ``len(iterable)`` when available.
+        Number of items; taken from ``len(iterable)`` when available (the ETA needs it).
     stream : file, optional
-        Defaults to ``sys.stderr``.
+        Defaults to ``sys.stderr``. When ``stream.isatty()`` is false nothing is printed.
     min_interval : float
-        Seconds between two printed updates (the last item is always printed).
+        Least seconds between two redraws of the bar.
+
+    Yields
+    ------
+    the items of ``iterable``, unchanged.
     """
     stream = stream or sys.stderr
+    isatty = getattr(stream, "isatty", None)
+    if not (callable(isatty) and isatty()):
+        yield from iterable
+        return
     if total is None:
         try:
             total = len(iterable)
         except TypeError:
             total = None
-    start = last = time.perf_counter()
-    count = 0
-    for count, item in enumerate(iterable, start=1):
-        yield item
-        now = time.perf_counter()
-        if now - last >= min_interval or (total is not None and count == total):
-            last = now
-            of = f"/{total}" if total is not None else ""
-            print(f"{desc}: {count}{of} ({now - start:.1f} s)", file=stream, flush=True)
+    from tqdm import tqdm
+
+    with tqdm(iterable, desc=desc or None, total=total, file=stream, mininterval=min_interval,
+              dynamic_ncols=True, leave=True) as bar:
+        yield from bar

@@ -8,8 +8,15 @@ geometry (the paper's \\hat N_S from N_S). Steps:
    one affine map per template vertex, edge stiffness ``alpha`` lowered over a schedule, landmarks
    as soft constraints whose weight falls with the stiffness, closest-point correspondences in
    both directions (template vertex -> target surface and target vertex -> template surface) with
-   outlier rejection by distance and by normal disagreement;
-3. projection of every registered vertex onto its closest point of the target surface.
+   outlier rejection by distance, by normal disagreement and by closest points on the border of
+   the other surface (open meshes: holes, borders);
+3. projection of every registered vertex onto its closest point of the target surface where
+   that point is compatible (agreeing normal, not on the target's border; the others keep their
+   registered position, e.g. across a hole), then untangling: rounds of relaxing the vertices of
+   self-intersecting and flipped faces and projecting them again.
+
+:meth:`CorrespondenceRemesher.carry` remeshes another pose of the same connectivity without a
+second registration (barycentric correspondence, :mod:`morphlib.correspondence`).
 
 All work is done in normalised coordinates (target bounding-box centre at the origin, diagonal
 1), so every distance reported in :class:`RemeshResult` is in bounding-box-diagonal units.
@@ -24,6 +31,8 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from morphlib.align import similarity_transform
+from morphlib.correspondence import (CompatibleClosestPoints, barycentric, carry, correspondence, mesh_boundary,
+                                     on_boundary)
 from morphlib.errors import MeshTopologyError, RegistrationError, RemeshError
 from morphlib.geometry import (as_mesh_arrays, edge_face_counts, edges, face_areas, face_normals,
                                vertex_normals)
@@ -75,7 +84,7 @@ def mesh_topology(n_vertices, F):
                         n_unreferenced=int(np.sum(~used)))
 
 
-def check_mesh(V, F, what="mesh", require_closed=True):
+def check_mesh(V, F, what="mesh", require_closed=False):
     """Validate array shapes, index ranges and (optionally) closedness of one mesh.
 
     Parameters
@@ -83,9 +92,10 @@ def check_mesh(V, F, what="mesh", require_closed=True):
     V : (n, 3) array_like
     F : (m, 3) array_like of int
     what : str
-        Name used in error messages ("template", "target").
+        Name used in error messages: the mesh's role and file (``"source mesh lion0.obj"``).
     require_closed : bool
-        Require a single closed edge-manifold component without unreferenced vertices.
+        Require a single closed edge-manifold component without unreferenced vertices (default
+        off: remeshing, the Eq. 8 fit, transfer and interpolation all accept open meshes).
 
     Returns
     -------
@@ -109,10 +119,10 @@ def check_mesh(V, F, what="mesh", require_closed=True):
         topo = mesh_topology(len(V), F)
         if not topo.closed_single_component:
             raise MeshTopologyError(
-                f"{what} mesh is not a single closed component: {topo.n_components} connected "
+                f"{what} is not a single closed component: {topo.n_components} connected "
                 f"component(s), {topo.n_boundary_edges} boundary edge(s), "
                 f"{topo.n_nonmanifold_edges} non-manifold edge(s), {topo.n_unreferenced} "
-                f"unreferenced vertex(es)")
+                f"unreferenced vertex(es); leave require_closed off to remesh open meshes")
     return V, F
 
 
@@ -129,24 +139,6 @@ def _closest_points(P, V, F):
                                                   np.ascontiguousarray(V, dtype=np.float64),
                                                   np.ascontiguousarray(F, dtype=np.int64))
     return np.sqrt(np.maximum(d2, 0.0)), face.astype(np.int64), C
-
-
-def _barycentric(P, A, B, C):
-    """Barycentric coordinates (k, 3) of points P in triangles (A, B, C) (rows), clipped to the
-    triangle and renormalised (the points are closest points, so they lie in the triangle)."""
-    v0, v1, v2 = B - A, C - A, P - A
-    d00 = np.einsum("ij,ij->i", v0, v0)
-    d01 = np.einsum("ij,ij->i", v0, v1)
-    d11 = np.einsum("ij,ij->i", v1, v1)
-    d20 = np.einsum("ij,ij->i", v2, v0)
-    d21 = np.einsum("ij,ij->i", v2, v1)
-    den = d00 * d11 - d01 * d01
-    den = np.where(np.abs(den) > 1e-300, den, 1.0)
-    v = (d11 * d20 - d01 * d21) / den
-    w = (d00 * d21 - d01 * d20) / den
-    bary = np.clip(np.stack([1.0 - v - w, v, w], axis=1), 0.0, 1.0)
-    s = bary.sum(axis=1, keepdims=True)
-    return np.divide(bary, s, out=np.full_like(bary, 1.0 / 3.0), where=s > 0)
 
 
 def _surface_samples(V, F):
@@ -202,7 +194,8 @@ class RemeshResult:
     mean_target_to_template, max_target_to_template : float
         Distance from the same kind of samples of the target surface to the remeshed surface.
     n_flipped : int
-        Faces whose normal after projection points against their normal before projection.
+        Faces whose normal points against the target surface's normal where they lie
+        (:func:`faces_against_surface`).
     n_degenerate : int
         Faces with area below ``degenerate_area`` (diagonal² units).
     landmark_error : float
@@ -214,6 +207,12 @@ class RemeshResult:
         ``inliers`` (fraction of template vertices with an accepted correspondence).
     time_s : float
         Wall time of the whole call.
+    correspondence : morphlib.correspondence.Correspondence
+        Each template vertex on the target's faces (barycentric coordinates, normal offset): what
+        :meth:`CorrespondenceRemesher.carry` evaluates on another pose of the target.
+    n_unprojected : int
+        Template vertices left at their registered position: no compatible target point (across
+        a hole of the target, or only surface of another part nearby).
     """
 
     V: np.ndarray
@@ -230,6 +229,13 @@ class RemeshResult:
     residual: float
     stages: list = field(default_factory=list)
     time_s: float = 0.0
+    correspondence: object = field(default=None, repr=False)
+    n_unprojected: int = 0
+
+    @property
+    def hausdorff(self):
+        """Two-way Hausdorff distance (sampled) between remeshed and target, bbox diagonals."""
+        return max(self.max_template_to_target, self.max_target_to_template)
 
     def summary(self):
         """One line with the quality numbers."""
@@ -286,10 +292,23 @@ class CorrespondenceRemesher:
         Faces with area below this (diagonal² units) count as degenerate.
     repair_iterations : int
         After the projection, up to this many rounds of moving the vertices of degenerate
-        (collapsed) faces to their 1-ring average and projecting them again (0: plain
-        projection). Flipped faces are only reported: smoothing them made more folds.
+        (collapsed) faces and the unprojected vertices to their 1-ring average and projecting
+        them again where compatible (0: plain projection); across a hole this relaxes the span.
+    snap_distance : float
+        The final projection takes a closest point nearer than this (bounding-box-diagonal units)
+        whatever its normal (not on the target's border): a part that close is the surface the
+        vertex belongs to. Farther incompatible vertices keep their registered position.
+        Default 0 (off): 0.003 on lion -> cat left 70 instead of 267 vertices unprojected but
+        doubled the self-intersections and did not lower the Hausdorff distance.
+    untangle_iterations : int
+        At most this many rounds of relaxing the vertices of self-intersecting faces and
+        projecting them again (0: none); the round with the fewest intersecting pairs plus faces
+        flipped against the target is kept.
     require_closed : bool
-        Require both meshes to be single closed components.
+        Require both meshes to be single closed components (default off). Open meshes (holes,
+        borders) are remeshed: a closest point on the border of the other surface is no
+        correspondence, so template vertices spanning a hole of the target follow their
+        neighbours' affine maps (the stiffness term) and are not projected onto the hole's rim.
     verbose : bool
         Print a progress bar over the stages.
     """
@@ -297,8 +316,8 @@ class CorrespondenceRemesher:
     def __init__(self, template_V, template_F, stiffness=None, landmark_weight=1.0,
                  symmetric_weight=1.0, max_distance=0.1, max_normal_angle=60.0, gamma=1.0,
                  iterations=10, tol=2e-4, max_residual=0.02, alignment="similarity",
-                 degenerate_area=1e-10, repair_iterations=10, require_closed=True,
-                 verbose=False):
+                 degenerate_area=1e-10, repair_iterations=10, require_closed=False,
+                 untangle_iterations=20, snap_distance=0.0, verbose=False):
         self.V, self.F = check_mesh(template_V, template_F, "template", require_closed)
         self.stiffness = np.asarray(default_stiffness() if stiffness is None else stiffness,
                                     dtype=np.float64).ravel()
@@ -322,8 +341,11 @@ class CorrespondenceRemesher:
         self.alignment = alignment
         self.degenerate_area = float(degenerate_area)
         self.repair_iterations = int(repair_iterations)
+        self.untangle_iterations = int(untangle_iterations)
+        self.snap_distance = float(snap_distance)
         self.require_closed = require_closed
         self.verbose = verbose
+        self.boundary = mesh_boundary(len(self.V), self.F)
 
         n = len(self.V)
         E = edges(self.F)
@@ -341,6 +363,42 @@ class CorrespondenceRemesher:
         self._avg = (sp.diags(1.0 / np.asarray(adj.sum(1)).ravel()) @ adj).tocsr()
 
     # ---------------------------------------------------------------------------------------
+
+    def _untangle(self, Vp, face, ok, target):
+        """Rounds of moving the vertices of self-intersecting faces and of faces flipped against
+        the target surface (and their neighbours) to their 1-ring average and back onto the
+        target; keeps the round with the fewest such faces. Folds of the projection (a template
+        face pushed through a neighbour where the registration was not close enough) unfold;
+        intersections the template has itself stay."""
+        from morphlib.metrics import self_intersecting_faces
+
+        def defects(X):
+            count, mask = self_intersecting_faces(X, self.F)
+            flipped = faces_against_surface(X, self.F, target.V, target.F, target.N)
+            return count + int(flipped.sum()), mask | flipped
+
+        score, mask = defects(Vp)
+        best = (score, Vp, face, ok)
+        if self.untangle_iterations <= 0 or score == 0:
+            return Vp, face, ok
+        Vp, face, ok = Vp.copy(), face.copy(), ok.copy()
+        worse = 0
+        for _ in range(self.untangle_iterations):
+            bad = np.zeros(len(Vp), dtype=bool)
+            bad[self.F[mask].ravel()] = True
+            bad |= (self._avg @ bad.astype(np.float64)) > 0  # and their 1-ring
+            P_avg = (self._avg @ Vp)[bad]
+            _, face[bad], C_b, ok[bad] = target.query(P_avg, vertex_normals(Vp, self.F)[bad],
+                                                      near=self.snap_distance)
+            Vp[bad] = np.where(ok[bad][:, None], C_b, P_avg)
+            score, mask = defects(Vp)
+            if score < best[0]:
+                best, worse = (score, Vp.copy(), face.copy(), ok.copy()), 0
+            else:
+                worse += 1
+                if worse >= 3:
+                    break
+        return best[1], best[2], best[3]
 
     def _bad_faces(self, Vp, N_before):
         N_after = face_normals(Vp, self.F)
@@ -361,28 +419,34 @@ class CorrespondenceRemesher:
         solver = qdldl.Solver(sp.triu(A, format="csc"))
         return np.stack([solver.solve(np.ascontiguousarray(B[:, k])) for k in range(3)], axis=1)
 
-    def _correspondences(self, Vc, T_V, T_F, T_N, T_VN, T_samples):
-        """Accepted closest-point pairs in both directions for the current template Vc."""
+    def _correspondences(self, Vc, target, T_VN, T_samples):
+        """Accepted closest-point pairs in both directions for the current template Vc.
+
+        ``target`` is the :class:`~morphlib.correspondence.CompatibleClosestPoints` of the
+        target: template vertices only take target points with an agreeing normal, never a point
+        on the target's border; target samples whose closest template point lies on the
+        template's border are left out likewise.
+        """
         F = self.F
         n = len(Vc)
         # template vertex -> target surface
-        dist, face, C = _closest_points(Vc, T_V, T_F)
         Nv = vertex_normals(Vc, F)
-        w = ((dist < self.max_distance)
-             & (np.einsum("ij,ij->i", Nv, T_N[face]) > self.cos_normal)).astype(np.float64)
+        dist, face, C, ok = target.query(Vc, Nv)
+        w = ((dist < self.max_distance) & ok).astype(np.float64)
         # target samples -> current template surface, as barycentric rows
         dist_s, face_s, C_s = _closest_points(T_samples, Vc, F)
         Nf = face_normals(Vc, F)
         tri = F[face_s]
-        bary = _barycentric(C_s, Vc[tri[:, 0]], Vc[tri[:, 1]], Vc[tri[:, 2]])
+        bary = barycentric(C_s, Vc[tri[:, 0]], Vc[tri[:, 1]], Vc[tri[:, 2]])
         ws = ((dist_s < self.max_distance)
-              & (np.einsum("ij,ij->i", T_VN, Nf[face_s]) > self.cos_normal)).astype(np.float64)
+              & (np.einsum("ij,ij->i", T_VN, Nf[face_s]) > self.cos_normal)
+              & ~on_boundary(face_s, bary, F, self.boundary)).astype(np.float64)
         Bs = sp.csr_matrix((bary.ravel(), (np.repeat(np.arange(len(tri)), 3), tri.ravel())),
                            shape=(len(tri), n))
         residual = 0.5 * (dist.mean() + dist_s.mean())
         return w, C, ws, Bs, residual
 
-    def remesh(self, target_V, target_F, landmarks):
+    def remesh(self, target_V, target_F, landmarks, name="target mesh"):
         """Remesh one target onto the template connectivity.
 
         Parameters
@@ -391,6 +455,8 @@ class CorrespondenceRemesher:
         target_F : (q, 3) array_like of int
         landmarks : (L, 2) array_like of int
             Rows ``[template_index, target_index]``, L >= 4.
+        name : str
+            The target's role and file, named in error messages (``"source mesh lion0.obj"``).
 
         Returns
         -------
@@ -401,13 +467,13 @@ class CorrespondenceRemesher:
         LandmarkError, MeshTopologyError, RegistrationError, RemeshError
         """
         t_start = time.perf_counter()
-        T_V, T_F = check_mesh(target_V, target_F, "target", self.require_closed)
+        T_V, T_F = check_mesh(target_V, target_F, name, self.require_closed)
         lm = validate_landmarks(landmarks, len(self.V), len(T_V))
         # normalise: target bounding-box centre at 0, diagonal 1
         lo, hi = T_V.min(0), T_V.max(0)
         centre, diag = 0.5 * (lo + hi), float(np.linalg.norm(hi - lo))
         if diag <= 0:
-            raise RemeshError("target mesh has zero extent")
+            raise RemeshError(f"{name} has zero extent (all vertices coincide)")
         T_V = (T_V - centre) / diag
 
         P, Q = self.V[lm[:, 0]], T_V[lm[:, 1]]
@@ -429,6 +495,7 @@ class CorrespondenceRemesher:
         DLtDL, DLtU = (DL.T @ DL).tocsr(), DL.T @ Q
         T_N = face_normals(T_V, T_F)
         T_VN = vertex_normals(T_V, T_F)
+        target = CompatibleClosestPoints(T_V, T_F, self.cos_normal)
         T_samples = T_V
         sym = self.symmetric_weight * n / len(T_samples)
 
@@ -442,8 +509,7 @@ class CorrespondenceRemesher:
         for alpha, lw in stage_iter:
             beta = lw * n / L
             for it in range(1, self.iterations + 1):
-                w, C, ws, Bs, residual = self._correspondences(Vc, T_V, T_F, T_N, T_VN,
-                                                               T_samples)
+                w, C, ws, Bs, residual = self._correspondences(Vc, target, T_VN, T_samples)
                 Ds = (Bs @ D).tocsr()
                 Dsw = Ds.multiply(ws[:, None] * sym).tocsr()
                 Dw = D.multiply(w[:, None]).tocsr()
@@ -454,8 +520,8 @@ class CorrespondenceRemesher:
                 step = float(np.linalg.norm(V_new - Vc, axis=1).mean())
                 Vc = V_new
                 if not np.isfinite(step):
-                    raise RegistrationError("non-rigid registration diverged (non-finite "
-                                            "vertex positions)")
+                    raise RegistrationError(f"{name}: non-rigid registration diverged (non-finite "
+                                            "vertex positions); check the landmarks")
                 if step < self.tol:
                     break
             stages.append(dict(alpha=float(alpha), landmark_weight=float(lw), iterations=it,
@@ -467,23 +533,35 @@ class CorrespondenceRemesher:
         residual = 0.5 * (float(d_t.mean()) + float(d_s.mean()))
         if not residual <= self.max_residual:
             raise RegistrationError(
-                f"non-rigid registration did not converge: mean two-way residual {residual:.4f} "
+                f"{name}: non-rigid registration did not converge: mean two-way residual {residual:.4f} "
                 f"bbox diagonals > max_residual {self.max_residual:.4f} after {len(stages)} "
                 f"stages (inlier fraction {stages[-1]['inliers']:.2f}); check the landmarks")
 
-        # projection onto the target surface, fold repair and quality report
-        _, _, Vp = _closest_points(Vc, T_V, T_F)
+        # projection onto the target surface: compatible closest points (agreeing normal, not on
+        # the target's border; the others keep their registered position), fold repair, quality
+        _, face, C, ok = target.query(Vc, vertex_normals(Vc, self.F), near=self.snap_distance)
+        Vp = np.where(ok[:, None], C, Vc)
         N_before = face_normals(Vc, self.F)
         flipped, degenerate = self._bad_faces(Vp, N_before)
         for _ in range(self.repair_iterations):
-            bad = np.zeros(n, dtype=bool)
+            bad = ~ok
             bad[self.F[degenerate].ravel()] = True
             if not bad.any():
                 break
-            # move the vertices of collapsed faces to their 1-ring average, then back onto the
-            # target surface
-            _, _, Vp[bad] = _closest_points((self._avg @ Vp)[bad], T_V, T_F)
+            # move the vertices of collapsed faces and the unprojected ones to their 1-ring
+            # average, then back onto the target surface where it has a compatible point (across
+            # a hole the average spans it as a membrane)
+            P_avg = (self._avg @ Vp)[bad]
+            _, face[bad], C_b, ok[bad] = target.query(P_avg, vertex_normals(Vp, self.F)[bad],
+                                                      near=self.snap_distance)
+            Vp[bad] = np.where(ok[bad][:, None], C_b, P_avg)
             flipped, degenerate = self._bad_faces(Vp, N_before)
+        Vp, face, ok = self._untangle(Vp, face, ok, target)
+        degenerate = self._bad_faces(Vp, N_before)[1]
+        corr = correspondence(Vp, T_V, T_F, face)
+        # flipped: against the target surface (the registered positions, folded in places, are
+        # no reference for the orientation)
+        flipped = faces_against_surface(Vp, self.F, T_V, T_F, T_N)
         n_flipped, n_degenerate = int(flipped.sum()), int(degenerate.sum())
         d1, _, _ = _closest_points(_surface_samples(Vp, self.F), T_V, T_F)
         d2, _, _ = _closest_points(_surface_samples(T_V, T_F), Vp, self.F)
@@ -497,7 +575,75 @@ class CorrespondenceRemesher:
             mean_template_to_target=float(d1.mean()), max_template_to_target=float(d1.max()),
             mean_target_to_template=float(d2.mean()), max_target_to_template=float(d2.max()),
             n_flipped=n_flipped, n_degenerate=n_degenerate, landmark_error=lm_err,
-            residual=residual, stages=stages, time_s=time.perf_counter() - t_start)
+            residual=residual, stages=stages, time_s=time.perf_counter() - t_start,
+            correspondence=corr, n_unprojected=int(np.count_nonzero(~ok)))
+
+    def carry(self, result, target_V, target_F, landmarks=None, name="target mesh"):
+        """Remesh another pose of the mesh ``result`` was registered to, without registering.
+
+        The template vertices of ``result`` are given by barycentric coordinates (and, off the
+        surface, normal offsets) on the faces of the mesh it was registered to; the same
+        coordinates on ``target_V`` (same faces) give the remeshed target, untangled like a
+        registration's projection.
+
+        Parameters
+        ----------
+        result : RemeshResult
+            Of :meth:`remesh` on a mesh with faces ``target_F``.
+        target_V : (p, 3) array_like
+        target_F : (q, 3) array_like of int
+            The faces ``result`` was registered to.
+        landmarks : (L, 2) array_like of int, optional
+            For the landmark error of the report.
+        name : str
+
+        Returns
+        -------
+        RemeshResult
+            ``V_registered`` equals ``V``; ``stages`` is empty.
+        """
+        t_start = time.perf_counter()
+        T_V, T_F = check_mesh(target_V, target_F, name, self.require_closed)
+        corr = result.correspondence
+        if corr is None or corr.face.max(initial=-1) >= len(T_F) or len(corr.face) != len(self.V):
+            raise RemeshError(f"{name}: the remeshing carried to it was not registered to a mesh "
+                              "with its connectivity")
+        lo, hi = T_V.min(0), T_V.max(0)
+        centre, diag = 0.5 * (lo + hi), float(np.linalg.norm(hi - lo))
+        if diag <= 0:
+            raise RemeshError(f"{name} has zero extent (all vertices coincide)")
+        T_V = (T_V - centre) / diag
+        Vp = carry(corr, T_V, T_F)
+        # the pose change can fold the carried mesh where the source's remeshing was off the
+        # surface: the same untangling as after a registration
+        target = CompatibleClosestPoints(T_V, T_F, self.cos_normal)
+        Vp, face, _ = self._untangle(Vp, corr.face.copy(), corr.offset == 0, target)
+        corr = correspondence(Vp, T_V, T_F, face)
+        T_N = target.N
+        flipped = faces_against_surface(Vp, self.F, T_V, T_F, T_N)
+        degenerate = face_areas(Vp, self.F) < self.degenerate_area
+        d1, _, _ = _closest_points(_surface_samples(Vp, self.F), T_V, T_F)
+        d2, _, _ = _closest_points(_surface_samples(T_V, T_F), Vp, self.F)
+        lm_err = np.nan
+        if landmarks is not None:
+            lm = validate_landmarks(landmarks, len(self.V), len(T_V))
+            lm_err = float(np.linalg.norm(Vp[lm[:, 0]] - T_V[lm[:, 1]], axis=1).mean())
+        V = Vp * diag + centre
+        return RemeshResult(
+            V=V, F=self.F.copy(), V_registered=V.copy(), alignment=result.alignment,
+            mean_template_to_target=float(d1.mean()), max_template_to_target=float(d1.max()),
+            mean_target_to_template=float(d2.mean()), max_target_to_template=float(d2.max()),
+            n_flipped=int(flipped.sum()), n_degenerate=int(degenerate.sum()), landmark_error=lm_err,
+            residual=0.5 * float(d1.mean() + d2.mean()), stages=[], time_s=time.perf_counter() - t_start,
+            correspondence=corr, n_unprojected=result.n_unprojected)
+
+
+def faces_against_surface(V, F, S_V, S_F, S_N):
+    """(m,) bool: faces of the remeshed ``(V, F)`` whose normal points against the normal
+    ``S_N (q, 3)`` of the surface ``(S_V, S_F)`` at the closest point of their centroid: the
+    faces that are flipped on the surface they cover."""
+    _, face, _ = _closest_points(V[F].mean(axis=1), S_V, S_F)
+    return np.einsum("ij,ij->i", face_normals(V, F), S_N[face]) < 0
 
 
 def _translation(t):
@@ -506,7 +652,7 @@ def _translation(t):
     return M
 
 
-def remesh_to_template(template_V, template_F, target_V, target_F, landmarks, **options):
+def remesh_to_template(template_V, template_F, target_V, target_F, landmarks, name="target mesh", **options):
     """Give the target's geometry the template's connectivity (Sec. 3.5, \\hat N from N).
 
     Parameters
@@ -519,6 +665,8 @@ def remesh_to_template(template_V, template_F, target_V, target_F, landmarks, **
     target_F : (q, 3) array_like of int
     landmarks : (L, 2) array_like of int
         Rows ``[template_index, target_index]``, at least 4.
+    name : str
+        The target's role and file, named in error messages.
     **options
         Passed to :class:`CorrespondenceRemesher` (stiffness, landmark_weight, max_distance, ...).
 
@@ -527,4 +675,43 @@ def remesh_to_template(template_V, template_F, target_V, target_F, landmarks, **
     RemeshResult
     """
     return CorrespondenceRemesher(template_V, template_F, **options).remesh(
-        target_V, target_F, landmarks)
+        target_V, target_F, landmarks, name=name)
+
+
+def remeshing_quality(input_V, input_F, remeshed_V, F, template_V):
+    """The remeshing-quality figures of one input (report table, issue targets).
+
+    Parameters
+    ----------
+    input_V : (p, 3), input_F : (q, 3)
+        The input as read.
+    remeshed_V : (n, 3), F : (m, 3)
+        The remeshed input, in the input's frame (e.g. moved back by ``to_input`` of
+        :func:`morphlib.pipeline.remesh_inputs`).
+    template_V : (n, 3)
+        The database model whose connectivity ``F`` is.
+
+    Returns
+    -------
+    dict
+        ``self_intersections_input``, ``_template``, ``_remeshed`` (intersecting face pairs,
+        :func:`morphlib.metrics.self_intersections`), ``self_intersection_excess``: pairs of the
+        remeshed input beyond the template's own, over the input's (at least 1), ``flipped_faces``
+        (:func:`faces_against_surface`) and ``hausdorff``: the sampled two-way Hausdorff distance
+        in units of the input's bounding-box diagonal.
+    """
+    from morphlib.metrics import self_intersections
+
+    input_V, input_F = check_mesh(input_V, input_F, "input")
+    W = np.asarray(remeshed_V, dtype=np.float64)
+    diag = float(np.linalg.norm(input_V.max(0) - input_V.min(0)))
+    d1, _, _ = _closest_points(_surface_samples(W, F), input_V, input_F)
+    d2, _, _ = _closest_points(_surface_samples(input_V, input_F), W, F)
+    si_in, si_t, si_r = (self_intersections(input_V, input_F), self_intersections(template_V, F),
+                         self_intersections(W, F))
+    return {"self_intersections_input": si_in, "self_intersections_template": si_t,
+            "self_intersections_remeshed": si_r,
+            "self_intersection_excess": (si_r - si_t) / max(si_in, 1),
+            "flipped_faces": int(faces_against_surface(W, F, input_V, input_F,
+                                                       face_normals(input_V, input_F)).sum()),
+            "hausdorff": max(float(d1.max()), float(d2.max())) / diag}

@@ -10,7 +10,7 @@ database, aligned         ``database/{dataset}.npz``, ``aligned/{dataset}.npz`` 
 distances                 ``distances/{dataset}.npz``                             ``dbar``, ``d``, ``names``
 experiments               ``experiments/{dataset}.json``                          ``experiments``, ``names``
 upsampled                 ``upsampled/{dataset}/{variant}.npz``                   :data:`UPSAMPLED_KEYS`
-shape spaces              ``shape_spaces/{dataset}/{variant}.npz``                ``labels``, ``exemplars``
+shape spaces (prepared)   ``shape_spaces/{dataset}/{variant}.npz``                :func:`save_spaces`
 path                      ``path/{dataset}/{experiment}.npz``                     :data:`PATH_KEYS`
 morph                     ``morph/{dataset}/{experiment}/{method}.npz``           :data:`MORPH_KEYS`
 remeshed inputs           ``transfer/{name}/remeshed.npz``                        :data:`REMESHED_KEYS`
@@ -163,19 +163,154 @@ def load_upsampled(path):
     return Upsampled(**load_npz(path, UPSAMPLED_KEYS))
 
 
-def save_shape_spaces(path, spaces):
-    """``spaces``: a :class:`~morphlib.shape_space.ShapeSpaces` (labels and exemplars)."""
-    return save_npz(path, labels=spaces.labels, exemplars=spaces.exemplars)
+#: identifies a prepared-spaces file and its layout (:func:`save_spaces`)
+SPACES_FORMAT, SPACES_VERSION = "morphlib-spaces", 1
+#: the Gram matrix of the path search is stored for spaces of at most this many models
+SPACES_GRAM_MAX = 8000
 
 
-def load_shape_spaces(upsampled, spaces_path):
-    """The :class:`~morphlib.pipeline.ShapeSpaceDatabase` of an upsampled variant (its path, or
-    the :class:`Upsampled` already loaded) and its spaces."""
-    from morphlib.pipeline import ShapeSpaceDatabase
+def save_spaces(path, prepared):
+    """A :class:`~morphlib.pipeline.PreparedSpaces` as one uncompressed ``.npz`` (its arrays can be
+    memory-mapped, :func:`load_spaces`).
 
-    up = upsampled if isinstance(upsampled, Upsampled) else load_upsampled(upsampled)
-    spaces = load_npz(spaces_path, ("labels", "exemplars"))
-    return ShapeSpaceDatabase(up.vertices, up.provenance, spaces["labels"], spaces["exemplars"], up.labels)
+    Keys: the aligned database (``vertices``, ``faces``, ``names``, ``align_rotations``,
+    ``align_translations``), ``kept``, the spaces (``interpolated`` models after the kept
+    originals, ``provenance``, ``labels``, ``exemplars``, ``upsample_labels``), what the path
+    search needs (``gram`` and ``gram_centre`` of :class:`~morphlib.path.ReferencePathFinder`, or
+    the sparse ``graph_*`` of the scalable spaces) and ``meta`` (JSON: format, version, variant,
+    config, content hash of the input database, timings).
+    """
+    space_db, db = prepared.space_db, prepared.aligned
+    K = len(prepared.kept)
+    arrays = {"vertices": db.vertices, "faces": db.faces, "names": db.names,
+              "align_rotations": db.extras["align_rotations"], "align_translations": db.extras["align_translations"],
+              "kept": np.asarray(prepared.kept, dtype=np.int64),
+              "interpolated": np.asarray(space_db.vertices[K:]), "provenance": space_db.provenance,
+              "labels": space_db.labels, "exemplars": space_db.exemplars,
+              "upsample_labels": space_db.upsample_labels if space_db.upsample_labels is not None
+              else np.full(K, -1, dtype=np.int64)}
+    if space_db.graph is not None:
+        graph = space_db.graph.tocsr()
+        arrays.update(graph_data=graph.data, graph_indices=graph.indices, graph_indptr=graph.indptr,
+                      graph_shape=np.asarray(graph.shape, dtype=np.int64))
+        reduction = getattr(space_db.finder, "reduction", None)
+        if reduction is not None:
+            arrays.update(reduction_mean=reduction.mean, reduction_components=reduction.components,
+                          reduction_coords=reduction.coords, reduction_singular_values=reduction.singular_values)
+    elif space_db.n_models <= SPACES_GRAM_MAX:
+        finder = space_db.finder
+        arrays.update(gram=finder.K, gram_centre=finder.centre)
+    meta = {"format": SPACES_FORMAT, "version": SPACES_VERSION, **prepared.meta}
+    arrays["meta"] = np.array(json.dumps(meta, default=json_default))
+    with atomic_output(path) as tmp:
+        with open(tmp, "wb") as handle:
+            np.savez(handle, **arrays)
+    return Path(path)
+
+
+def load_spaces(path, mmap=False):
+    """The :class:`~morphlib.pipeline.PreparedSpaces` of :func:`save_spaces`.
+
+    With ``mmap`` the large arrays are memory-mapped read-only instead of read (the file was
+    written uncompressed). A file that is not a prepared-spaces file, or of another version, is a
+    one-line error naming it.
+    """
+    import zipfile
+
+    from morphlib.database import MeshDatabase
+    from morphlib.pipeline import PreparedSpaces, ShapeSpaceDatabase
+
+    path = Path(path)
+    try:
+        arrays = _npz_arrays(path, mmap)
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+        raise MorphlibError(f"{path}: cannot read prepared spaces ({exc})") from None
+    if "meta" not in arrays:
+        raise MorphlibError(f"{path}: not a prepared-spaces file (write one with morphlib prepare)")
+    meta = json.loads(str(arrays["meta"][()]))
+    if meta.get("format") != SPACES_FORMAT or meta.get("version") != SPACES_VERSION:
+        raise MorphlibError(f"{path}: prepared spaces of format {meta.get('format')!r} version "
+                            f"{meta.get('version')!r}; this morphlib reads {SPACES_FORMAT!r} version {SPACES_VERSION} "
+                            "(run morphlib prepare again)")
+    missing = [k for k in ("vertices", "faces", "names", "kept", "interpolated", "provenance", "labels", "exemplars")
+               if k not in arrays]
+    if missing:
+        raise MorphlibError(f"{path}: incomplete prepared spaces (missing {', '.join(missing)})")
+    aligned = MeshDatabase.__new__(MeshDatabase)  # keep memory-mapped arrays as they are
+    aligned.vertices, aligned.faces, aligned.names = arrays["vertices"], np.asarray(arrays["faces"], np.int64), \
+        np.asarray(arrays["names"]).astype(str)
+    aligned.extras = {k: np.asarray(arrays[k]) for k in ("align_rotations", "align_translations")}
+    aligned.path = meta.get("database")
+    kept = np.asarray(arrays["kept"], dtype=np.int64)
+    interpolated = arrays["interpolated"]
+    if len(interpolated) == 0 and len(kept) == len(aligned.vertices):
+        vertices = aligned.vertices
+    else:
+        vertices = np.concatenate([np.asarray(aligned.vertices[kept]), np.asarray(interpolated)])
+    labels = np.asarray(arrays["upsample_labels"])
+    space_db = ShapeSpaceDatabase(vertices, np.asarray(arrays["provenance"]), np.asarray(arrays["labels"]),
+                                  np.asarray(arrays["exemplars"]), labels if (labels >= 0).any() else None,
+                                  meta.get("timings", {}).get("upsample_s", 0.0),
+                                  meta.get("timings", {}).get("cluster_s", 0.0))
+    if "graph_data" in arrays:
+        import scipy.sparse as sp
+
+        from morphlib.path import SparseReferencePathFinder
+        from morphlib.scalable import Reduction
+
+        space_db.graph = sp.csr_matrix((np.asarray(arrays["graph_data"]), np.asarray(arrays["graph_indices"]),
+                                        np.asarray(arrays["graph_indptr"])), shape=tuple(arrays["graph_shape"]))
+        reduction = None
+        if "reduction_mean" in arrays:
+            reduction = Reduction(*(np.asarray(arrays[f"reduction_{k}"])
+                                    for k in ("mean", "components", "coords", "singular_values")))
+        config = meta.get("config", {})
+        space_db._finder = SparseReferencePathFinder(vertices, space_db.graph, space_db.labels, reduction,
+                                                     k=config.get("k", 10), n_candidates=config.get("n_candidates", 30))
+    elif "gram" in arrays:
+        from morphlib.path import ReferencePathFinder
+
+        space_db._finder = ReferencePathFinder(vertices, space_db.labels, gram=np.asarray(arrays["gram"]),
+                                               centre=np.asarray(arrays["gram_centre"]))
+    return PreparedSpaces(aligned, kept, space_db, meta, str(path))
+
+
+def _npz_arrays(path, mmap):
+    """Every array of an ``.npz``: read, or (``mmap``, for members stored uncompressed) memory-mapped."""
+    import zipfile
+
+    if not mmap:
+        with np.load(path, allow_pickle=False) as data:
+            return {k: data[k] for k in data.files}
+    out = {}
+    with zipfile.ZipFile(path) as archive, open(path, "rb") as handle:
+        for info in archive.infolist():
+            name = info.filename[:-4] if info.filename.endswith(".npy") else info.filename
+            if info.compress_type != zipfile.ZIP_STORED:
+                with archive.open(info) as member:
+                    out[name] = np.lib.format.read_array(member, allow_pickle=False)
+                continue
+            handle.seek(info.header_offset)
+            local = handle.read(30)
+            if local[:4] != b"PK\x03\x04":
+                raise ValueError(f"bad zip member header for {info.filename}")
+            start = info.header_offset + 30 + int.from_bytes(local[26:28], "little") + \
+                int.from_bytes(local[28:30], "little")
+            handle.seek(start)
+            version = np.lib.format.read_magic(handle)
+            read_header = np.lib.format.read_array_header_1_0 if version == (1, 0) \
+                else np.lib.format.read_array_header_2_0
+            shape, fortran, dtype = read_header(handle)
+            if dtype.hasobject:
+                raise ValueError(f"{info.filename} holds Python objects")
+            if int(np.prod(shape)) * dtype.itemsize < 1 << 20:
+                count = int(np.prod(shape))
+                out[name] = np.frombuffer(handle.read(count * dtype.itemsize), dtype=dtype, count=count).reshape(
+                    shape, order="F" if fortran else "C").copy()
+            else:
+                out[name] = np.memmap(path, dtype=dtype, mode="r", offset=handle.tell(), shape=shape,
+                                      order="F" if fortran else "C")
+    return out
 
 
 # ------------------------------------------------------------------------------ path, morph

@@ -203,3 +203,145 @@ def neighbourhood_shapes(vertices, d=None, scale=2.0):
     members = [np.flatnonzero(labels == k) for k in range(len(order))]
     exemplars = np.array([m[np.argmin(d[np.ix_(m, m)].sum(axis=1))] for m in members], dtype=np.int64)
     return ShapeSpaces(labels, members, exemplars, threshold, 0)
+
+
+def _row_argmax(values, indptr):
+    """First position of the maximum of every CSR row of ``values`` (every row non-empty).
+
+    Returns
+    -------
+    top : (N,) float64
+        Row maxima.
+    pos : (N,) int64
+        Index into ``values`` of each row's first maximum.
+    """
+    top = np.maximum.reduceat(values, indptr[:-1])
+    rows = np.repeat(np.arange(len(indptr) - 1), np.diff(indptr))
+    hit = np.flatnonzero(values == top[rows])
+    first = np.r_[True, rows[hit][1:] != rows[hit][:-1]]
+    return top, hit[first]
+
+
+def sparse_affinity_propagation(graph, preference=None, damping=AP_DAMPING, max_iter=AP_MAX_ITER,
+                                convergence_iter=AP_CONVERGENCE_ITER):
+    """Affinity Propagation [FD07] with messages on the edges of a sparse graph only.
+
+    Similarities are ``s(i, k) = -d̄(i, k)²`` (the paper's d = d̄²) on the edges of ``graph`` and
+    the preference on the diagonal; a pair without an edge has similarity -inf (it can never be a
+    member and its exemplar). The updates, damping, convergence test and final exemplar refinement
+    are those of :func:`affinity_propagation` (scikit-learn), restricted to the edges, so on a
+    complete graph both give the same clusters. A model with no exemplar among its neighbours
+    joins the exemplar nearest along the graph (Dijkstra on d̄²).
+
+    Parameters
+    ----------
+    graph : (N, N) scipy.sparse matrix
+        Symmetric Eq. 1 distances d̄ on edges (e.g. :func:`morphlib.scalable.knn_graph`).
+    preference : float, optional
+        Self-similarity; default: the median edge similarity.
+    damping, max_iter, convergence_iter
+        As in :func:`affinity_propagation`.
+
+    Returns
+    -------
+    ShapeSpaces
+
+    Raises
+    ------
+    MorphlibError
+        When the messages do not converge.
+    """
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import dijkstra
+
+    G = sp.csr_matrix(graph, dtype=np.float64)
+    N = G.shape[0]
+    if G.shape != (N, N) or N == 0:
+        raise MorphlibError(f"sparse affinity propagation needs a square non-empty graph, got {G.shape}")
+    G.setdiag(0.0)
+    G.eliminate_zeros()
+    if not np.all(np.isfinite(G.data)):
+        raise MorphlibError("sparse affinity propagation: graph has non-finite distances")
+    if preference is None:
+        preference = float(np.median(-G.data ** 2)) if G.nnz else 0.0
+    if N == 1:
+        return ShapeSpaces(np.zeros(1, np.int64), [np.zeros(1, np.int64)], np.zeros(1, np.int64),
+                           float(preference), 0)
+    # the diagonal joins the pattern: CSR with sorted columns, diagonal entries flagged
+    S = (-G.multiply(G)).tocsr() + sp.identity(N, format="csr") * 1.0
+    S.sort_indices()
+    indptr, cols = S.indptr, S.indices.astype(np.int64)
+    rows = np.repeat(np.arange(N), np.diff(indptr))
+    diag = rows == cols
+    s = S.data.copy()
+    s[diag] = preference
+    R = np.zeros_like(s)
+    A = np.zeros_like(s)
+    window = np.zeros((convergence_iter, N), dtype=bool)
+    converged, it = False, 0
+    for it in range(1, max_iter + 1):
+        # responsibilities: r(i,k) = s(i,k) - max_{k' != k} (a(i,k') + s(i,k'))
+        AS = A + s
+        top, pos = _row_argmax(AS, indptr)
+        AS[pos] = -np.inf
+        second = np.maximum.reduceat(AS, indptr[:-1])
+        new = s - top[rows]
+        new[pos] = s[pos] - second
+        R = damping * R + (1.0 - damping) * new
+        # availabilities: a(i,k) = min(0, r(k,k) + sum_{i' not in {i,k}} max(0, r(i',k))),
+        # a(k,k) = sum_{i' != k} max(0, r(i',k))
+        Rp = np.where(diag, R, np.maximum(R, 0.0))
+        total = np.bincount(cols, weights=Rp, minlength=N)
+        new = total[cols] - Rp
+        new[~diag] = np.minimum(new[~diag], 0.0)
+        A = damping * A + (1.0 - damping) * new
+        E = (A[diag] + R[diag]) > 0  # diagonal entries in row order: one per model
+        window[it % convergence_iter] = E
+        if it >= convergence_iter:
+            se = window.sum(axis=0)
+            if np.all((se == convergence_iter) | (se == 0)) and E.any():
+                converged = True
+                break
+    if not converged:
+        raise MorphlibError(f"sparse affinity propagation did not converge in {max_iter} iterations "
+                            f"(N={N}, damping={damping}); raise max_iter or damping")
+    exemplars = np.flatnonzero(E)
+
+    def assign(ex):
+        # each model to the exemplar of highest similarity among its edges; exemplars to themselves
+        is_ex = np.zeros(N, dtype=bool)
+        is_ex[ex] = True
+        which = np.full(N, -1, dtype=np.int64)
+        which[ex] = np.arange(len(ex))
+        v = np.where(is_ex[cols] & ~diag, s, -np.inf)
+        top, pos = _row_argmax(v, indptr)
+        label = np.where(np.isfinite(top), which[cols[pos]], -1)
+        label[ex] = np.arange(len(ex))
+        lost = np.flatnonzero(label < 0)
+        if len(lost):
+            C = G.multiply(G).tocsr()
+            _, _, source = dijkstra(C, directed=False, indices=ex, min_only=True, return_predecessors=True)
+            label[lost] = which[source[lost]]
+            if np.any(label < 0):
+                raise MorphlibError("sparse affinity propagation: the graph is not connected")
+        return label
+
+    label = assign(exemplars)
+    # refinement (as scikit-learn): each cluster's exemplar becomes the member with the largest
+    # summed similarity to the cluster's members (preference on the diagonal)
+    same = label[rows] == label[cols]
+    score = np.bincount(cols[same], weights=s[same], minlength=N)
+    refined = exemplars.copy()
+    for c in range(len(exemplars)):
+        members = np.flatnonzero(label == c)
+        refined[c] = members[np.argmax(score[members])]
+    label = assign(refined)
+    # relabel in order of the smallest member (as affinity_propagation); no cluster is empty
+    _, first = np.unique(label, return_index=True)
+    order = np.argsort(first)
+    relabel = np.empty(len(order), dtype=np.int64)
+    relabel[order] = np.arange(len(order))
+    labels = relabel[label]
+    centres = refined[order]
+    members = [np.flatnonzero(labels == k).astype(np.int64) for k in range(len(order))]
+    return ShapeSpaces(labels, members, centres, float(preference), int(it))

@@ -5,6 +5,7 @@ Propagation on d = d̄², and one model is interpolated (ARAP, [HAWG08]) half-wa
 of models of the same cluster.
 """
 
+import os
 from dataclasses import dataclass
 from itertools import combinations
 
@@ -57,17 +58,8 @@ def original_provenance(N):
     return np.stack([np.arange(N), np.full(N, -1)], axis=1).astype(np.int64)
 
 
-def _default_interpolator():
-    try:
-        from .interpolate import arap_interpolate_pair
-    except ImportError as exc:
-        raise MorphlibError("upsampling needs morphlib.interpolate.arap_interpolate_pair "
-                            f"(not available: {exc}); pass interpolate=...") from None
-    return arap_interpolate_pair
-
-
 def upsample_database(vertices, F, max_size=defaults.UPSAMPLE_MAX_SIZE, interpolate=None, t=0.5, d=None,
-                      preference=None, random_state=0, show_progress=True, **interp_kwargs):
+                      preference=None, random_state=0, show_progress=True, workers=1, **interp_kwargs):
     """Cluster a small database and add one interpolated model per intra-cluster pair.
 
     Parameters
@@ -80,8 +72,9 @@ def upsample_database(vertices, F, max_size=defaults.UPSAMPLE_MAX_SIZE, interpol
         Only databases with ``N < max_size`` are upsampled; larger ones are returned unchanged
         (``labels`` and ``clusters`` None).
     interpolate : callable, optional
-        ``interpolate(V0, V1, F, t, **interp_kwargs) -> (n, 3)``; defaults to
-        :func:`morphlib.interpolate.arap_interpolate_pair`.
+        ``interpolate(V0, V1, F, t, **interp_kwargs) -> (n, 3)``, called once per pair. By
+        default every cluster's pairs are interpolated by ARAP (Eq. 5-6, two references) with one
+        factorisation per cluster (:func:`interpolate_cluster_pairs`).
     t : float
         Interpolation time of the new models (0.5 in the paper).
     d : (N, N) float64, optional
@@ -90,6 +83,8 @@ def upsample_database(vertices, F, max_size=defaults.UPSAMPLE_MAX_SIZE, interpol
         Affinity Propagation settings (see :func:`morphlib.shape_space.affinity_propagation`).
     show_progress : bool
         Print progress of the interpolation loop to stderr.
+    workers : int
+        Processes sharing the default interpolation (results do not depend on it).
 
     Returns
     -------
@@ -102,23 +97,134 @@ def upsample_database(vertices, F, max_size=defaults.UPSAMPLE_MAX_SIZE, interpol
     originals = original_provenance(N)
     if N >= max_size:
         return UpsampleResult(vertices.copy(), originals, None, None, float(t))
-    if interpolate is None:
-        interpolate = _default_interpolator()
     if d is None:
         d = squared_distances(vertices)
     clusters = cluster_shapes(vertices, d=d, preference=preference, random_state=random_state)
     pairs = [pair for members in clusters.members for pair in combinations(members.tolist(), 2)]
-    new = np.empty((len(pairs),) + vertices.shape[1:], dtype=np.float64)
-    iterator = progress(pairs, desc="upsample: interpolating pairs") if show_progress else pairs
-    for k, (i, j) in enumerate(iterator):
-        V = np.asarray(interpolate(vertices[i], vertices[j], F, t, **interp_kwargs), np.float64)
-        if V.shape != vertices.shape[1:]:
-            raise MorphlibError(f"interpolator returned shape {V.shape} for pair ({i}, {j}), "
-                                f"expected {vertices.shape[1:]}")
-        new[k] = V
+    if interpolate is None:
+        new = interpolate_cluster_pairs(vertices, F, clusters, t, workers=workers, show_progress=show_progress,
+                                        **interp_kwargs)
+    else:
+        new = np.empty((len(pairs),) + vertices.shape[1:], dtype=np.float64)
+        iterator = progress(pairs, desc="upsample: interpolating pairs") if show_progress else pairs
+        for k, (i, j) in enumerate(iterator):
+            V = np.asarray(interpolate(vertices[i], vertices[j], F, t, **interp_kwargs), np.float64)
+            if V.shape != vertices.shape[1:]:
+                raise MorphlibError(f"interpolator returned shape {V.shape} for pair ({i}, {j}), "
+                                    f"expected {vertices.shape[1:]}")
+            new[k] = V
     provenance = np.concatenate([originals, np.array(pairs, dtype=np.int64).reshape(-1, 2)])
     return UpsampleResult(np.concatenate([vertices, new]), provenance, clusters.labels.copy(),
                           clusters, float(t))
 
 
-__all__ = ["UpsampleResult", "upsample_database", "ShapeSpaces"]
+#: models per tile: a task interpolates the pairs between two groups of this many models of one
+#: cluster, so that each model's rotations are warm-started across its pairs in the task; every
+#: task starts from fresh rotations, so the result does not depend on how tasks are spread
+PAIR_TILE = 8
+
+
+def pair_tiles(size, tile=PAIR_TILE):
+    """The pairs ``i < j`` of ``size`` models in tiles: list of ``(P_t, 2)`` int64 arrays, each
+    holding the pairs between model groups ``a <= b`` of ``tile`` consecutive models; together
+    they cover :func:`itertools.combinations` ``(range(size), 2)`` once."""
+    groups = [np.arange(g, min(g + tile, size)) for g in range(0, size, tile)]
+    tiles = []
+    for a in range(len(groups)):
+        for b in range(a, len(groups)):
+            I, J = np.meshgrid(groups[a], groups[b], indexing="ij")
+            keep = I < J
+            if keep.any():
+                tiles.append(np.stack([I[keep], J[keep]], 1).astype(np.int64))
+    return tiles
+
+
+def interpolate_cluster_pairs(vertices, F, clusters, t=0.5, workers=1, show_progress=True, **interp_kwargs):
+    """One ARAP-interpolated model for every pair of models inside each cluster (Sec. 3.2).
+
+    Each cluster gets one :class:`morphlib.interpolate.PairInterpolator` (one factorisation, with
+    the cotangent weights of its exemplar); its pairs, cut into :func:`pair_tiles`, run on
+    ``workers`` processes.
+
+    Parameters
+    ----------
+    vertices : (N, n, 3) float64
+    F : (m, 3) int64
+    clusters : ShapeSpaces
+    t : float
+    workers : int
+    **interp_kwargs
+        Options of the pair interpolation (``gamma``, ``iterations``, ...).
+
+    Returns
+    -------
+    (P, n, 3) float64
+        One model per pair, clusters in order and each cluster's pairs in
+        :func:`itertools.combinations` order; P = sum_k C(N_k, 2).
+    """
+    tasks, offset = [], 0
+    for c, members in enumerate(clusters.members):
+        size = len(members)
+        for tile in pair_tiles(size):
+            i, j = tile[:, 0], tile[:, 1]
+            # position of pair (i, j) in combinations(range(size), 2)
+            rank = i * size - i * (i + 1) // 2 + (j - i - 1)
+            tasks.append((c, tile, offset + rank))
+        offset += size * (size - 1) // 2
+    n_pairs = offset
+    out = np.empty((n_pairs,) + vertices.shape[1:], dtype=np.float64)
+    state = (vertices, F, clusters, float(t), interp_kwargs)
+    workers = max(1, min(int(workers), len(tasks)))
+    if workers == 1:
+        _PAIR_STATE.update(state=state, cache={})
+        results = map(_interpolate_block, tasks)
+        pool = None
+    else:
+        import multiprocessing
+
+        import sys
+
+        # fork shares the models without copying them; a process running jax threads (the peer
+        # baselines) must spawn instead
+        fork = "fork" in multiprocessing.get_all_start_methods() and "jax" not in sys.modules
+        context = multiprocessing.get_context("fork" if fork else "spawn")
+        pool = context.Pool(workers, initializer=_init_pair_worker, initargs=(state,))
+        results = pool.imap(_interpolate_block, tasks)
+    try:
+        blocks = progress(results, desc="upsample: interpolating pairs", total=len(tasks)) if show_progress \
+            else results
+        for (_, _, positions), block in zip(tasks, blocks):
+            out[positions] = block
+    finally:
+        _PAIR_STATE.clear()
+        if pool is not None:
+            pool.terminate()
+    return out
+
+
+_PAIR_STATE = {}
+
+
+def _init_pair_worker(state):
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    _PAIR_STATE.update(state=state, cache={})
+
+
+def _interpolate_block(task):
+    from .interpolate import PairInterpolator
+
+    vertices, F, clusters, t, interp_kwargs = _PAIR_STATE["state"]
+    c, block, _ = task
+    members = clusters.members[c]
+    cache = _PAIR_STATE["cache"]
+    if c not in cache:
+        cache.clear()  # blocks arrive cluster by cluster: keep one cluster's system
+        exemplar = int(np.flatnonzero(members == clusters.exemplars[c])[0]) \
+            if np.any(members == clusters.exemplars[c]) else 0
+        cache[c] = PairInterpolator(vertices[members], F, weights_from=exemplar, **interp_kwargs)
+    interp = cache[c]
+    interp.reset()
+    return np.stack([interp.pair(i, j, t) for i, j in block])
+
+
+__all__ = ["UpsampleResult", "upsample_database", "interpolate_cluster_pairs", "ShapeSpaces"]

@@ -577,7 +577,7 @@ OPTION_CASES = [
     ("target-out-of-range", ["--target", "99"], "db.npz", "99"),
     ("source-negative", ["--source", "-1"], None, "-1"),
     ("source-superscript", ["--source", "\u00b2"], "db.npz", "no model named"),
-    ("source-unknown-suffix", ["--source", "mesh.stl"], "db.npz", "no model named 'mesh.stl'"),
+    ("source-unknown-suffix", ["--source", "mesh.3ds"], "db.npz", "no model named 'mesh.3ds'"),
     ("source-missing-mesh", ["--source", "{tmp}/nonesuch.obj", "--landmarks", "{tmp}/lm.json"], "nonesuch.obj",
      "file not found"),
     ("source-folder-mesh", ["--source", "{tmp}/dir.obj", "--landmarks", "{tmp}/lm.json"], "dir.obj", "not a regular file"),
@@ -705,5 +705,9 @@ def test_the_shipped_configs_are_valid():
     schema = yaml.safe_load((REPO_ROOT / "workflow" / "schemas" / "config.schema.yaml").read_text())
     base = yaml.safe_load((REPO_ROOT / "config" / "config.yaml").read_text())
     assert not list(Draft202012Validator(schema).iter_errors(base))
-    paper = dict(base, **yaml.safe_load((REPO_ROOT / "config" / "paper.yaml").read_text()))
+    from snakemake.utils import update_config
+
+    paper = yaml.safe_load((REPO_ROOT / "config" / "config.yaml").read_text())
+    update_config(paper, yaml.safe_load((REPO_ROOT / "config" / "paper.yaml").read_text()))  # Snakemake's merge
     assert not list(Draft202012Validator(schema).iter_errors(paper))
+    assert paper["evaluation"]["methods"] == base["evaluation"]["methods"]  # nested keys merge, not replace

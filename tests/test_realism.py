@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from morphlib import pipeline, realism, synthetic
-from morphlib.align import place_chain
+from morphlib.align import place_chain, procrustes
 from morphlib.interpolate import ReferenceGuidedInterpolator, reference_weights
 from morphlib.shape_space import neighbourhood_shapes
 
@@ -99,6 +99,12 @@ def test_place_chain_removes_rigid_jitter_and_never_increases_the_energy(sequenc
     np.testing.assert_array_equal(placed[-1], jittered[-1])
     assert energies[-1] <= ((V[1:] - V[:-1]) ** 2).sum() * (1 + 1e-6)
     assert energies[-1] < 0.1 * energies[0]
+    # the 3×3 bookkeeping of the passes is the placement returned: its sum of squared steps, and
+    # every inner shape is a rigid motion of its input
+    np.testing.assert_allclose(energies[-1], ((placed[1:] - placed[:-1]) ** 2).sum(), rtol=1e-9)
+    for k in range(1, len(V) - 1):
+        R, t = procrustes(jittered[k], placed[k])
+        np.testing.assert_allclose(jittered[k] @ R.T + t, placed[k], atol=1e-10)
 
 
 # ----------------------------------------------------------------------------- small local spaces

@@ -117,14 +117,17 @@ def test_mesh_topology_counts():
     assert topo3.n_components == 1 and topo3.n_boundary_edges == 3
 
 
-def test_input_mesh_must_be_single_closed_component():
+def test_closed_meshes_are_required_only_on_request():
     V, F = icosphere(1)
     lm = np.c_[np.arange(6), np.arange(6)]
     two = (np.r_[V, V + 5.0], np.r_[F, F + len(V)])
-    with pytest.raises(MeshTopologyError, match="target mesh.*2 connected component"):
-        remesh_to_template(V, F, *two, lm)
-    with pytest.raises(MeshTopologyError, match="template mesh.*3 boundary edge"):
-        remesh_to_template(V, F[1:], V, F, lm)
+    with pytest.raises(MeshTopologyError, match="target mesh is not.*2 connected component"):
+        remesh_to_template(V, F, *two, lm, require_closed=True)
+    with pytest.raises(MeshTopologyError, match="template is not.*3 boundary edge"):
+        remesh_to_template(V, F[1:], V, F, lm, require_closed=True)
+    # by default an open template (one face missing) is accepted
+    r = remesh_to_template(V, F[1:], V, F, lm)
+    assert np.allclose(r.V, V, atol=1e-6 * diag(V))
     with pytest.raises(LandmarkError, match="out of range"):
         remesh_to_template(V, F, V, F, np.r_[lm, [[6, 10 ** 6]]])
 

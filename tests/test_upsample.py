@@ -83,7 +83,7 @@ def test_upsampled_count_and_provenance(capsys):
     pairs = {tuple(p) for p in up.provenance[len(V):].tolist()}
     expected = {(i, j) for i in range(9) for j in range(i + 1, 9) if i // 3 == j // 3}
     assert pairs == expected
-    assert "upsample" in capsys.readouterr().err
+    assert capsys.readouterr().err == ""  # progress bars only on a terminal (morphlib.progress)
 
 
 def test_upsample_passes_t_and_kwargs():

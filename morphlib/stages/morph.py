@@ -51,12 +51,13 @@ def variant_database(aligned, experiments_json, variant):
 
 
 def upsample_database(aligned, experiments_json, dataset, variant, output, summary,
-                      max_size=defaults.UPSAMPLE_MAX_SIZE, preference=None, seed=defaults.SEED, interpolation=None):
-    """Sec. 3.2 step 1 on one database variant."""
+                      max_size=defaults.UPSAMPLE_MAX_SIZE, preference=None, seed=defaults.SEED, interpolation=None,
+                      workers=1):
+    """Sec. 3.2 step 1 on one database variant (pairs interpolated by ``workers`` processes)."""
     database, kept = variant_database(aligned, experiments_json, variant)
     start = time.perf_counter()
     result = pipeline.upsample(database.vertices, database.faces, max_size=max_size, preference=preference,
-                               seed=seed, interpolation=interpolation)
+                               seed=seed, interpolation=interpolation, workers=workers)
     seconds = time.perf_counter() - start
     labels = result.labels if result.labels is not None else np.full(len(kept), -1)
     sizes = np.bincount(labels[labels >= 0]) if (labels >= 0).any() else np.array([], dtype=np.int64)
@@ -67,34 +68,47 @@ def upsample_database(aligned, experiments_json, dataset, variant, output, summa
                                 "models": int(len(kept)),
                                 "models_after_interp": int(len(result.vertices)), "upsampled": bool(result.upsampled),
                                 "clusters": int(len(sizes)), "cluster_sizes": sizes.tolist(), "seconds": seconds,
-                                "max_size": max_size})
+                                "max_size": max_size, "workers": int(workers)})
 
 
-def build_shape_spaces(upsampled, output, summary, preference=None, seed=defaults.SEED):
-    """Sec. 3.2 step 2: Affinity Propagation clustering of the upsampled database."""
-    from morphlib.shape_space import cluster_shapes
+def build_shape_spaces(database_npz, aligned, upsampled, dataset, variant, output, summary, preference=None,
+                       seed=defaults.SEED, max_size=defaults.UPSAMPLE_MAX_SIZE, interpolation=None,
+                       reference=defaults.ALIGN_REFERENCE):
+    """Sec. 3.2 step 2: Affinity Propagation clustering of the upsampled database, written with
+    the aligned database as prepared spaces (:func:`morphlib.results.save_spaces`, the file
+    ``morphlib prepare`` writes)."""
+    from morphlib.database import load_database
 
-    vertices = results.load_upsampled(upsampled).vertices
-    start = time.perf_counter()
-    spaces = cluster_shapes(vertices, preference=preference, random_state=seed)
-    seconds = time.perf_counter() - start
-    log(f"{len(vertices)} models -> {spaces.n_clusters} local shape spaces (sizes {spaces.sizes.tolist()})")
-    results.save_shape_spaces(output, spaces)
-    results.save_json(summary, {"models": int(len(vertices)), "local_spaces": int(spaces.n_clusters),
-                                "sizes": spaces.sizes.tolist(), "exemplars": spaces.exemplars.tolist(),
-                                "preference": spaces.preference, "seconds": seconds})
+    up = results.load_upsampled(upsampled)
+    space_db = pipeline.cluster(up, preference=preference, seed=seed)
+    sizes = np.bincount(space_db.labels)
+    log(f"{space_db.n_models} models -> {len(space_db.exemplars)} local shape spaces (sizes {sizes.tolist()})")
+    database = load_database(database_npz, validate=False)
+    aligned_db = load_database(aligned, validate=False)
+    aligned_db.extras = {k: aligned_db.extras[k] for k in ("align_rotations", "align_translations")}
+    config = {"max_size": int(max_size), "preference": preference, "seed": int(seed), "reference": int(reference),
+              "exclude": sorted(set(range(database.n_models)) - set(up.kept.tolist())),
+              "interpolation": pipeline.pair_interpolation(interpolation)}
+    meta = {"variant": "paper", "config": config, "content_hash": pipeline.content_hash(database),
+            "database": str(database_npz), "dataset": dataset, "database_variant": variant,
+            "models": int(database.n_models), "vertices": int(database.n_vertices),
+            "models_after_interp": int(space_db.n_models), "local_spaces": int(len(space_db.exemplars)),
+            "timings": {"cluster_s": space_db.cluster_s}}
+    results.save_spaces(output, pipeline.PreparedSpaces(aligned_db, up.kept, space_db, meta))
+    results.save_json(summary, {"dataset": dataset, "variant": variant, "models": int(space_db.n_models),
+                                "local_spaces": int(len(space_db.exemplars)), "sizes": sizes.tolist(),
+                                "exemplars": space_db.exemplars.tolist(), "preference": preference,
+                                "seconds": space_db.cluster_s})
 
 
-def find_path(aligned, upsampled, spaces, experiments_json, dataset, experiment, output, summary,
-              path_options=None):
+def find_path(aligned, spaces, experiments_json, dataset, experiment, output, summary, path_options=None):
     """Sec. 3.3 for one experiment, with and without local shape spaces (Figure 3)."""
     from morphlib.database import load_database
 
     e = results.load_experiment(experiments_json, experiment)
     database = load_database(aligned, validate=False)
-    up = results.load_upsampled(upsampled)
-    kept = up.kept
-    paper_spaces = results.load_shape_spaces(up, spaces)
+    prepared = results.load_spaces(spaces)
+    kept, paper_spaces = prepared.kept, prepared.space_db
     source, target = database.vertices[e.source], database.vertices[e.target]
     variant, options = pipeline.split_path_config(path_options)
     space_db = pipeline.variant_space_db(paper_spaces, variant)

@@ -6,7 +6,7 @@ from morphlib import pipeline, realism, results
 from morphlib.stages.common import log
 
 
-def evaluate_realism(aligned, experiments_json, upsampled, spaces, dataset, method, output, n_frames=9,
+def evaluate_realism(aligned, experiments_json, spaces, dataset, method, output, n_frames=9,
                      interpolation=None, path_options=None):
     """One method (a path variant or a geometric baseline) on every pair of the dataset's
     protocol: rows of :func:`morphlib.realism.run_pairs` without the ratios."""
@@ -19,7 +19,7 @@ def evaluate_realism(aligned, experiments_json, upsampled, spaces, dataset, meth
     variants = [method] if method in pipeline.PATH_VARIANTS else []
     space_dbs = {}
     if variants:
-        space_dbs[method] = pipeline.variant_space_db(results.load_shape_spaces(upsampled, spaces), method)
+        space_dbs[method] = pipeline.variant_space_db(results.load_spaces(spaces).space_db, method)
         log(f"{method}: {space_dbs[method].n_models} models in {len(space_dbs[method].exemplars)} spaces")
     methods = realism.protocol_methods(database.vertices, database.faces, space_dbs, variants,
                                        [] if variants else [method], n_frames, interpolation,

@@ -197,13 +197,22 @@ def realism_tables(tables, default_variant):
     return md, lines
 
 
+def viewer_link(path, outdir):
+    """Relative link from the report folder to a file under ``results/`` (posix)."""
+    import os
+
+    return Path(os.path.relpath(Path(path).resolve(), Path(outdir).resolve())).as_posix()
+
+
 def make_report(outdir, datasets, upsampled, paths, morphs, metric_files, figures, figure_root="results/figures",
-                transfer=(), transfer_metrics=(), realism=(), default_variant=None):
+                transfer=(), transfer_metrics=(), realism=(), default_variant=None, viewers=(), glbs=()):
     """Write ``table1.csv/md``, ``metrics.csv/md``, ``transfer.md``, ``index.md`` and copies of the
     figures.
 
     ``transfer`` is a flat list of the remeshing, fit and reference summaries of the transfer
     experiments (each names its experiment); ``transfer_metrics`` their morph summaries.
+    ``viewers`` (the viewer pages, ``results/viewer/{dataset}/{experiment}.html``) and ``glbs``
+    (animated glTF exports) are linked from the index where they lie, never copied.
     """
     outdir = Path(outdir)
     t1 = table1(datasets, upsampled, paths, morphs)
@@ -247,6 +256,17 @@ def make_report(outdir, datasets, upsampled, paths, morphs, metric_files, figure
                        "then the plain ARAP interpolation between the remeshed inputs).\n\n"
                        + "\n".join(guidance_sentences(transfer_rows)) + "\n\n" + to_markdown(quality)
                        + "\n## Metrics of the transferred morphs\n\n" + to_markdown(pd.DataFrame(rows)))
+        from morphlib.stages.transfer import REMESH_TARGETS, remeshing_quality_table
+
+        remesh_rows = remeshing_quality_table(transfer)
+        if remesh_rows:
+            transfer_md += ("\n## Remeshing quality\n\nPer remeshed input: self-intersecting face pairs of the "
+                            "input, of the template (the database model) and of the remeshed input; "
+                            "`si_excess_ratio` = (remeshed - template) / input; faces flipped against the input's "
+                            "surface; two-way Hausdorff distance to the input in its bounding-box diagonals; "
+                            "`mode`: registered, or carried from the source's registration (one connectivity). "
+                            f"Targets: {', '.join(f'{k} <= {v}' for k, v in REMESH_TARGETS.items())}.\n\n"
+                            + to_markdown(pd.DataFrame(remesh_rows)))
         save_text(outdir / "transfer.md", transfer_md)
 
     copied = []
@@ -281,6 +301,18 @@ def make_report(outdir, datasets, upsampled, paths, morphs, metric_files, figure
         lines += ["", "## Inputs outside the database", ""] + guidance_sentences(transfer_rows)
     if realism_md:
         lines += ["", "## Realism (visible plausibility protocol)", ""] + realism_lines
+    if viewers or glbs:
+        lines += ["", "## Interactive viewer and glTF exports", "",
+                  "One self-contained page per experiment (every method in sync, shared orbit camera, the path's "
+                  "references, a toggle for self-intersecting faces); the `.glb` files hold the data-driven morph "
+                  "as one mesh with a morph target per frame and an animation (Blender, three.js).", ""]
+        lines += [f"- {Path(p).parent.name} / {Path(p).stem}: [viewer]({viewer_link(p, outdir)})" for p in viewers]
+        lines += [f"- {Path(p).parent.parent.name} / {Path(p).parent.name}: [{Path(p).name}]({viewer_link(p, outdir)})"
+                  for p in glbs]
+        shot = outdir / "figures" / "viewer.png"
+        if shot.is_file():
+            lines += ["", "Screenshot of a viewer page in headless Chromium (`make test-browser`):", "",
+                      "![](figures/viewer.png)"]
     lines += ["", "## Figures", ""]
     for path in copied:
         suffix = "![](" if path.suffix == ".png" else "["

@@ -57,7 +57,9 @@ def remesh_inputs(aligned, input_npz, name, spec, output, summary):
     landmarks, names = input_landmarks(spec, input_npz, len(template), V_in.shape[1])
     remeshed, quality = pipeline.remesh_inputs(database.vertices, database.faces,
                                                [(V_in[source], F_in), (V_in[target], F_in)], [landmarks, landmarks],
-                                               template=0, say=log)
+                                               template=0, say=log,
+                                               names=[f"source mesh (pose {source} of {input_npz})",
+                                                      f"target mesh (pose {target} of {input_npz})"])
     results.save_remeshed(output, remeshed, database.faces, V_in[source], V_in[target], F_in, landmarks)
     results.save_json(summary, {"experiment": name, "source": source, "target": target,
                                 "input_vertices": int(V_in.shape[1]), "template_vertices": int(len(template)),
@@ -81,21 +83,21 @@ def fit_closest_models(aligned, remeshed, name, output, summary, lam=defaults.FI
                                 "lambda": lam, "fit_rms": rms.tolist()})
 
 
-def transfer_references(upsampled, spaces, remeshed, fitted, name, output, summary, path_options=None,
+def transfer_references(spaces, remeshed, fitted, name, output, summary, path_options=None,
                         transfer_method=defaults.TRANSFER_METHOD):
     """Path between the fitted models (Sec. 3.3), references transferred onto the input [SP04]."""
-    up = results.load_upsampled(upsampled)
-    space_db = results.load_shape_spaces(up, spaces)
+    prepared = results.load_spaces(spaces)
+    space_db, faces = prepared.space_db, prepared.aligned.faces
     variant, options = pipeline.split_path_config(path_options)
     refs = pipeline.transfer_references(pipeline.variant_space_db(space_db, variant), results.load_remeshed(remeshed),
-                                        results.load_fitted(fitted), up.faces, options, transfer_method, variant)
+                                        results.load_fitted(fitted), faces, options, transfer_method, variant)
     path = refs.path
     log(f"{len(refs.transfer_from)} references in the database, transferred from {refs.transfer_from}; "
         f"path length {path.length:.5g}")
-    results.save_transferred(output, refs, up.faces)
+    results.save_transferred(output, refs, faces)
     results.save_json(summary, {"experiment": name, "n_references": int(len(refs.transfer_from)),
-                                "transfer_from": refs.transfer_from, "database_models": int(len(up.kept)),
-                                "database_models_after_interp": int(len(up.vertices)),
+                                "transfer_from": refs.transfer_from, "database_models": int(len(prepared.kept)),
+                                "database_models_after_interp": int(space_db.n_models),
                                 "local_spaces": int(space_db.labels.max()) + 1 if len(space_db.labels) else 0,
                                 "path_length_per_iteration": path.lengths.tolist(), "finding_path_s": path.time_s,
                                 "references": [{"cluster": int(c), "members": np.asarray(m).tolist(),
@@ -195,3 +197,33 @@ def guidance_sentences(rows):
                      "database poses that lie between source and target.")
         lines.append("- " + text)
     return lines
+
+
+#: the remeshing-quality targets of the report: excess self-intersections (over the input's own),
+#: flipped faces, Hausdorff distance (input bounding-box diagonals)
+REMESH_TARGETS = {"self_intersection_excess": 2.0, "flipped_faces": 10, "hausdorff": 0.006}
+
+
+def remeshing_quality_table(summaries):
+    """Rows for the report: one per remeshed input (experiment, source/target), from the
+    remeshing summaries among ``summaries`` (other summaries are skipped): self-intersecting face
+    pairs of the input, the template and the remeshed input, the excess ratio
+    ``(remeshed - template) / input``, flipped faces, Hausdorff distance, how it was remeshed, and
+    whether each figure meets :data:`REMESH_TARGETS`."""
+    rows = []
+    for path in summaries:
+        data = results.load_json(path)
+        if "quality" not in data:
+            continue
+        for role in ("source", "target"):
+            q = data["quality"][role]
+            if "self_intersections_remeshed" not in q:
+                continue
+            rows.append({"experiment": data["experiment"], "input": role, "mode": q.get("mode", "registered"),
+                         "si_input": q["self_intersections_input"], "si_template": q["self_intersections_template"],
+                         "si_remeshed": q["self_intersections_remeshed"],
+                         "si_excess_ratio": round(q["self_intersection_excess"], 3),
+                         "flipped_faces": q["flipped_faces"], "hausdorff": round(q["hausdorff"], 5),
+                         "seconds": round(q["seconds"], 1),
+                         "meets_targets": all(q[key] <= limit for key, limit in REMESH_TARGETS.items())})
+    return rows

@@ -46,8 +46,19 @@ def benchmark_speed(output, path_checks, database, upsampled, spaces, experiment
                                  row["peer_s"]))
             checks.append(row)
 
+    def cli_rows(rows, quick):
+        # prepare once, morph many times: the workflow's shape-space file is prepared spaces
+        if quick or not experiments:
+            return
+        from prepared import cli_rows as rows_of
+
+        with np.load(database) as data:
+            n = data["vertices"].shape[1]
+        for variant in ("paper", "chain"):
+            rows += rows_of(spaces, database, experiments[0]["source"], experiments[0]["target"], variant, dataset, n)
+
     with atomic_output(output) as tmp:
-        rows = run(str(tmp), quick=quick, hooks=[path_rows], database=database, mesh=dataset)
+        rows = run(str(tmp), quick=quick, hooks=[path_rows, cli_rows], database=database, mesh=dataset)
     with atomic_output(path_checks) as tmp:
         pd.DataFrame(checks).to_csv(tmp, index=False, float_format="%.6g")
     for row in rows:

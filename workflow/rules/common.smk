@@ -39,11 +39,29 @@ PROCEDURAL_USED = sorted({spec["procedural"] for d, spec in config["catalogue"].
                           if d in DATASETS and "procedural" in spec})
 
 
+def _add_optional_methods():
+    """Peer-library methods of the config's optional lists join the compared methods when their
+    extra is installed; otherwise they are reported once and skipped."""
+    from morphlib.baselines.morphomatics import available
+
+    for section, listed, optional in (("evaluation", "methods", "optional_methods"),
+                                      ("realism", "baselines", "optional_baselines")):
+        extra = [m for m in config[section].get(optional, []) if m not in config[section][listed]]
+        if extra and not available():
+            print(f"morphlib: {', '.join(extra)} skipped ({section}): pip install 'morphlib[peers]'",
+                  file=sys.stderr)
+        elif extra:
+            config[section][listed] = list(config[section][listed]) + extra
+
+
+_add_optional_methods()
+
+
 wildcard_constraints:
     dataset="|".join(sorted(config["catalogue"])),
     variant=r"full|plausibility|realism|fidelity-\d+",
     experiment=r"[A-Za-z0-9_.]+(-\d+)?",
-    method="datadriven|arap|poisson|linear|spacetime",
+    method="datadriven|arap|poisson|linear|spacetime|morphomatics-dcm|morphomatics-fcm",
     realism_method="|".join(config["realism"]["variants"] + config["realism"]["baselines"]) or "none",
     character="|".join(PROCEDURAL) if PROCEDURAL else "none",
 
@@ -220,8 +238,22 @@ def interpolation_params():
     return {k: v for k, v in config["interpolation"].items() if k != "frames"}
 
 
+def viewer_files():
+    """The viewer page of every experiment (rule render_viewer)."""
+    return [f"results/viewer/{d}/{e}.html" for d in DATASETS for e in experiments_of(d)]
+
+
+def glb_files():
+    """The animated glTF of every showcase experiment's data-driven morph (rule export_glb; any
+    other morph on request: results/morph/{dataset}/{experiment}/{method}.glb)."""
+    if "datadriven" not in config["evaluation"]["methods"]:
+        return []
+    return [f"results/morph/{d}/{e}/datadriven.glb" for d in DATASETS for e in showcase_of(d)]
+
+
 def all_outputs():
     outputs = ["results/figures/rank_fit.png", "results/figures/rank_fit.tsv"]
     outputs += expand("results/distances/{dataset}.npz", dataset=DATASETS)
     outputs += ["results/report/index.md"]
+    outputs += viewer_files() + glb_files()
     return outputs

@@ -30,7 +30,7 @@ rule morph_baseline:
         morph="results/morph/{dataset}/{experiment}/{method}.npz",
         summary="results/morph/{dataset}/{experiment}/{method}.json",
     wildcard_constraints:
-        method="arap|poisson|linear|spacetime",
+        method="arap|poisson|linear|spacetime|morphomatics-dcm|morphomatics-fcm",
     params:
         frames=config["interpolation"]["frames"],
     log:

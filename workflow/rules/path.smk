@@ -4,7 +4,6 @@
 rule find_path:
     input:
         aligned="results/aligned/{dataset}.npz",
-        upsampled=lambda wildcards: f"results/upsampled/{wildcards.dataset}/{experiment_variant(wildcards)}.npz",
         spaces=lambda wildcards: f"results/shape_spaces/{wildcards.dataset}/{experiment_variant(wildcards)}.npz",
         experiments="results/experiments/{dataset}.json",
     output:

@@ -6,7 +6,6 @@ rule evaluate_realism:
     input:
         aligned="results/aligned/{dataset}.npz",
         experiments="results/experiments/{dataset}.json",
-        upsampled=lambda wildcards: f"results/upsampled/{wildcards.dataset}/{realism_variant(wildcards.dataset)}.npz",
         spaces=lambda wildcards: f"results/shape_spaces/{wildcards.dataset}/{realism_variant(wildcards.dataset)}.npz",
     output:
         "results/realism/{dataset}/{realism_method}.csv",

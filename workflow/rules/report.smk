@@ -10,6 +10,8 @@ rule make_report:
         else [],
         metrics=metric_files(),
         figures=figure_files(),
+        viewers=viewer_files(),
+        glbs=glb_files(),
         transfer=[f for name in TRANSFER for f in transfer_files(name)],
         realism=expand("results/realism/{dataset}.csv", dataset=REALISM_DATASETS),
         transfer_metrics=[

@@ -28,6 +28,7 @@ rule upsample_database:
     output:
         database="results/upsampled/{dataset}/{variant}.npz",
         summary="results/upsampled/{dataset}/{variant}.json",
+    threads: workflow.cores
     params:
         max_size=lambda wildcards: upsample_max_size(wildcards.dataset, wildcards.variant),
         preference=config["upsample"]["preference"],
@@ -45,13 +46,18 @@ rule upsample_database:
 
 rule build_shape_spaces:
     input:
-        "results/upsampled/{dataset}/{variant}.npz",
+        database="results/database/{dataset}.npz",
+        aligned="results/aligned/{dataset}.npz",
+        upsampled="results/upsampled/{dataset}/{variant}.npz",
     output:
         spaces="results/shape_spaces/{dataset}/{variant}.npz",
         summary="results/shape_spaces/{dataset}/{variant}.json",
     params:
         preference=config["upsample"]["preference"],
         seed=config["seed"],
+        max_size=lambda wildcards: upsample_max_size(wildcards.dataset, wildcards.variant),
+        interpolation=interpolation_params(),
+        reference=config["align"]["reference"],
     log:
         "logs/build_shape_spaces/{dataset}/{variant}.log",
     benchmark:

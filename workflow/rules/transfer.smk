@@ -41,7 +41,6 @@ rule fit_closest_model:
 
 rule transfer_references:
     input:
-        upsampled=lambda wildcards: f"results/upsampled/{TRANSFER[wildcards.name]['database']}/full.npz",
         spaces=lambda wildcards: f"results/shape_spaces/{TRANSFER[wildcards.name]['database']}/full.npz",
         remeshed="results/transfer/{name}/remeshed.npz",
         fitted="results/transfer/{name}/fitted.npz",

@@ -66,8 +66,13 @@ properties:
     properties:
       methods:
         type: array
-        items: {type: string, enum: [datadriven, arap, poisson, linear, spacetime]}
+        items: {type: string, enum: [datadriven, arap, poisson, linear, spacetime, morphomatics-dcm, morphomatics-fcm]}
         minItems: 1
+        uniqueItems: true
+      optional_methods:
+        description: peer-library methods added to `methods` when their extra is installed (pip install 'morphlib[peers]'), skipped otherwise
+        type: array
+        items: {type: string, enum: [morphomatics-dcm, morphomatics-fcm]}
         uniqueItems: true
       plausibility:
         type: object
@@ -116,8 +121,13 @@ properties:
         uniqueItems: true
       baselines:
         type: array
-        items: {type: string, enum: [linear, poisson, arap, spacetime]}
+        items: {type: string, enum: [linear, poisson, arap, spacetime, morphomatics-dcm, morphomatics-fcm]}
         minItems: 1
+        uniqueItems: true
+      optional_baselines:
+        description: peer-library methods added to `baselines` when their extra is installed, skipped otherwise
+        type: array
+        items: {type: string, enum: [morphomatics-dcm, morphomatics-fcm]}
         uniqueItems: true
     required: [pairs_per_class, frames, variants, baselines]
     additionalProperties: false

@@ -2,6 +2,6 @@ from morphlib.stages.common import logged
 from morphlib.stages.transfer import transfer_references
 
 with logged(snakemake):
-    transfer_references(snakemake.input.upsampled, snakemake.input.spaces, snakemake.input.remeshed,
+    transfer_references(snakemake.input.spaces, snakemake.input.remeshed,
                         snakemake.input.fitted, snakemake.wildcards.name, snakemake.output.references,
                         snakemake.output.summary, path_options=snakemake.params.path_options)

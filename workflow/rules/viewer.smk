@@ -1,0 +1,48 @@
+# Interactive viewer pages (one self-contained HTML page per experiment) and animated glTF exports.
+
+
+rule render_viewer:
+    input:
+        morphs=expand(
+            "results/morph/{{dataset}}/{{experiment}}/{method}.npz",
+            method=config["evaluation"]["methods"],
+        ),
+        frames=expand(
+            "results/metrics/{{dataset}}/{{experiment}}/{method}.frames.tsv",
+            method=config["evaluation"]["methods"],
+        ),
+        experiments="results/experiments/{dataset}.json",
+    output:
+        page=report(
+            "results/viewer/{dataset}/{experiment}.html",
+            caption="../report/viewer.rst",
+            category="Interactive viewer",
+            subcategory="{dataset}",
+            labels={"dataset": "{dataset}", "experiment": "{experiment}", "figure": "viewer"},
+        ),
+    params:
+        methods=config["evaluation"]["methods"],
+        camera=camera_params,
+    log:
+        "logs/render_viewer/{dataset}/{experiment}.log",
+    benchmark:
+        "benchmarks/render_viewer/{dataset}/{experiment}.tsv"
+    conda:
+        "../envs/morphlib.yaml"
+    script:
+        "../scripts/render_viewer.py"
+
+
+rule export_glb:
+    input:
+        morph="results/morph/{dataset}/{experiment}/{method}.npz",
+    output:
+        glb="results/morph/{dataset}/{experiment}/{method}.glb",
+    log:
+        "logs/export_glb/{dataset}/{experiment}/{method}.log",
+    benchmark:
+        "benchmarks/export_glb/{dataset}/{experiment}/{method}.tsv"
+    conda:
+        "../envs/morphlib.yaml"
+    script:
+        "../scripts/export_glb.py"
