@@ -72,6 +72,12 @@ def assert_not_blank(pixels):
     assert len(np.unique(pixels.reshape(-1, 3), axis=0)) > 200
 
 
+def animation_done(gd):
+    """A JavaScript test: no animation frame of plotly is queued (the queue exists only while
+    an animation runs)."""
+    return f"!(({gd}._transitionData || {{}})._frameQueue || []).length"
+
+
 def drawn(browser):
     """Wait for two animation frames (the WebGL scenes redraw on the next frame)."""
     browser.evaluate("new Promise(r => requestAnimationFrame(() => requestAnimationFrame(() => r(true))))")
@@ -112,7 +118,7 @@ def test_viewer_page_in_headless_chromium(browser, tmp_path):
     browser.wait_for(f"{gd}._fullLayout.sliders[0].active > 0", timeout=60)
     active = browser.evaluate(f"{gd}._fullLayout.sliders[0].active")
     assert abs(active - 0.85 * (n_frames - 1)) <= 1.5
-    browser.wait_for(f"!{gd}._transitionData._frameQueue.length", timeout=60)
+    browser.wait_for(animation_done(gd), timeout=60)
     drawn(browser)
     second_png = browser.screenshot()
     second = image(second_png)
@@ -162,7 +168,7 @@ def test_viewer_page_in_headless_chromium(browser, tmp_path):
     rail = rect(browser, "#viewer .slider-rail-rect")
     browser.click(rail[0] + 0.3 * rail[2], rail[1] + rail[3] / 2)
     browser.wait_for(f"{gd}._fullLayout.sliders[0].active < {active}", timeout=60)
-    browser.wait_for(f"!{gd}._transitionData._frameQueue.length", timeout=60)
+    browser.wait_for(animation_done(gd), timeout=60)
     assert browser.evaluate(f"{gd}.data.filter(t => t.name.endsWith('self-intersections') && t.visible === true)"
                             ".length") == n_methods
     browser.click(left + width / 2, top + height / 2)
