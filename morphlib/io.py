@@ -548,18 +548,29 @@ def _read_ply_list_element(path, element, data, offset, endian, face_key):
     return values, offset
 
 
+def _rows(fmt, A, chunk=65536):
+    """The rows of ``A (k, c)`` formatted by ``fmt`` (one ``%`` field per column), as one string:
+    the same text as ``numpy.savetxt``, formatted in C a chunk of rows at a time."""
+    A = np.asarray(A)
+    parts = []
+    for lo in range(0, len(A), chunk):
+        block = A[lo:lo + chunk]
+        parts.append((fmt * len(block)) % tuple(block.ravel().tolist()))
+    return "".join(parts)
+
+
 def _write_obj(path, V, F):
     with open(path, "w", encoding="utf-8") as handle:
         handle.write("# written by morphlib\n")
-        np.savetxt(handle, V, fmt="v %.17g %.17g %.17g")
-        np.savetxt(handle, F + 1, fmt="f %d %d %d")
+        handle.write(_rows("v %.17g %.17g %.17g\n", V))
+        handle.write(_rows("f %d %d %d\n", np.asarray(F, dtype=np.int64) + 1))
 
 
 def _write_off(path, V, F):
     with open(path, "w", encoding="utf-8") as handle:
         handle.write(f"OFF\n{len(V)} {len(F)} 0\n")
-        np.savetxt(handle, V, fmt="%.17g %.17g %.17g")
-        np.savetxt(handle, np.column_stack([np.full(len(F), 3), F]), fmt="%d %d %d %d")
+        handle.write(_rows("%.17g %.17g %.17g\n", V))
+        handle.write(_rows("3 %d %d %d\n", np.asarray(F, dtype=np.int64)))
 
 
 def _write_ply(path, V, F):
