@@ -323,7 +323,7 @@ def write_morph_folder(out, frames, faces, summary, fmt="obj"):
     parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.resolve().name}.", dir=parent))
     try:
-        np.savez_compressed(tmp / "frames.npz", vertices=frames, faces=faces)
+        np.savez(tmp / "frames.npz", vertices=frames, faces=faces)  # float64 coordinates barely compress
         if fmt == "glb":
             from morphlib.gltf import write_morph_glb
 
