@@ -97,16 +97,18 @@ def procrustes_batch(X, Y):
         ``Y[k] ≈ X[k] @ R[k].T + t[k]``.
     """
     X = np.asarray(X, dtype=np.float64)
-    Y = np.broadcast_to(np.asarray(Y, dtype=np.float64), X.shape)
-    cx, cy = X.mean(axis=1), Y.mean(axis=1)
-    H = np.einsum("kni,knj->kij", X - cx[:, None], Y - cy[:, None])
+    Y = np.asarray(Y, dtype=np.float64)
+    cx, cy = X.mean(axis=1), Y.mean(axis=-2)
+    # H_k = (X_k - cx_k)ᵀ (Y_k - cy_k) = X_kᵀ (Y_k - cy_k): the centred Y sums to zero
+    H = np.matmul(X.transpose(0, 2, 1), Y - cy[..., None, :])
     U, _, Vt = np.linalg.svd(H)
-    d = np.sign(np.linalg.det(np.einsum("kji,klj->kil", Vt, U)))
+    V = Vt.transpose(0, 2, 1)
+    # reflection fix: flip the singular vector of the smallest singular value when det < 0
+    d = np.sign(np.linalg.det(np.matmul(V, U.transpose(0, 2, 1))))
     d[d == 0] = 1.0
-    Vt = Vt.copy()
-    Vt[:, 2, :] *= d[:, None]
-    R = np.einsum("kji,klj->kil", Vt, U)
-    return R, cy - np.einsum("kj,kij->ki", cx, R)
+    V[:, :, 2] *= d[:, None]
+    R = np.matmul(V, U.transpose(0, 2, 1))
+    return R, np.broadcast_to(cy, cx.shape) - np.einsum("kj,kij->ki", cx, R)
 
 
 def align_to(vertices, target):

@@ -92,6 +92,16 @@ class PathResult:
         return len(self.clusters)
 
 
+def flat_shape(V, n, name):
+    """``V (n, 3)`` checked (shape, finite coordinates) and flattened to (3 n,) float64."""
+    V = np.asarray(V, dtype=np.float64)
+    if V.shape != (n, 3):
+        raise MorphlibError(f"{name} must have shape ({n}, 3), got {V.shape}")
+    if not np.all(np.isfinite(V)):
+        raise MorphlibError(f"{name} has non-finite coordinates")
+    return V.reshape(-1)
+
+
 class ReferencePathFinder:
     """Precomputed database (Gram matrix, cluster blocks) for repeated path searches.
 
@@ -188,12 +198,7 @@ class ReferencePathFinder:
         return K
 
     def _check_shape(self, V, name):
-        V = np.asarray(V, dtype=np.float64)
-        if V.shape != (self.n, 3):
-            raise MorphlibError(f"{name} must have shape ({self.n}, 3), got {V.shape}")
-        if not np.all(np.isfinite(V)):
-            raise MorphlibError(f"{name} has non-finite coordinates")
-        return V.reshape(-1)
+        return flat_shape(V, self.n, name)
 
     @staticmethod
     def _edge_weights(ip, n):
@@ -441,12 +446,7 @@ class SparseReferencePathFinder:
         self._dense = None
 
     def _check_shape(self, V, name):
-        V = np.asarray(V, dtype=np.float64)
-        if V.shape != (self.n, 3):
-            raise MorphlibError(f"{name} must have shape ({self.n}, 3), got {V.shape}")
-        if not np.all(np.isfinite(V)):
-            raise MorphlibError(f"{name} has non-finite coordinates")
-        return V.reshape(-1)
+        return flat_shape(V, self.n, name)
 
     def costs(self, edge_power=1.0):
         """(N, N) CSR edge costs ``max((d̄²)^edge_power, tiny)`` (no edge cost is exactly zero)."""

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .align import procrustes_batch
 from .errors import MorphlibError
 
 
@@ -65,39 +66,11 @@ def align_chunked(vertices, reference=0, out=None, chunk=1024, dtype=np.float32)
     t = np.empty((N, 3))
     for lo in range(0, N, chunk):
         X = np.asarray(vertices[lo:lo + chunk], dtype=np.float64)
-        R[lo:lo + len(X)], t[lo:lo + len(X)] = kabsch_batch(X, target)
+        R[lo:lo + len(X)], t[lo:lo + len(X)] = procrustes_batch(X, target)
         if lo <= reference < lo + len(X):
             R[reference], t[reference] = np.eye(3), 0.0
         out[lo:lo + len(X)] = np.matmul(X, R[lo:lo + len(X)].transpose(0, 2, 1)) + t[lo:lo + len(X), None, :]
     return out, R, t
-
-
-def kabsch_batch(X, Y):
-    """:func:`morphlib.align.procrustes_batch` onto one target with batched matrix products.
-
-    Parameters
-    ----------
-    X : (K, n, 3) float64
-    Y : (n, 3) float64
-
-    Returns
-    -------
-    R : (K, 3, 3) float64
-        Proper rotations.
-    t : (K, 3) float64
-        ``Y ≈ X[k] @ R[k].T + t[k]``.
-    """
-    cx, cy = X.mean(axis=1), Y.mean(axis=0)
-    # H_k = (X_k - cx_k)ᵀ (Y - cy) = X_kᵀ (Y - cy): the centred Y sums to zero
-    H = np.matmul(X.transpose(0, 2, 1), Y - cy)
-    U, _, Vt = np.linalg.svd(H)
-    V = Vt.transpose(0, 2, 1)
-    # reflection fix: flip the singular vector of the smallest singular value when det < 0
-    d = np.sign(np.linalg.det(np.matmul(V, U.transpose(0, 2, 1))))
-    d[d == 0] = 1.0
-    V[:, :, 2] *= d[:, None]
-    R = np.matmul(V, U.transpose(0, 2, 1))
-    return R, cy - np.einsum("kj,kij->ki", cx, R)
 
 
 # ------------------------------------------------------------------------------------ reduce
