@@ -194,3 +194,16 @@ def test_cli_prepare_scalable(tmp_path, tiny_database):
     assert results.load_spaces(spaces).meta["config"]["scalable"] is True
     assert main(["morph", "--spaces", str(spaces), "--source", "0", "--target", "6", "--frames", "4",
                  "--out", str(tmp_path / "m"), "--quiet"]) == 0
+
+
+def test_foreign_inputs_morph_the_same_from_prepared_spaces(tmp_path):
+    from tests.test_foreign import quiet, tubes, write_inputs  # noqa: F401 (the fixture's function)
+
+    database, ends, H, lm = tubes.__wrapped__()
+    paths, lm_file = write_inputs(tmp_path, ends, H, lm, 2.0, np.eye(3), np.zeros(3))
+    options = dict(landmarks=lm_file, n_frames=4, say=quiet, show_progress=False, max_size=10)
+    fresh, summary = pipeline.morph_foreign(database, paths[0], paths[1], **options)
+    prepared = pipeline.prepare(database, max_size=10, show_progress=False)
+    reused, reused_summary = pipeline.morph_foreign(database, paths[0], paths[1], prepared=prepared, **options)
+    assert reused_summary["closest_models"] == summary["closest_models"]
+    assert np.array_equal(reused.frames, fresh.frames)
