@@ -524,20 +524,32 @@ def prepare(database, variant=defaults.PATH_VARIANT, max_size=defaults.UPSAMPLE_
                                   workers=workers)
     aligned_db = MeshDatabase(aligned, database.faces, database.names,
                               {"align_rotations": rotations, "align_translations": translations}, database.path)
-    config = {"max_size": int(max_size), "preference": preference, "seed": int(seed), "reference": int(reference),
-              "exclude": [int(i) for i in np.flatnonzero(~keep)],
-              "interpolation": pair_interpolation(interpolation)}
+    kept = np.flatnonzero(keep).astype(np.int64)
+    config = {"max_size": max_size, "preference": preference, "seed": seed, "reference": reference,
+              "interpolation": interpolation}
     if scalable:
         finder = space_db.finder
         config.update(scalable=True, k=int(finder.k), n_candidates=int(finder.n_candidates))
-    meta = {"variant": variant, "config": config, "content_hash": content_hash(database),
-            "path_options": dict(SCALABLE_PATH_OPTIONS) if scalable else {},
+    timings = {"align_s": align_s, "upsample_s": space_db.upsample_s, "cluster_s": space_db.cluster_s,
+               "total_s": time.perf_counter() - start}
+    meta = spaces_meta(database, variant, space_db, kept, config, timings,
+                       path_options=dict(SCALABLE_PATH_OPTIONS) if scalable else {})
+    return PreparedSpaces(aligned_db, kept, space_db, meta)
+
+
+def spaces_meta(database, variant, space_db, kept, config, timings, **extra):
+    """The ``meta`` of :class:`PreparedSpaces` (JSON-ready): ``variant``, ``config`` (the offline
+    options: ``max_size``, ``preference``, ``seed``, ``reference``, ``interpolation`` as given,
+    ``exclude`` derived from ``kept``), the input's :func:`content_hash`, sizes, ``timings`` and
+    ``extra`` entries."""
+    config = dict(config, max_size=int(config["max_size"]), seed=int(config["seed"]),
+                  reference=int(config["reference"]), interpolation=pair_interpolation(config["interpolation"]),
+                  exclude=[int(i) for i in np.setdiff1d(np.arange(database.n_models), kept)])
+    return {"variant": variant, "config": config, "content_hash": content_hash(database),
             "database": str(database.path) if database.path is not None else None,
             "models": int(database.n_models), "vertices": int(database.n_vertices),
             "models_after_interp": int(space_db.n_models), "local_spaces": int(len(space_db.exemplars)),
-            "timings": {"align_s": align_s, "upsample_s": space_db.upsample_s, "cluster_s": space_db.cluster_s,
-                        "total_s": time.perf_counter() - start}}
-    return PreparedSpaces(aligned_db, np.flatnonzero(keep).astype(np.int64), space_db, meta)
+            "timings": timings, **extra}
 
 
 # ----------------------------------------------------------------------------------- online steps

@@ -86,14 +86,10 @@ def build_shape_spaces(database_npz, aligned, upsampled, dataset, variant, outpu
     database = load_database(database_npz, validate=False)
     aligned_db = load_database(aligned, validate=False)
     aligned_db.extras = {k: aligned_db.extras[k] for k in ("align_rotations", "align_translations")}
-    config = {"max_size": int(max_size), "preference": preference, "seed": int(seed), "reference": int(reference),
-              "exclude": sorted(set(range(database.n_models)) - set(up.kept.tolist())),
-              "interpolation": pipeline.pair_interpolation(interpolation)}
-    meta = {"variant": "paper", "config": config, "content_hash": pipeline.content_hash(database),
-            "database": str(database_npz), "dataset": dataset, "database_variant": variant,
-            "models": int(database.n_models), "vertices": int(database.n_vertices),
-            "models_after_interp": int(space_db.n_models), "local_spaces": int(len(space_db.exemplars)),
-            "timings": {"cluster_s": space_db.cluster_s}}
+    config = {"max_size": max_size, "preference": preference, "seed": seed, "reference": reference,
+              "interpolation": interpolation}
+    meta = pipeline.spaces_meta(database, "paper", space_db, up.kept, config, {"cluster_s": space_db.cluster_s},
+                                dataset=dataset, database_variant=variant)
     results.save_spaces(output, pipeline.PreparedSpaces(aligned_db, up.kept, space_db, meta))
     results.save_json(summary, {"dataset": dataset, "variant": variant, "models": int(space_db.n_models),
                                 "local_spaces": int(len(space_db.exemplars)), "sizes": sizes.tolist(),
