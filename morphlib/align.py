@@ -173,7 +173,7 @@ def place_chain(shapes, sweeps=200, tol=1e-9):
     centres = S.mean(axis=1)
     centred = S - centres[:, None]
     norms = (centred ** 2).sum(axis=(1, 2))
-    C = np.einsum("kni,knj->kij", centred[:-1], centred[1:])
+    C = np.swapaxes(centred[:-1], 1, 2) @ centred[1:]  # (K-1, 3, 3): S̄_kᵀ S̄_{k+1}
     R = np.tile(np.eye(3), (K, 1, 1))
     p = centres.copy()
 
@@ -181,6 +181,14 @@ def place_chain(shapes, sweeps=200, tol=1e-9):
         cross = np.einsum("kij,kij->k", R[:-1] @ C, R[1:])
         return float(max((norms[:-1] + norms[1:] - 2.0 * cross).sum(), 0.0) + n * ((p[1:] - p[:-1]) ** 2).sum())
 
+    from morphlib import kernels
+
+    if kernels.AVAILABLE:
+        out = np.empty(sweeps + 1)
+        count = kernels.chain_sweeps(np.ascontiguousarray(C), R, p, norms, float(n), int(sweeps), float(tol), out)
+        X = S.copy()
+        X[1:-1] = centred[1:-1] @ np.swapaxes(R[1:-1], 1, 2) + p[1:-1, None, :]
+        return X, out[:count].tolist()
     energies = [energy()]
     for _ in range(sweeps if K > 2 else 0):
         for k in range(1, K - 1):
@@ -192,5 +200,5 @@ def place_chain(shapes, sweeps=200, tol=1e-9):
         if energies[-2] - energies[-1] <= tol * max(energies[-2], 1e-300):
             break
     X = S.copy()
-    X[1:-1] = np.einsum("kni,kji->knj", centred[1:-1], R[1:-1]) + p[1:-1, None, :]
+    X[1:-1] = centred[1:-1] @ np.swapaxes(R[1:-1], 1, 2) + p[1:-1, None, :]
     return X, energies

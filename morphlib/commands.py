@@ -315,7 +315,7 @@ def write_morph_folder(out, frames, faces, summary, fmt="obj"):
     Everything is written to a temporary sibling folder first. A new ``out`` is that folder
     renamed; an earlier morph output gets the new files moved in one by one and loses only its
     own stale ``frame_*`` files: nothing the tool did not write is ever deleted."""
-    from morphlib.io import write_mesh
+    from morphlib.io import write_mesh_sequence
 
     out = Path(out)
     check_output_folder(out)
@@ -328,8 +328,8 @@ def write_morph_folder(out, frames, faces, summary, fmt="obj"):
             from morphlib.gltf import write_morph_glb
 
             write_morph_glb(tmp / "morph.glb", frames, faces)
-        for k, V in enumerate(frames if fmt != "glb" else []):
-            write_mesh(tmp / f"frame_{k:03d}.{fmt}", V, faces)
+        if fmt != "glb":
+            write_mesh_sequence([tmp / f"frame_{k:03d}.{fmt}" for k in range(len(frames))], frames, faces)
         (tmp / "summary.json").write_text(json.dumps(summary, indent=2, default=json_default) + "\n")
         if not out.exists():
             try:

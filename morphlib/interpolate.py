@@ -272,6 +272,7 @@ class ReferenceGuidedInterpolator:
         self.record_energy = record_energy
         self.warm_start = bool(warm_start)
         self._rotations = {}  # reference index -> (3, n, 3) transposed stacked rotations
+        self._last_reference = None  # the reference of the latest local step
         self.system = ARAPSystem(refs[weights_from], F, self.gamma, clamp=clamp, backend=backend)
         self.factor_s = self.system.factor_s
         self.compiled = kernels.AVAILABLE if compiled is None else bool(compiled)
@@ -329,6 +330,11 @@ class ReferenceGuidedInterpolator:
         else:
             P = self.operators.covariance(X, k)
         R = self._rotations.get(k) if self.warm_start else None
+        previous = self._rotations.get(self._last_reference) if R is None and self.compiled else None
+        if previous is not None and self.warm_start:
+            # a reference's first local step starts from the last reference solved (its neighbour
+            # on the path, so near): Newton refinement, with SVD where it does not converge
+            R = self._rotations[k] = previous.copy()
         if R is None:
             R = np.ascontiguousarray(best_rotations_stacked(P).transpose(2, 1, 0))
             self._rotations[k] = R
@@ -340,6 +346,7 @@ class ReferenceGuidedInterpolator:
                 R[:, bad] = best_rotations_stacked(np.ascontiguousarray(P[:, bad])).transpose(2, 1, 0)
         else:
             refine_rotations_stacked(P, R, out=R)
+        self._last_reference = k
         return R
 
     def _add_rotation_rhs(self, b, R, k, omega):

@@ -1,8 +1,8 @@
 """Reading and writing triangle meshes: OBJ, OFF, PLY (ascii and binary) and STL (read only).
 
 Reading goes through trimesh (:mod:`morphlib.io_library`, ``process=False``) for plain triangle
-OBJ and OFF files and for STL; anything else (quads, relative OBJ indices, comments, every
-malformed file) and PLY go through the strict readers below, which name the problem. Vertex order is kept exactly as
+OBJ, OFF and binary PLY files and for STL; anything else (quads, relative OBJ indices, comments,
+ascii PLY, every malformed file) goes through the strict readers below, which name the problem. Vertex order is kept exactly as
 stored: no merging, no reordering, no removal (STL, which stores three corners per triangle, has
 its identical corners merged in order of first appearance). Polygons with more than three corners
 are fan-triangulated and reported through ``warnings``. Every error is a
@@ -22,9 +22,9 @@ from morphlib.errors import MeshFormatError, located
 MESH_SUFFIXES = (".obj", ".off", ".ply", ".stl")
 #: suffixes :func:`write_mesh` writes
 WRITE_SUFFIXES = (".obj", ".off", ".ply")
-#: suffixes read through trimesh first; binary PLY stays with the numpy reader below, which reads
-#: it 6-8x faster than trimesh (workflow/benchmarks/read_speed.py --format ply)
-LIBRARY_SUFFIXES = (".obj", ".off")
+#: suffixes read through trimesh first (binary PLY through its exchange-level loader, which skips
+#: building a Trimesh: workflow/benchmarks/read_speed.py --format ply)
+LIBRARY_SUFFIXES = (".obj", ".off", ".ply")
 
 _PLY_TYPES = {
     "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1",
@@ -148,6 +148,31 @@ def write_mesh(path, V, F):
     with atomic_output(path) as tmp:
         writers[suffix](tmp, V, F)
     return path
+
+
+def write_mesh_sequence(paths, frames, F):
+    """Write every frame of a morph with the same faces: one atomic :func:`write_mesh` each, with
+    the face lines of text formats formatted once for all of them.
+
+    Parameters
+    ----------
+    paths : sequence of str or Path
+        One ``.obj``, ``.off`` or ``.ply`` path per frame (one suffix for all).
+    frames : (T, n, 3) array_like of float
+    F : (m, 3) array_like of int
+    """
+    paths = [Path(p) for p in paths]
+    suffixes = {p.suffix.lower() for p in paths}
+    F = np.asarray(F, dtype=np.int64)
+    if len(suffixes) != 1 or not suffixes <= {".obj", ".off"}:
+        return [write_mesh(p, V, F) for p, V in zip(paths, frames)]
+    suffix = suffixes.pop()
+    faces = _rows("f %d %d %d\n", F + 1) if suffix == ".obj" else _rows("3 %d %d %d\n", F)
+    writer = _write_obj if suffix == ".obj" else _write_off
+    for p, V in zip(paths, frames):
+        with atomic_output(p) as tmp:
+            writer(tmp, np.asarray(V, dtype=np.float64), F, faces)
+    return paths
 
 
 class atomic_output:
@@ -559,18 +584,18 @@ def _rows(fmt, A, chunk=65536):
     return "".join(parts)
 
 
-def _write_obj(path, V, F):
+def _write_obj(path, V, F, face_text=None):
     with open(path, "w", encoding="utf-8") as handle:
         handle.write("# written by morphlib\n")
         handle.write(_rows("v %.17g %.17g %.17g\n", V))
-        handle.write(_rows("f %d %d %d\n", np.asarray(F, dtype=np.int64) + 1))
+        handle.write(face_text if face_text is not None else _rows("f %d %d %d\n", np.asarray(F, dtype=np.int64) + 1))
 
 
-def _write_off(path, V, F):
+def _write_off(path, V, F, face_text=None):
     with open(path, "w", encoding="utf-8") as handle:
         handle.write(f"OFF\n{len(V)} {len(F)} 0\n")
         handle.write(_rows("%.17g %.17g %.17g\n", V))
-        handle.write(_rows("3 %d %d %d\n", np.asarray(F, dtype=np.int64)))
+        handle.write(face_text if face_text is not None else _rows("3 %d %d %d\n", np.asarray(F, dtype=np.int64)))
 
 
 def _write_ply(path, V, F):

@@ -236,3 +236,50 @@ if AVAILABLE:
             b[i, 0] += omega * s0
             b[i, 1] += omega * s1
             b[i, 2] += omega * s2
+
+    @_jit
+    def chain_sweeps(C, R, p, norms, n, sweeps, tol, energies):  # pragma: no cover - compiled
+        """The passes of :func:`morphlib.align.place_chain` on its 3×3 bookkeeping, in place.
+
+        ``C (K-1, 3, 3)`` neighbour covariances, ``R (K, 3, 3)`` rotations, ``p (K, 3)`` centroids,
+        ``norms (K,)``; ``energies`` (at least ``sweeps + 1`` long) receives the sum before the first
+        pass and after each. Returns the number of energies written.
+        """
+        K = R.shape[0]
+
+        def energy():
+            total = 0.0
+            for k in range(K - 1):
+                cross = 0.0
+                RC = R[k] @ C[k]
+                for a in range(3):
+                    for b in range(3):
+                        cross += RC[a, b] * R[k + 1, a, b]
+                total += norms[k] + norms[k + 1] - 2.0 * cross
+            steps = 0.0
+            for k in range(K - 1):
+                for a in range(3):
+                    d = p[k + 1, a] - p[k, a]
+                    steps += d * d
+            return max(total, 0.0) + n * steps
+
+        energies[0] = energy()
+        count = 1
+        if K <= 2:
+            return count
+        for _ in range(sweeps):
+            for k in range(1, K - 1):
+                H = 0.5 * (C[k - 1].T @ R[k - 1].T + C[k] @ R[k + 1].T)
+                U, _, Vt = np.linalg.svd(H)
+                A = Vt.T.copy()
+                B = U.T.copy()
+                if np.linalg.det(A @ B) < 0.0:  # reflection fix, as align._proper_rotation
+                    A[:, 2] = -A[:, 2]
+                R[k] = A @ B
+                for a in range(3):
+                    p[k, a] = 0.5 * (p[k - 1, a] + p[k + 1, a])
+            energies[count] = energy()
+            count += 1
+            if energies[count - 2] - energies[count - 1] <= tol * max(energies[count - 2], 1e-300):
+                break
+        return count

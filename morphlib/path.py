@@ -118,9 +118,12 @@ class ReferencePathFinder:
     centre : (3 n,) float64, optional
         The vector subtracted from every flattened model before ``gram`` was computed (default
         zero); see :attr:`centre`.
+    symmetric : bool
+        ``gram`` is exactly symmetric already (a stored :attr:`K`): used as given, not averaged
+        with its transpose (which would return the same bits).
     """
 
-    def __init__(self, vertices, labels, gram=None, centre=None):
+    def __init__(self, vertices, labels, gram=None, centre=None, symmetric=False):
         vertices = np.asarray(vertices, dtype=np.float64)
         if vertices.ndim != 3 or vertices.shape[2] != 3 or len(vertices) == 0:
             raise MorphlibError(f"vertices must be a non-empty (N, n, 3) stack, got {vertices.shape}")
@@ -138,7 +141,7 @@ class ReferencePathFinder:
             if K.shape != (self.N, self.N):
                 raise MorphlibError(f"gram must be ({self.N}, {self.N}), got {K.shape}")
             self.centre = np.zeros(self.X.shape[1]) if centre is None else np.asarray(centre, dtype=np.float64)
-            self._K = 0.5 * (K + K.T)
+            self._K = K if symmetric else 0.5 * (K + K.T)
         self.cluster_labels, inverse = np.unique(labels, return_inverse=True)
         self.labels = inverse.astype(np.int64)
         self.members = [np.flatnonzero(self.labels == k) for k in range(len(self.cluster_labels))]
@@ -173,8 +176,10 @@ class ReferencePathFinder:
         K[:N, :N] = self.K
         rows = []
         for shape in (S, T):
-            hit = np.flatnonzero(np.all(self.X == shape, axis=1))
-            rows.append(int(hit[0]) if len(hit) else None)
+            # first-coordinate filter, then whole rows: one page per model of a memory-mapped X
+            candidates = np.flatnonzero(self.X[:, 0] == shape[0])
+            hit = [int(i) for i in candidates if np.array_equal(self.X[i], shape)]
+            rows.append(hit[0] if hit else None)
         ext = np.stack([S, T]) - self.centre
         cross = None
         if rows[0] is None or rows[1] is None:

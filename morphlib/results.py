@@ -164,7 +164,7 @@ def load_upsampled(path):
 
 
 #: identifies a prepared-spaces file and its layout (:func:`save_spaces`)
-SPACES_FORMAT, SPACES_VERSION = "morphlib-spaces", 1
+SPACES_FORMAT, SPACES_VERSION = "morphlib-spaces", 2
 #: the Gram matrix of the path search is stored for spaces of at most this many models
 SPACES_GRAM_MAX = 8000
 
@@ -174,8 +174,10 @@ def save_spaces(path, prepared):
     memory-mapped, :func:`load_spaces`).
 
     Keys: the aligned database (``vertices``, ``faces``, ``names``, ``align_rotations``,
-    ``align_translations``), ``kept``, the spaces (``interpolated`` models after the kept
-    originals, ``provenance``, ``labels``, ``exemplars``, ``upsample_labels``), what the path
+    ``align_translations``), ``kept``, the spaces (``space_vertices``, the kept originals then the
+    interpolated models, stored whole so that loading maps them instead of concatenating; absent
+    when the spaces are the aligned database itself; ``provenance``, ``labels``, ``exemplars``,
+    ``upsample_labels``), what the path
     search needs (``gram`` and ``gram_centre`` of :class:`~morphlib.path.ReferencePathFinder`, or
     the sparse ``graph_*`` of the scalable spaces) and ``meta`` (JSON: format, version, variant,
     config, content hash of the input database, timings).
@@ -184,11 +186,12 @@ def save_spaces(path, prepared):
     K = len(prepared.kept)
     arrays = {"vertices": db.vertices, "faces": db.faces, "names": db.names,
               "align_rotations": db.extras["align_rotations"], "align_translations": db.extras["align_translations"],
-              "kept": np.asarray(prepared.kept, dtype=np.int64),
-              "interpolated": np.asarray(space_db.vertices[K:]), "provenance": space_db.provenance,
+              "kept": np.asarray(prepared.kept, dtype=np.int64), "provenance": space_db.provenance,
               "labels": space_db.labels, "exemplars": space_db.exemplars,
               "upsample_labels": space_db.upsample_labels if space_db.upsample_labels is not None
               else np.full(K, -1, dtype=np.int64)}
+    if space_db.n_models != K or K != len(db.vertices):
+        arrays["space_vertices"] = np.asarray(space_db.vertices)
     if space_db.graph is not None:
         graph = space_db.graph.tocsr()
         arrays.update(graph_data=graph.data, graph_indices=graph.indices, graph_indptr=graph.indptr,
@@ -232,7 +235,7 @@ def load_spaces(path, mmap=False):
         raise MorphlibError(f"{path}: prepared spaces of format {meta.get('format')!r} version "
                             f"{meta.get('version')!r}; this morphlib reads {SPACES_FORMAT!r} version {SPACES_VERSION} "
                             "(run morphlib prepare again)")
-    missing = [k for k in ("vertices", "faces", "names", "kept", "interpolated", "provenance", "labels", "exemplars")
+    missing = [k for k in ("vertices", "faces", "names", "kept", "provenance", "labels", "exemplars")
                if k not in arrays]
     if missing:
         raise MorphlibError(f"{path}: incomplete prepared spaces (missing {', '.join(missing)})")
@@ -242,11 +245,10 @@ def load_spaces(path, mmap=False):
     aligned.extras = {k: np.asarray(arrays[k]) for k in ("align_rotations", "align_translations")}
     aligned.path = meta.get("database")
     kept = np.asarray(arrays["kept"], dtype=np.int64)
-    interpolated = arrays["interpolated"]
-    if len(interpolated) == 0 and len(kept) == len(aligned.vertices):
-        vertices = aligned.vertices
-    else:
-        vertices = np.concatenate([np.asarray(aligned.vertices[kept]), np.asarray(interpolated)])
+    vertices = arrays.get("space_vertices", aligned.vertices)
+    if len(vertices) != len(arrays["provenance"]):
+        raise MorphlibError(f"{path}: incomplete prepared spaces ({len(vertices)} models for "
+                            f"{len(arrays['provenance'])} provenance rows)")
     labels = np.asarray(arrays["upsample_labels"])
     space_db = ShapeSpaceDatabase(vertices, np.asarray(arrays["provenance"]), np.asarray(arrays["labels"]),
                                   np.asarray(arrays["exemplars"]), labels if (labels >= 0).any() else None,
@@ -271,7 +273,7 @@ def load_spaces(path, mmap=False):
         from morphlib.path import ReferencePathFinder
 
         space_db._finder = ReferencePathFinder(vertices, space_db.labels, gram=np.asarray(arrays["gram"]),
-                                               centre=np.asarray(arrays["gram_centre"]))
+                                               centre=np.asarray(arrays["gram_centre"]), symmetric=True)
     return PreparedSpaces(aligned, kept, space_db, meta, str(path))
 
 

@@ -158,9 +158,8 @@ def test_malformed_stl_is_a_one_line_error(tmp_path):
     assert "bad.stl" in str(info.value) and "\n" not in str(info.value)
 
 
-@pytest.mark.parametrize("suffix, through_library", [(".obj", True), (".off", True), (".ply", False)])
-def test_read_mesh_routes_obj_and_off_through_the_library_and_ply_through_numpy(tmp_path, monkeypatch, suffix,
-                                                                               through_library):
+@pytest.mark.parametrize("suffix", [".obj", ".off", ".ply"])
+def test_read_mesh_routes_plain_files_through_the_library(tmp_path, monkeypatch, suffix):
     import morphlib.io as mio
 
     V, F = icosphere(1)
@@ -169,9 +168,24 @@ def test_read_mesh_routes_obj_and_off_through_the_library_and_ply_through_numpy(
     real = io_library.library_read
     monkeypatch.setattr(io_library, "library_read", lambda p, s: calls.append(s) or real(p, s))
     strict = {".obj": "_read_obj", ".off": "_read_off", ".ply": "_read_ply"}[suffix]
-    if through_library:  # the strict parser must not run at all
-        monkeypatch.setattr(mio, strict, lambda p: (_ for _ in ()).throw(AssertionError("strict reader ran")))
+    # the strict parser must not run at all
+    monkeypatch.setattr(mio, strict, lambda p: (_ for _ in ()).throw(AssertionError("strict reader ran")))
     V2, F2 = read_mesh(path)
     np.testing.assert_array_equal(V2, V)
     np.testing.assert_array_equal(F2, F)
-    assert calls == ([suffix] if through_library else [])
+    assert calls == [suffix]
+
+
+@pytest.mark.parametrize("suffix", [".obj", ".off", ".ply"])
+def test_write_mesh_sequence_writes_the_bytes_of_write_mesh(tmp_path, suffix):
+    from morphlib.io import write_mesh_sequence
+
+    V, F = icosphere(1)
+    frames = np.stack([V * (1 + 0.1 * k) + k for k in range(3)])
+    paths = write_mesh_sequence([tmp_path / f"s{k}{suffix}" for k in range(3)], frames, F)
+    for k, path in enumerate(paths):
+        single = write_mesh(tmp_path / f"w{k}{suffix}", frames[k], F)
+        assert path.read_bytes() == single.read_bytes()
+        V2, F2 = read_mesh(path)
+        np.testing.assert_array_equal(V2, frames[k])
+        np.testing.assert_array_equal(F2, F)

@@ -182,14 +182,14 @@ def test_an_interrupted_write_leaves_nothing_behind(tmp_path, moved_db, monkeypa
     moved_db.save_npz(db_path)
     calls = []
 
-    def interrupted(path, V, F):
+    def interrupted(path, *args):
         calls.append(path)
         if len(calls) == 2:
             _terminate(15, None)  # what SIGTERM does while frames are written
-        return original(path, V, F)
+        return original(path, *args)
 
-    original = morphlib.io.write_mesh
-    monkeypatch.setattr(morphlib.io, "write_mesh", interrupted)
+    original = morphlib.io._write_obj
+    monkeypatch.setattr(morphlib.io, "_write_obj", interrupted)
     out = tmp_path / "out"
     assert main(["morph", "--database", str(db_path), "--source", "0", "--target", "5", "--method", "linear",
                  "--frames", "4", "--out", str(out), "--quiet"]) == 143

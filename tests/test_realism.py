@@ -107,6 +107,24 @@ def test_place_chain_removes_rigid_jitter_and_never_increases_the_energy(sequenc
         np.testing.assert_allclose(jittered[k] @ R.T + t, placed[k], atol=1e-10)
 
 
+def test_place_chain_compiled_passes_match_the_numpy_passes(sequence, monkeypatch):
+    from morphlib import kernels
+
+    if not kernels.AVAILABLE:
+        pytest.skip("numba is not installed: only the numpy passes exist")
+    V, _ = sequence
+    rng = np.random.default_rng(2)
+    jittered = V.copy()
+    for k in range(1, len(V) - 1):
+        jittered[k] = V[k] @ synthetic.random_rotation(rng).T + rng.normal(scale=0.2, size=3)
+    compiled, e_compiled = place_chain(jittered)
+    monkeypatch.setattr(kernels, "AVAILABLE", False)
+    numpy_placed, e_numpy = place_chain(jittered)
+    assert len(e_compiled) == len(e_numpy)
+    np.testing.assert_allclose(e_compiled, e_numpy, rtol=1e-9)
+    np.testing.assert_allclose(compiled, numpy_placed, atol=1e-9)
+
+
 # ----------------------------------------------------------------------------- small local spaces
 def test_neighbourhood_groups_hold_only_mutually_near_models(sequence):
     V, _ = sequence
