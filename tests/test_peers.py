@@ -87,3 +87,21 @@ def test_cli_offers_the_peer_methods(tmp_path, capsys):
     assert frames.shape == (3,) + V.shape[1:]
     R, t = procrustes(V[3], frames[-1])  # the last frame is the target, placed with the source
     np.testing.assert_allclose(V[3] @ R.T + t, frames[-1], atol=1e-6)
+
+
+@needs_peers
+def test_compiled_kernels_are_cached_on_disk(tmp_path, monkeypatch):
+    import os
+    import subprocess
+    import sys
+
+    cache = tmp_path / "jax"
+    script = ("import numpy as np; from morphlib.synthetic import bent_cylinder_database; "
+              "from morphlib.baselines.morphomatics import morphomatics_interpolate; "
+              "V, F = bent_cylinder_database(angles=np.linspace(0, 1.0, 2), n_around=8, n_along=6); "
+              "morphomatics_interpolate(V[0], V[1], F, [0.0, 0.5, 1.0], method='morphomatics-dcm')")
+    env = {**os.environ, "MORPHLIB_JAX_CACHE": str(cache), "JAX_PLATFORMS": "cpu"}
+    subprocess.run([sys.executable, "-c", script], check=True, env=env, capture_output=True)
+    assert cache.is_dir() and any(cache.iterdir())
+    monkeypatch.setenv("MORPHLIB_JAX_CACHE", "")
+    assert mm.jax_cache_dir() is None

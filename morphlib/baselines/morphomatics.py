@@ -25,8 +25,20 @@ from morphlib.errors import MorphlibError
 SPACES = {"morphomatics-dcm": "DifferentialCoords", "morphomatics-fcm": "FundamentalCoords"}
 
 
+def jax_cache_dir():
+    """Folder of jax's persistent compilation cache: ``$MORPHLIB_JAX_CACHE``, by default
+    ``~/.cache/morphlib/jax``; None (no cache) when that variable is set empty. Every process that
+    morphs a mesh of a size seen before then loads its compiled kernels instead of compiling them."""
+    import os
+    from pathlib import Path
+
+    folder = os.environ.get("MORPHLIB_JAX_CACHE", str(Path.home() / ".cache" / "morphlib" / "jax"))
+    return folder or None
+
+
 def import_morphomatics(method):
-    """The ``morphomatics.manifold`` and ``morphomatics.geom`` modules, with jax in float64.
+    """The ``morphomatics.manifold`` and ``morphomatics.geom`` modules, with jax in float64 and its
+    compilation cache in :func:`jax_cache_dir`.
 
     Raises
     ------
@@ -37,6 +49,10 @@ def import_morphomatics(method):
         import jax
 
         jax.config.update("jax_enable_x64", True)
+        cache = jax_cache_dir()
+        if cache is not None:
+            jax.config.update("jax_compilation_cache_dir", cache)
+            jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
         from morphomatics import geom, manifold
     except ImportError:
         raise MorphlibError(f"--method {method} needs the [peers] extra: pip install 'morphlib[peers]'") from None
