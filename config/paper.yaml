@@ -19,8 +19,9 @@ path:
   tol: 1.0e-9
 
 # Peer library (morphomatics 4.x geodesics in differential and fundamental coordinates), compared
-# beside the others in every experiment when the extra is installed (pip install 'morphlib[peers]');
-# skipped otherwise. In the realism protocol it is opt-in, being ~170 more morphs at 10-80 s each:
+# beside the others on the showcase experiments when the extra is installed (pip install
+# 'morphlib[peers]'); skipped otherwise. In the realism protocol it is opt-in, being ~170 more
+# morphs at 10-80 s each:
 #   --config 'realism={optional_baselines: [morphomatics-dcm, morphomatics-fcm]}'
 evaluation:
   optional_methods: [morphomatics-dcm, morphomatics-fcm]

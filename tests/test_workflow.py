@@ -42,6 +42,23 @@ def test_missing_real_dataset_is_reported_and_skipped(tmp_path):
     assert "dataset 'sumner_horse_gallop' unavailable" in result.stderr
 
 
+def test_peer_methods_are_compared_on_the_showcase_experiments_only():
+    from morphlib.baselines.morphomatics import available
+
+    result = run_snakemake("-n", "--cores", "2", "--config", "datasets=[default]",
+                           "evaluation={optional_methods: [morphomatics-dcm]}")
+    text = result.stdout + result.stderr
+    if not available():
+        assert "morphomatics-dcm skipped (evaluation)" in text
+        return
+    import re
+
+    peer_jobs = set(re.findall(r"results/morph/default/([A-Za-z0-9_.-]+)/morphomatics-dcm\.npz", text))
+    config = yaml.safe_load((REPO / "config" / "config.yaml").read_text())
+    showcase = {e["name"] for e in config["catalogue"]["default"]["experiments"]}
+    assert peer_jobs == showcase
+
+
 def tiny_workflow(tmp_path, n_models=8):
     """A working directory with a bent-cylinder sequence dataset and a small config that runs it."""
     from morphlib.synthetic import bent_cylinder_database

@@ -49,7 +49,8 @@ def evaluate_morph(morph, aligned, upsampled, experiments_json, dataset, experim
 def plot_experiment(morphs, methods, experiments_json, experiment, figure, gifs, strip, up="y", azimuth=30.0,
                     elevation=15.0, n_columns=8):
     """Figures 4/6-9 analogue (one row per method, self-intersecting faces in red), a strip of the
-    first method's morph (every frame) and one GIF per method."""
+    first method's morph (every frame) and one GIF for each of the first ``len(gifs)`` methods
+    (the workflow's peer methods, listed last, get none)."""
     from morphlib.figures import column_indices, plot_method_comparison, plot_morph_strip, save_morph_gif
     from morphlib.metrics import self_intersecting_faces
     from morphlib.render import Camera
@@ -70,6 +71,8 @@ def plot_experiment(morphs, methods, experiments_json, experiment, figure, gifs,
                         elevation=elevation, up=up)
     title = f"{experiment}: model {e.source} -> {e.target} ({e.protocol}); red = self-intersecting faces"
     plot_method_comparison(rows, F, figure, columns=columns, face_highlight=highlight, camera=camera, title=title)
+    if len(gifs) > len(rows):
+        raise ValueError(f"{len(gifs)} GIFs asked for {len(rows)} methods")
     for (method, frames), gif in zip(rows.items(), gifs):
         save_morph_gif(frames, F, gif, camera=camera, size=(240, 240))
     first = next(iter(rows))

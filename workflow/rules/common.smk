@@ -39,22 +39,27 @@ PROCEDURAL_USED = sorted({spec["procedural"] for d, spec in config["catalogue"].
                           if d in DATASETS and "procedural" in spec})
 
 
-def _add_optional_methods():
-    """Peer-library methods of the config's optional lists join the compared methods when their
-    extra is installed; otherwise they are reported once and skipped."""
+def _optional_methods():
+    """Peer-library methods of the config's optional lists, when their extra is installed (else
+    reported once and skipped). The realism protocol's join its baselines; the evaluation's are
+    compared on the showcase experiments (:func:`methods_of`), being slow (10-80 s a morph)."""
     from morphlib.baselines.morphomatics import available
 
+    enabled = {}
     for section, listed, optional in (("evaluation", "methods", "optional_methods"),
                                       ("realism", "baselines", "optional_baselines")):
         extra = [m for m in config[section].get(optional, []) if m not in config[section][listed]]
         if extra and not available():
             print(f"morphlib: {', '.join(extra)} skipped ({section}): pip install 'morphlib[peers]'",
                   file=sys.stderr)
-        elif extra:
-            config[section][listed] = list(config[section][listed]) + extra
+            extra = []
+        enabled[section] = extra
+    config["realism"]["baselines"] = list(config["realism"]["baselines"]) + enabled["realism"]
+    return enabled["evaluation"]
 
 
-_add_optional_methods()
+#: peer methods compared beside config evaluation.methods on the showcase experiments
+PEER_METHODS = _optional_methods()
 
 
 wildcard_constraints:
@@ -185,17 +190,28 @@ def experiment_variant(wildcards):
     return "full"
 
 
-def morph_outputs(dataset):
-    return expand(
-        "results/morph/{dataset}/{experiment}/{method}.npz",
-        dataset=dataset,
-        experiment=experiments_of(dataset),
-        method=config["evaluation"]["methods"],
-    )
-
-
 def showcase_of(dataset):
     return [e["name"] for e in spec(dataset).get("experiments", [])]
+
+
+def methods_of(dataset, experiment):
+    """The methods compared on one experiment: config evaluation.methods, then the enabled peer
+    methods on showcase experiments."""
+    peers = PEER_METHODS if experiment in showcase_of(dataset) else []
+    return list(config["evaluation"]["methods"]) + peers
+
+
+def experiment_methods(wildcards):
+    return methods_of(wildcards.dataset, wildcards.experiment)
+
+
+def experiment_morphs(wildcards):
+    return [f"results/morph/{wildcards.dataset}/{wildcards.experiment}/{m}.npz" for m in experiment_methods(wildcards)]
+
+
+def experiment_frame_metrics(wildcards):
+    return [f"results/metrics/{wildcards.dataset}/{wildcards.experiment}/{m}.frames.tsv"
+            for m in experiment_methods(wildcards)]
 
 
 def metric_files():
@@ -203,7 +219,7 @@ def metric_files():
         f"results/metrics/{d}/{e}/{m}.json"
         for d in DATASETS
         for e in experiments_of(d)
-        for m in config["evaluation"]["methods"]
+        for m in methods_of(d, e)
     ]
 
 

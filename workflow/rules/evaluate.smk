@@ -22,10 +22,7 @@ rule evaluate_morph:
 
 rule plot_comparison:
     input:
-        morphs=expand(
-            "results/morph/{{dataset}}/{{experiment}}/{method}.npz",
-            method=config["evaluation"]["methods"],
-        ),
+        morphs=experiment_morphs,
         experiments="results/experiments/{dataset}.json",
     output:
         figure=report(
@@ -53,7 +50,7 @@ rule plot_comparison:
             labels={"dataset": "{dataset}", "experiment": "{experiment}", "figure": "strip"},
         ),
     params:
-        methods=config["evaluation"]["methods"],
+        methods=experiment_methods,
         camera=camera_params,
     log:
         "logs/plot_comparison/{dataset}/{experiment}.log",

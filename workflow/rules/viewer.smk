@@ -3,14 +3,8 @@
 
 rule render_viewer:
     input:
-        morphs=expand(
-            "results/morph/{{dataset}}/{{experiment}}/{method}.npz",
-            method=config["evaluation"]["methods"],
-        ),
-        frames=expand(
-            "results/metrics/{{dataset}}/{{experiment}}/{method}.frames.tsv",
-            method=config["evaluation"]["methods"],
-        ),
+        morphs=experiment_morphs,
+        frames=experiment_frame_metrics,
         experiments="results/experiments/{dataset}.json",
     output:
         page=report(
@@ -21,7 +15,7 @@ rule render_viewer:
             labels={"dataset": "{dataset}", "experiment": "{experiment}", "figure": "viewer"},
         ),
     params:
-        methods=config["evaluation"]["methods"],
+        methods=experiment_methods,
         camera=camera_params,
     log:
         "logs/render_viewer/{dataset}/{experiment}.log",
