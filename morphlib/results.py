@@ -40,10 +40,11 @@ TRANSFERRED_KEYS = ("database_references", "transferred", "faces")
 
 # ----------------------------------------------------------------------------------- generic
 def save_npz(path, **arrays):
-    """``numpy.savez_compressed`` written atomically."""
+    """``numpy.savez`` written atomically, uncompressed: float64 coordinates barely compress (an
+    upsampled samba database: 5 % smaller, 19x slower to write and as slow to read back)."""
     with atomic_output(path) as tmp:
         with open(tmp, "wb") as handle:
-            np.savez_compressed(handle, **arrays)
+            np.savez(handle, **arrays)
     return Path(path)
 
 
@@ -161,6 +162,12 @@ def save_upsampled(path, upsampled, faces, kept):
 
 def load_upsampled(path):
     return Upsampled(**load_npz(path, UPSAMPLED_KEYS))
+
+
+def load_kept(path):
+    """``kept`` of an upsampled artifact alone (npz members are read lazily: the models, hundreds
+    of MB for a 10k-vertex sequence, are not read)."""
+    return load_npz(path, ("kept",))["kept"]
 
 
 #: identifies a prepared-spaces file and its layout (:func:`save_spaces`)

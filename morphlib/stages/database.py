@@ -22,7 +22,7 @@ def build_database(source, output):
 
     database = load_database(source)
     log(f"{source}: {database.n_models} models, {database.n_vertices} vertices, {len(database.faces)} faces")
-    database.save_npz(output)
+    database.save_npz(output, compressed=False)
 
 
 def align_database(source, output, reference=0):
@@ -43,7 +43,7 @@ def align_database(source, output, reference=0):
     extras = dict(database.extras, align_rotations=rotations, align_translations=translations)
     if "heldout_vertices" in extras:
         extras["heldout_vertices"] = align_to(extras["heldout_vertices"], aligned[reference])
-    MeshDatabase(aligned, database.faces, database.names, extras, database.path).save_npz(output)
+    MeshDatabase(aligned, database.faces, database.names, extras, database.path).save_npz(output, compressed=False)
 
 
 def distance_matrix(source, output):

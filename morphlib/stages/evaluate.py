@@ -25,7 +25,7 @@ def evaluate_morph(morph, aligned, upsampled, experiments_json, dataset, experim
     e = load_experiment(experiments_json, experiment)
     database = load_database(aligned, validate=False)
     frames, F = load_frames(morph)
-    kept = results.load_upsampled(upsampled).kept
+    kept = results.load_kept(upsampled)
     source = database.vertices[e.source]
     pool = database.vertices[kept]
     heldout = plausible_pool(database, e)
