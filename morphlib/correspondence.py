@@ -93,6 +93,78 @@ def on_boundary(face, bary, F, boundary):
     return on_edge.any(axis=1) | at_vertex.any(axis=1)
 
 
+def landmark_geodesics(V, F, landmarks):
+    """Geodesic distances (n, L) of every vertex of ``(V, F)`` to the landmark vertices
+    ``landmarks (L,)``: shortest paths along the mesh edges (Dijkstra), in units of the median
+    geodesic distance between two landmarks (so that two meshes of different size and
+    proportions compare). Vertices of a component without a landmark get ``inf``."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    V, F = np.asarray(V, dtype=np.float64), np.asarray(F, dtype=np.int64)
+    E = np.unique(np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1), axis=0)
+    length = np.maximum(np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1), 1e-300)
+    graph = coo_matrix((length, (E[:, 0], E[:, 1])), shape=(len(V), len(V))).tocsr()
+    G = dijkstra(graph, directed=False, indices=np.asarray(landmarks, dtype=np.int64)).T
+    between = G[np.asarray(landmarks)]
+    between = between[np.isfinite(between) & (between > 0)]
+    scale = float(np.median(between)) if len(between) else 1.0
+    return G / scale
+
+
+class GeodesicConsistency:
+    """Part-aware restriction of closest points by the landmarks (two parts that come close).
+
+    A template point and a target point correspond only when their geodesic distances to the
+    landmarks agree (:func:`landmark_geodesics`, each mesh in its own units): for every landmark
+    ``|a - b| <= tolerance * max(a, b) + slack``. A point on another part that comes close (a paw
+    at the face, an arm at the body) is near in space but far along the surface from the
+    landmarks of the part the query lies on, so it fails the test. A landmark reachable from one
+    point but not from the other (another component) fails it too; a point of a component
+    without any landmark is not restricted (no information).
+
+    Parameters
+    ----------
+    G_template : (n, L) float64
+        :func:`landmark_geodesics` of the template (rest shape, template landmark vertices).
+    G_target : (p, L) float64
+        The same of the target (target landmark vertices, in the same order).
+    tolerance : float
+        Relative tolerance (proportions of template and target differ).
+    slack : float
+        Absolute tolerance, in units of the median landmark-to-landmark geodesic distance.
+    """
+
+    def __init__(self, G_template, G_target, tolerance=0.5, slack=0.15):
+        self.G_template = np.asarray(G_template, dtype=np.float64)
+        self.G_target = np.asarray(G_target, dtype=np.float64)
+        self.tolerance, self.slack = float(tolerance), float(slack)
+
+    @classmethod
+    def of_meshes(cls, template_V, template_F, target_V, target_F, landmarks, **options):
+        """From both meshes and landmark pairs ``(L, 2)`` ``[template vertex, target vertex]``."""
+        landmarks = np.asarray(landmarks, dtype=np.int64)
+        return cls(landmark_geodesics(template_V, template_F, landmarks[:, 0]),
+                   landmark_geodesics(target_V, target_F, landmarks[:, 1]), **options)
+
+    @staticmethod
+    def on_faces(G, F, face, bary):
+        """Geodesic distances (k, L) of points on faces (``face (k,)``, ``bary (k, 3)``)."""
+        return np.einsum("kc,kcl->kl", bary, G[F[face]])
+
+    def agree(self, a, b):
+        """(k,) bool: rows of template distances ``a (k, L)`` and target distances ``b (k, L)``
+        that are consistent."""
+        fa, fb = np.isfinite(a), np.isfinite(b)
+        both = fa & fb
+        with np.errstate(invalid="ignore"):
+            gap = np.abs(np.where(both, a - b, 0.0))
+            far = gap > self.tolerance * np.where(both, np.maximum(a, b), 0.0) + self.slack
+        bad = (far & both) | (fa != fb)
+        uninformed = ~fa.any(axis=1) | ~fb.any(axis=1)  # a component without landmarks
+        return uninformed | ~bad.any(axis=1)
+
+
 class CompatibleClosestPoints:
     """Closest points of a surface, flagged where they are no true counterpart of the query.
 
@@ -110,19 +182,26 @@ class CompatibleClosestPoints:
     F : (q, 3) int64
     cos_normal : float
         Cosine of the largest accepted angle between query normal and face normal.
+    geodesic : GeodesicConsistency, optional
+        With it, queries that give their landmark geodesic distances (``G_P``) only take points
+        of the part they belong to.
     """
 
-    def __init__(self, V, F, cos_normal):
+    def __init__(self, V, F, cos_normal, geodesic=None):
         self.V, self.F = np.asarray(V, dtype=np.float64), np.asarray(F, dtype=np.int64)
         self.N = face_normals(self.V, self.F)
         self.cos = float(cos_normal)
         self.boundary = mesh_boundary(len(self.V), self.F)
+        self.geodesic = geodesic
 
-    def query(self, P, N_P, near=0.0):
+    def query(self, P, N_P, near=0.0, G_P=None):
         """Closest points of ``P (k, 3)`` with unit normals ``N_P (k, 3)``.
 
         ``near``: a closest point nearer than this counts as agreeing whatever its normal (the
         final projection: a part that close is the surface itself, not another part).
+        ``G_P (k, L)``: the queries' landmark geodesic distances (template side of
+        :attr:`geodesic`, a :class:`GeodesicConsistency`); a closest point whose own distances
+        disagree is not ok, whatever ``near``.
 
         Returns
         -------
@@ -143,6 +222,8 @@ class CompatibleClosestPoints:
         tri = self.F[face]
         bary = barycentric(C, self.V[tri[:, 0]], self.V[tri[:, 1]], self.V[tri[:, 2]])
         ok = agree & ~on_boundary(face, bary, self.F, self.boundary)
+        if G_P is not None and self.geodesic is not None:
+            ok &= self.geodesic.agree(G_P, self.geodesic.on_faces(self.geodesic.G_target, self.F, face, bary))
         return dist, face, C, ok
 
 

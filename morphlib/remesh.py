@@ -10,10 +10,19 @@ geometry (the paper's \\hat N_S from N_S). Steps:
    both directions (template vertex -> target surface and target vertex -> template surface) with
    outlier rejection by distance, by normal disagreement and by closest points on the border of
    the other surface (open meshes: holes, borders);
-3. projection of every registered vertex onto its closest point of the target surface where
+   and, optionally on by default, geodesic consistency with the landmarks (a template point only
+   takes target points whose geodesic distances to the landmarks agree with its own:
+   :class:`~morphlib.correspondence.GeodesicConsistency`, so registration does not jump between
+   two parts that come close);
+3. a final surface fit of the vertex positions (two-way closest points, Laplacian-regularised)
+   that follows concavities the affine registration spans;
+4. projection of every fitted vertex onto its closest point of the target surface where
    that point is compatible (agreeing normal, not on the target's border; the others keep their
-   registered position, e.g. across a hole), then untangling: rounds of relaxing the vertices of
-   self-intersecting and flipped faces and projecting them again.
+   fitted position, e.g. across a hole), then untangling: rounds of relaxing the vertices of
+   self-intersecting and flipped faces and projecting them again; then coverage: rounds of the
+   surface fit and projection taken per vertex only as far as they make no new flipped or
+   self-intersecting face (flip-aware line search), which gives back the thin parts and tips
+   the relaxation shrank.
 
 :meth:`CorrespondenceRemesher.carry` remeshes another pose of the same connectivity without a
 second registration (barycentric correspondence, :mod:`morphlib.correspondence`).
@@ -31,8 +40,8 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from morphlib.align import similarity_transform
-from morphlib.correspondence import (CompatibleClosestPoints, barycentric, carry, correspondence, mesh_boundary,
-                                     on_boundary)
+from morphlib.correspondence import (CompatibleClosestPoints, GeodesicConsistency, barycentric, carry,
+                                     correspondence, mesh_boundary, on_boundary)
 from morphlib.errors import MeshTopologyError, RegistrationError, RemeshError
 from morphlib.geometry import (as_mesh_arrays, edge_face_counts, edges, face_areas, face_normals,
                                vertex_normals)
@@ -211,8 +220,9 @@ class RemeshResult:
         Each template vertex on the target's faces (barycentric coordinates, normal offset): what
         :meth:`CorrespondenceRemesher.carry` evaluates on another pose of the target.
     n_unprojected : int
-        Template vertices left at their registered position: no compatible target point (across
-        a hole of the target, or only surface of another part nearby).
+        Template vertices off the target surface (farther than 1e-9 diagonals): no compatible
+        target point (across a hole of the target, or only surface of another part nearby), or
+        held back by the flip-aware coverage step.
     """
 
     V: np.ndarray
@@ -304,6 +314,32 @@ class CorrespondenceRemesher:
         At most this many rounds of relaxing the vertices of self-intersecting faces and
         projecting them again (0: none); the round with the fewest intersecting pairs plus faces
         flipped against the target is kept.
+    untangle_patience : int
+        The untangling stops after this many rounds without a new best (150 rounds, patience 10:
+        lion -> cat 39 instead of 266 flipped faces; most folds need tens of rounds to open).
+    fit_stiffness : sequence of float
+        Final surface fit between the registration and the projection (empty: none): per stage,
+        the weight of keeping the registered shape's uniform Laplacian against the two-way
+        closest-point data term (same acceptance as the registration, per-vertex positions
+        instead of per-vertex affine maps), ``fit_iterations`` closest-point updates each. It
+        pulls the template into concavities the stiff affine registration spans.
+    fit_iterations : int
+    cover_rounds : int
+        After the untangling, rounds of that surface fit (weights ``cover_stiffness``, keeping the
+        untangled shape's Laplacian) and projection, taken per vertex only as far as it makes no
+        new flipped or self-intersecting face (a flip-aware line search): it restores the
+        coverage the untangling's relaxation takes from thin parts and tips (ears, tail). The
+        round nearest to the target (sampled two-way Hausdorff distance) is kept; 0: none.
+    cover_stiffness : sequence of float
+    finish_rounds : int
+        Rounds of untangling + coverage after the projection (the later untanglings guarded).
+    geodesic_tolerance : float or None
+        Part-aware correspondences (:class:`~morphlib.correspondence.GeodesicConsistency`): a
+        template point only takes target points whose geodesic distances to the landmarks agree
+        with its own within this relative tolerance (plus ``geodesic_slack``, in units of the
+        median landmark-to-landmark geodesic distance), so that registration does not jump
+        between two parts that come close (a paw at the face, arms at the body). None: off.
+    geodesic_slack : float
     require_closed : bool
         Require both meshes to be single closed components (default off). Open meshes (holes,
         borders) are remeshed: a closest point on the border of the other surface is no
@@ -317,7 +353,9 @@ class CorrespondenceRemesher:
                  symmetric_weight=1.0, max_distance=0.1, max_normal_angle=60.0, gamma=1.0,
                  iterations=10, tol=2e-4, max_residual=0.02, alignment="similarity",
                  degenerate_area=1e-10, repair_iterations=10, require_closed=False,
-                 untangle_iterations=20, snap_distance=0.0, verbose=False):
+                 untangle_iterations=150, untangle_patience=10, snap_distance=0.0, geodesic_tolerance=0.5,
+                 geodesic_slack=0.15, fit_stiffness=(1.0, 0.1, 0.01), fit_iterations=3, cover_rounds=6,
+                 cover_stiffness=(0.1, 0.01), finish_rounds=1, verbose=False):
         self.V, self.F = check_mesh(template_V, template_F, "template", require_closed)
         self.stiffness = np.asarray(default_stiffness() if stiffness is None else stiffness,
                                     dtype=np.float64).ravel()
@@ -342,7 +380,15 @@ class CorrespondenceRemesher:
         self.degenerate_area = float(degenerate_area)
         self.repair_iterations = int(repair_iterations)
         self.untangle_iterations = int(untangle_iterations)
+        self.untangle_patience = int(untangle_patience)
+        self.fit_stiffness = tuple(float(m) for m in fit_stiffness)
+        self.fit_iterations = int(fit_iterations)
+        self.cover_rounds = int(cover_rounds)
+        self.finish_rounds = int(finish_rounds)
+        self.cover_stiffness = tuple(float(m) for m in cover_stiffness)
         self.snap_distance = float(snap_distance)
+        self.geodesic_tolerance = None if geodesic_tolerance is None else float(geodesic_tolerance)
+        self.geodesic_slack = float(geodesic_slack)
         self.require_closed = require_closed
         self.verbose = verbose
         self.boundary = mesh_boundary(len(self.V), self.F)
@@ -364,24 +410,32 @@ class CorrespondenceRemesher:
 
     # ---------------------------------------------------------------------------------------
 
-    def _untangle(self, Vp, face, ok, target):
+    def _untangle(self, Vp, face, ok, target, guard=False):
         """Rounds of moving the vertices of self-intersecting faces and of faces flipped against
         the target surface (and their neighbours) to their 1-ring average and back onto the
         target; keeps the round with the fewest such faces. Folds of the projection (a template
         face pushed through a neighbour where the registration was not close enough) unfold;
-        intersections the template has itself stay."""
-        from morphlib.metrics import self_intersecting_faces
+        intersections the template has itself stay. With ``guard`` (a carried remeshing, already
+        untangled on the source: only the pose change folds it), a round whose relaxation
+        uncovers the target (a target vertex farther from the mesh than
+        ``max(1.25 d0, d0 + 0.001)``, d0 that distance before) is no candidate: relaxing shrinks
+        thin parts and tips."""
+
+        def uncovered(X):
+            return float(_closest_points(target.V, X, self.F)[0].max())
 
         def defects(X):
-            count, mask = self_intersecting_faces(X, self.F)
+            mask = _own_intersections(X, self.F, target)
             flipped = faces_against_surface(X, self.F, target.V, target.F, target.N)
-            return count + int(flipped.sum()), mask | flipped
+            return int(mask.sum()) + int(flipped.sum()), mask | flipped
 
         score, mask = defects(Vp)
         best = (score, Vp, face, ok)
         if self.untangle_iterations <= 0 or score == 0:
             return Vp, face, ok
         Vp, face, ok = Vp.copy(), face.copy(), ok.copy()
+        d0 = uncovered(Vp) if guard else np.inf
+        allowed = max(1.25 * d0, d0 + 0.001)
         worse = 0
         for _ in range(self.untangle_iterations):
             bad = np.zeros(len(Vp), dtype=bool)
@@ -389,16 +443,94 @@ class CorrespondenceRemesher:
             bad |= (self._avg @ bad.astype(np.float64)) > 0  # and their 1-ring
             P_avg = (self._avg @ Vp)[bad]
             _, face[bad], C_b, ok[bad] = target.query(P_avg, vertex_normals(Vp, self.F)[bad],
-                                                      near=self.snap_distance)
+                                                      near=self.snap_distance, G_P=_rows(target, bad))
             Vp[bad] = np.where(ok[bad][:, None], C_b, P_avg)
             score, mask = defects(Vp)
-            if score < best[0]:
+            if score < best[0] and (not guard or uncovered(Vp) <= allowed):
                 best, worse = (score, Vp.copy(), face.copy(), ok.copy()), 0
             else:
                 worse += 1
-                if worse >= 3:
+                if worse >= self.untangle_patience:
                     break
         return best[1], best[2], best[3]
+
+    def _finish(self, Vp, face, ok, target, T_VN, T_samples, guard=False):
+        """``finish_rounds`` rounds of untangling and coverage of a projected remeshing. The
+        first untangling relaxes freely (a projection folds in places) unless ``guard`` (a carried
+        remeshing); after a coverage round it is guarded (:meth:`_untangle`). Returns the
+        vertices, their target faces and whether they lie on the target."""
+        for k in range(max(self.finish_rounds, 1)):
+            Vp, face, ok = self._untangle(Vp, face, ok, target, guard=guard or k > 0)
+            Vp = self._cover(Vp, target, T_VN, T_samples)
+            face, ok = self._faces_of(Vp, target)
+        return Vp, face, ok
+
+    def _fit_surface(self, V, target, T_VN, T_samples, stiffness, iterations):
+        """Two-way closest-point fit of the vertex positions, regularised by the uniform
+        Laplacian of ``V`` (kept with weight ``stiffness[k]`` in stage k): minimises
+        ``mu |L X - L V|^2 + sum_i w_i |x_i - c_i|^2 + sym sum_j ws_j |B_j X - t_j|^2`` with the
+        accepted correspondences of :meth:`_correspondences`."""
+        n = len(V)
+        Lap = (sp.eye(n, format="csr") - self._avg).tocsr()
+        LtL = (Lap.T @ Lap).tocsr()
+        rhs = Lap.T @ (Lap @ V)
+        sym = self.symmetric_weight * n / len(T_samples)
+        X = V.copy()
+        for mu in stiffness:
+            for _ in range(iterations):
+                w, C, ws, Bs, _ = self._correspondences(X, target, T_VN, T_samples)
+                Bw = Bs.multiply(ws[:, None] * sym).tocsr()
+                A = mu * LtL + sp.diags(w) + Bs.T @ Bw
+                X = self._solve(A.tocsc(), mu * rhs + w[:, None] * C + Bw.T @ T_samples)
+        return X
+
+    def _cover(self, Vp, target, T_VN, T_samples):
+        """Rounds of surface fit + compatible projection from the untangled ``Vp``, each vertex
+        moved along its step only as far as no new flipped or self-intersecting face appears
+        (halving, then no move); the round nearest to the target is kept (see ``cover_rounds``)."""
+        if self.cover_rounds <= 0 or not self.cover_stiffness:
+            return Vp
+        F = self.F
+
+        def defects(X):
+            return faces_against_surface(X, F, target.V, target.F, target.N) | _own_intersections(X, F, target)
+
+        def distance(X):
+            d1, _, _ = _closest_points(_surface_samples(X, F), target.V, target.F)
+            d2, _, _ = _closest_points(_surface_samples(target.V, target.F), X, F)
+            return max(float(d1.max()), float(d2.max()))
+
+        best = (distance(Vp), Vp)
+        for _ in range(self.cover_rounds):
+            X = self._fit_surface(Vp, target, T_VN, T_samples, self.cover_stiffness, 2)
+            _, _, C, ok = target.query(X, vertex_normals(X, F), near=self.snap_distance,
+                                       G_P=_rows(target, slice(None)))
+            X = np.where(ok[:, None], C, X)
+            before = defects(Vp)
+            t = np.ones(len(Vp))
+            for _ in range(40):
+                Xm = Vp + t[:, None] * (X - Vp)
+                bad = defects(Xm)
+                if not (bad & ~before).any():
+                    break
+                # hold back the vertices of every defective face (a new intersection can pair
+                # with a face that intersected before), halving their step, then not moving them
+                held = np.zeros(len(Vp), dtype=bool)
+                held[F[bad].ravel()] = True
+                t[held] = np.where(t[held] > 0.2, 0.5 * t[held], 0.0)
+            else:
+                Xm = Vp
+            Vp = Xm
+            d = distance(Vp)
+            if d < best[0]:
+                best = (d, Vp)
+        return best[1]
+
+    def _faces_of(self, Vp, target):
+        """Faces of the target holding the closest point of each vertex, and whether the vertex
+        lies on the target (unprojected vertices: farther than 1e-9 diagonals)."""
+        dist, face, _ = _closest_points(Vp, target.V, target.F)
+        return face, dist < 1e-9
 
     def _bad_faces(self, Vp, N_before):
         N_after = face_normals(Vp, self.F)
@@ -431,7 +563,8 @@ class CorrespondenceRemesher:
         n = len(Vc)
         # template vertex -> target surface
         Nv = vertex_normals(Vc, F)
-        dist, face, C, ok = target.query(Vc, Nv)
+        geo = target.geodesic
+        dist, face, C, ok = target.query(Vc, Nv, G_P=None if geo is None else geo.G_template)
         w = ((dist < self.max_distance) & ok).astype(np.float64)
         # target samples -> current template surface, as barycentric rows
         dist_s, face_s, C_s = _closest_points(T_samples, Vc, F)
@@ -440,7 +573,10 @@ class CorrespondenceRemesher:
         bary = barycentric(C_s, Vc[tri[:, 0]], Vc[tri[:, 1]], Vc[tri[:, 2]])
         ws = ((dist_s < self.max_distance)
               & (np.einsum("ij,ij->i", T_VN, Nf[face_s]) > self.cos_normal)
-              & ~on_boundary(face_s, bary, F, self.boundary)).astype(np.float64)
+              & ~on_boundary(face_s, bary, F, self.boundary))
+        if geo is not None:  # target vertices (the samples) only pull template points of their part
+            ws &= geo.agree(geo.on_faces(geo.G_template, F, face_s, bary), geo.G_target[:len(T_samples)])
+        ws = ws.astype(np.float64)
         Bs = sp.csr_matrix((bary.ravel(), (np.repeat(np.arange(len(tri)), 3), tri.ravel())),
                            shape=(len(tri), n))
         residual = 0.5 * (dist.mean() + dist_s.mean())
@@ -495,7 +631,11 @@ class CorrespondenceRemesher:
         DLtDL, DLtU = (DL.T @ DL).tocsr(), DL.T @ Q
         T_N = face_normals(T_V, T_F)
         T_VN = vertex_normals(T_V, T_F)
-        target = CompatibleClosestPoints(T_V, T_F, self.cos_normal)
+        geodesic = None
+        if self.geodesic_tolerance is not None:
+            geodesic = GeodesicConsistency.of_meshes(self.V, self.F, T_V, T_F, lm, tolerance=self.geodesic_tolerance,
+                                                     slack=self.geodesic_slack)
+        target = CompatibleClosestPoints(T_V, T_F, self.cos_normal, geodesic=geodesic)
         T_samples = T_V
         sym = self.symmetric_weight * n / len(T_samples)
 
@@ -537,11 +677,16 @@ class CorrespondenceRemesher:
                 f"bbox diagonals > max_residual {self.max_residual:.4f} after {len(stages)} "
                 f"stages (inlier fraction {stages[-1]['inliers']:.2f}); check the landmarks")
 
-        # projection onto the target surface: compatible closest points (agreeing normal, not on
-        # the target's border; the others keep their registered position), fold repair, quality
-        _, face, C, ok = target.query(Vc, vertex_normals(Vc, self.F), near=self.snap_distance)
-        Vp = np.where(ok[:, None], C, Vc)
-        N_before = face_normals(Vc, self.F)
+        # final surface fit (per-vertex positions, Laplacian-regularised), then projection onto
+        # the target surface: compatible closest points (agreeing normal, not on the target's
+        # border; the others keep their fitted position), fold repair, untangling, coverage
+        Vf = Vc
+        if self.fit_stiffness:
+            Vf = self._fit_surface(Vc, target, T_VN, T_samples, self.fit_stiffness, self.fit_iterations)
+        _, face, C, ok = target.query(Vf, vertex_normals(Vf, self.F), near=self.snap_distance,
+                                      G_P=_rows(target, slice(None)))
+        Vp = np.where(ok[:, None], C, Vf)
+        N_before = face_normals(Vf, self.F)
         flipped, degenerate = self._bad_faces(Vp, N_before)
         for _ in range(self.repair_iterations):
             bad = ~ok
@@ -553,10 +698,10 @@ class CorrespondenceRemesher:
             # a hole the average spans it as a membrane)
             P_avg = (self._avg @ Vp)[bad]
             _, face[bad], C_b, ok[bad] = target.query(P_avg, vertex_normals(Vp, self.F)[bad],
-                                                      near=self.snap_distance)
+                                                      near=self.snap_distance, G_P=_rows(target, bad))
             Vp[bad] = np.where(ok[bad][:, None], C_b, P_avg)
             flipped, degenerate = self._bad_faces(Vp, N_before)
-        Vp, face, ok = self._untangle(Vp, face, ok, target)
+        Vp, face, ok = self._finish(Vp, face, ok, target, T_VN, T_samples)
         degenerate = self._bad_faces(Vp, N_before)[1]
         corr = correspondence(Vp, T_V, T_F, face)
         # flipped: against the target surface (the registered positions, folded in places, are
@@ -617,7 +762,8 @@ class CorrespondenceRemesher:
         # the pose change can fold the carried mesh where the source's remeshing was off the
         # surface: the same untangling as after a registration
         target = CompatibleClosestPoints(T_V, T_F, self.cos_normal)
-        Vp, face, _ = self._untangle(Vp, corr.face.copy(), corr.offset == 0, target)
+        Vp, face, _ = self._finish(Vp, corr.face.copy(), corr.offset == 0, target, vertex_normals(T_V, T_F), T_V,
+                                   guard=True)
         corr = correspondence(Vp, T_V, T_F, face)
         T_N = target.N
         flipped = faces_against_surface(Vp, self.F, T_V, T_F, T_N)
@@ -644,6 +790,27 @@ def faces_against_surface(V, F, S_V, S_F, S_N):
     faces that are flipped on the surface they cover."""
     _, face, _ = _closest_points(V[F].mean(axis=1), S_V, S_F)
     return np.einsum("ij,ij->i", face_normals(V, F), S_N[face]) < 0
+
+
+def _own_intersections(X, F, target):
+    """(m,) bool: faces of ``(X, F)`` in a self-intersection that is not the target's own (faces
+    lying on a self-intersecting face of the target follow it, e.g. a hand through the body)."""
+    from morphlib.metrics import self_intersecting_faces
+
+    own = getattr(target, "_self_intersecting", None)
+    if own is None:
+        own = target._self_intersecting = self_intersecting_faces(target.V, target.F)[1]
+    mask = self_intersecting_faces(X, F)[1]
+    if mask.any() and own.any():
+        _, face, _ = _closest_points(X[F[mask]].mean(axis=1), target.V, target.F)
+        mask[np.flatnonzero(mask)[own[face]]] = False
+    return mask
+
+
+def _rows(target, which):
+    """Template-side landmark geodesic distances of the vertices ``which`` for
+    ``target.query`` (None when the target has no geodesic restriction)."""
+    return None if target.geodesic is None else target.geodesic.G_template[which]
 
 
 def _translation(t):
