@@ -1,0 +1,4 @@
+# Default command-line options of every run of this workflow (Snakemake loads this workflow profile
+# by itself). With hundreds of small jobs on a few cores, the ILP job selector costs the main process
+# a fifth of a core; the greedy selector decides in microseconds and is as good on a few cores.
+scheduler: greedy
