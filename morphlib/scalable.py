@@ -3,18 +3,21 @@
 The dense stage keeps (N, N) matrices (Eq. 1 distances, the Gram matrix of Sec. 3.3, Affinity
 Propagation messages). Here every step is O(N·k) in memory:
 
-1. :func:`align_chunked`: Sec. 3.1 rigid alignment in chunks, stored as float32;
+1. :func:`align_chunked`: Sec. 3.1 rigid alignment in chunks (one float64 matrix product per
+   chunk for the centroids and cross-covariances), stored as float32;
 2. :func:`randomized_pca`: a randomized range finder [HMT11] on the implicitly centred
    (N, 3n) matrix, ``n_components`` principal coordinates per model;
 3. :func:`reduced_candidates`: nearest neighbours in the leading principal coordinates (a k-d
    tree, or chunked brute force), ``n_candidates`` per model;
 4. :func:`rerank`: Eq. 1 re-measured in the full space on the candidates only (differences of
-   the float32 coordinates, squared and summed pairwise), the ``k`` nearest kept;
+   the float32 coordinates, squared and summed pairwise; each mutual pair once), the ``k``
+   nearest kept;
 5. :func:`knn_graph`: the symmetric sparse graph of d̄ on those edges, made connected
    (:func:`connect_components`).
 
 Clusters (the local spaces of Sec. 3.2) come from
-:func:`morphlib.shape_space.sparse_affinity_propagation` on that graph; paths from
+:func:`morphlib.shape_space.sparse_affinity_propagation` on that graph (damping
+:data:`SCALABLE_AP_DAMPING`; where a few decisions keep oscillating, the majority fallback); paths from
 :class:`morphlib.path.SparseReferencePathFinder` (Dijkstra on it).
 """
 
@@ -23,7 +26,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .align import procrustes_batch
 from .errors import MorphlibError
 
 
@@ -35,8 +37,44 @@ def _as_rows(vertices):
 
 
 # ------------------------------------------------------------------------------------- align
+def _rotations(H):
+    """Kabsch rotations ``(K, 3, 3)`` from cross-covariances ``H_k = X_kᵀ (Y - c_Y)`` (as
+    :func:`morphlib.align.procrustes_batch`: reflection fixed on the smallest singular value)."""
+    U, _, Vt = np.linalg.svd(H)
+    V = Vt.transpose(0, 2, 1)
+    d = np.sign(np.linalg.det(np.matmul(V, U.transpose(0, 2, 1))))
+    d[d == 0] = 1.0
+    V[:, :, 2] *= d[:, None]
+    return np.matmul(V, U.transpose(0, 2, 1))
+
+
+def _release(array, lo, hi):
+    """Drop the pages of rows ``lo:hi`` of a read-only memory map from this process (they stay in
+    the page cache): a pass over a large memory map then does not count it all as resident."""
+    mm = getattr(array, "_mmap", None)
+    if mm is None or getattr(array, "mode", None) != "r" or not array.flags.c_contiguous:
+        return
+    try:
+        import mmap
+
+        row = array.strides[0]
+        begin = array.ctypes.data - np.frombuffer(mm, dtype=np.uint8).ctypes.data  # rows' place in the map
+        start = begin + lo * row
+        start -= start % mmap.PAGESIZE
+        length = begin + hi * row - start
+        if length > 0 and hasattr(mm, "madvise"):
+            mm.madvise(mmap.MADV_DONTNEED, start, min(length, len(mm) - start))
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - advice only
+        pass
+
+
 def align_chunked(vertices, reference=0, out=None, chunk=1024, dtype=np.float32):
     """Every model rigidly aligned onto model ``reference`` (Sec. 3.1), chunk by chunk.
+
+    The centroids and cross-covariances of a whole chunk come from one float64 matrix product
+    (the flattened models times a (3n, 12) matrix built from the centred reference); the rotations
+    are then applied in the precision of ``out`` (float32 by default: float32 round-off, as the
+    storage).
 
     Parameters
     ----------
@@ -45,7 +83,7 @@ def align_chunked(vertices, reference=0, out=None, chunk=1024, dtype=np.float32)
     out : (N, n, 3) array, optional
         Where to write (e.g. a float32 memory map); allocated with ``dtype`` when omitted.
     chunk : int
-        Models aligned at once (in float64).
+        Models aligned at once.
 
     Returns
     -------
@@ -61,15 +99,28 @@ def align_chunked(vertices, reference=0, out=None, chunk=1024, dtype=np.float32)
         raise MorphlibError(f"alignment reference {reference} is not a model index (0..{N - 1})")
     if out is None:
         out = np.empty(vertices.shape, dtype=dtype)
-    target = np.asarray(vertices[reference], dtype=np.float64)
+    target = np.array(vertices[reference], dtype=np.float64)
+    n = len(target)
+    cy = target.mean(axis=0)
+    # flattened model (3n,) @ M (3n, 12) = (H_k row-major (9,), centroid (3,))
+    M = np.zeros((3 * n, 12))
+    for a in range(3):
+        M[a::3, 3 * a:3 * a + 3] = target - cy
+        M[a::3, 9 + a] = 1.0 / n
     R = np.empty((N, 3, 3))
     t = np.empty((N, 3))
     for lo in range(0, N, chunk):
-        X = np.asarray(vertices[lo:lo + chunk], dtype=np.float64)
-        R[lo:lo + len(X)], t[lo:lo + len(X)] = procrustes_batch(X, target)
-        if lo <= reference < lo + len(X):
+        X = np.asarray(vertices[lo:lo + chunk])
+        hi = lo + len(X)
+        P = X.reshape(len(X), -1).astype(np.float64, copy=False) @ M
+        R[lo:hi] = _rotations(P[:, :9].reshape(-1, 3, 3))
+        t[lo:hi] = cy - np.einsum("kj,kij->ki", P[:, 9:], R[lo:hi])
+        if lo <= reference < hi:
             R[reference], t[reference] = np.eye(3), 0.0
-        out[lo:lo + len(X)] = np.matmul(X, R[lo:lo + len(X)].transpose(0, 2, 1)) + t[lo:lo + len(X), None, :]
+        Rt = np.ascontiguousarray(R[lo:hi].transpose(0, 2, 1), dtype=out.dtype)
+        np.add(np.matmul(X.astype(out.dtype, copy=False), Rt), t[lo:hi, None, :].astype(out.dtype),
+               out=out[lo:hi])
+        _release(vertices, lo, hi)
     return out, R, t
 
 
@@ -144,7 +195,7 @@ def randomized_pca(X, n_components=48, n_oversamples=16, n_iter=4, chunk=4096, s
     l = min(d + int(n_oversamples), N, D)
     mean = np.zeros(D)
     for lo in range(0, N, chunk):
-        mean += np.asarray(X[lo:lo + chunk], dtype=np.float64).sum(axis=0)
+        mean += np.asarray(X[lo:lo + chunk]).sum(axis=0, dtype=np.float64)  # no float64 copy
     mean /= N
     rng = np.random.default_rng(seed)
     Q = np.linalg.qr(_times(X, rng.standard_normal((D, l)), mean, chunk))[0]
@@ -252,8 +303,51 @@ def exact_sq_distances(X, rows, candidates, n_vertices, chunk=32, queries=None):
     return np.maximum(out, 0.0)
 
 
-def rerank(X, candidates, k, n_vertices, chunk=32):
+def _sq_distances_once(X, candidates, n_vertices, threads=1):
+    """``exact_sq_distances(X, arange(N), candidates)`` with every unordered pair measured once.
+
+    Candidate lists are largely mutual (two thirds of the pairs are distinct on the procedural
+    database); each distinct pair ``(a, b), a < b`` is measured as in :func:`exact_sq_distances`
+    (``X[b] - X[a]`` squared and summed along the row, pairwise), the pairs of one model ``a`` at
+    once, the models split into ``threads`` contiguous ranges run in threads (numpy releases the
+    GIL in the gathers and arithmetic). The values are those of :func:`exact_sq_distances`, bit for
+    bit.
+    """
+    N, c = candidates.shape
+    a = np.repeat(np.arange(N, dtype=np.int64), c)
+    b = candidates.ravel()
+    key = np.minimum(a, b) * N + np.maximum(a, b)
+    pairs, back = np.unique(key, return_inverse=True)
+    first, second = np.divmod(pairs, N)
+    bounds = np.searchsorted(first, np.arange(N + 1))
+    d = np.empty(len(pairs))
+
+    def work(r0, r1):
+        for i in range(r0, r1):
+            lo, hi = bounds[i], bounds[i + 1]
+            if hi > lo:
+                B = X[second[lo:hi]]
+                np.subtract(B, X[i], out=B)
+                d[lo:hi] = np.square(B, out=B).sum(axis=-1) / n_vertices
+
+    threads = max(1, int(threads or 1))
+    if threads == 1:
+        work(0, N)
+    else:
+        from concurrent.futures import ThreadPoolExecutor
+
+        cuts = np.searchsorted(bounds, np.linspace(0, len(pairs), threads + 1)[1:-1])
+        edges = np.r_[0, cuts, N]
+        with ThreadPoolExecutor(threads) as pool:
+            list(pool.map(lambda r: work(*r), zip(edges[:-1], edges[1:])))
+    return d[back.ravel()].reshape(N, c)
+
+
+def rerank(X, candidates, k, n_vertices, chunk=32, threads=1):
     """The ``k`` nearest of each model's candidates by exact Eq. 1 distance.
+
+    ``threads``: threads measuring the distances (of the models ``X`` has, one row of
+    ``candidates`` each).
 
     Returns
     -------
@@ -263,7 +357,10 @@ def rerank(X, candidates, k, n_vertices, chunk=32):
     """
     candidates = np.asarray(candidates, dtype=np.int64)
     k = int(min(k, candidates.shape[1]))
-    d = exact_sq_distances(X, np.arange(len(candidates)), candidates, n_vertices, chunk)
+    if len(candidates) == len(X) and candidates.size:
+        d = _sq_distances_once(X, candidates, n_vertices, threads)
+    else:
+        d = exact_sq_distances(X, np.arange(len(candidates)), candidates, n_vertices, chunk)
     order = np.argsort(d, axis=1, kind="stable")[:, :k]
     return np.take_along_axis(candidates, order, axis=1), np.take_along_axis(d, order, axis=1)
 
@@ -272,8 +369,8 @@ def connect_components(graph, X, n_vertices, coords=None):
     """Join the connected components of a d̄ graph by their nearest pair (Eq. 1, full space).
 
     For every component but the largest, the pair (member, non-member) nearest in ``coords``
-    (principal coordinates; the full space when omitted) is measured exactly and added, until the
-    graph is connected.
+    (principal coordinates, searched with a k-d tree; the full space, by blocks of brute force, when
+    omitted) is measured exactly and added, until the graph is connected.
 
     Parameters
     ----------
@@ -303,7 +400,15 @@ def connect_components(graph, X, n_vertices, coords=None):
             inside = np.flatnonzero(comp == c)
             outside = np.flatnonzero(comp != c)
             best = (np.inf, -1, -1)
-            for la in range(0, len(inside), 4096):  # blocks of at most 4096 x 4096 distances
+            if space.shape[1] <= 64:  # few coordinates: a k-d tree on the larger side (exact)
+                from scipy.spatial import cKDTree
+
+                small, big = (inside, outside) if len(inside) <= len(outside) else (outside, inside)
+                dist, near = cKDTree(np.asarray(space[big], dtype=np.float64)).query(
+                    np.asarray(space[small], dtype=np.float64), k=1)
+                a = int(np.argmin(dist))
+                best = (dist[a], small[a], big[near[a]])
+            for la in range(0, len(inside) if best[1] < 0 else 0, 4096):  # blocks of 4096 x 4096
                 A = np.asarray(space[inside[la:la + 4096]], dtype=np.float64)
                 for lo in range(0, len(outside), 4096):
                     B = np.asarray(space[outside[lo:lo + 4096]], dtype=np.float64)
@@ -349,6 +454,11 @@ def knn_graph(idx, d, n_models):
 
 
 # ----------------------------------------------------------------------------------- prepare
+#: Sparse Affinity Propagation on kNN graphs: the dense settings (0.9, 1000 iterations) oscillate
+#: on the procedural database of 10^3 models, where damping 0.97 converges in 1172 iterations (as
+#: scikit-learn's dense form restricted to the graph). From 10^4 models on, a few tens of decisions
+#: keep changing at any damping (0.99 and 8000 iterations included): the majority fallback.
+SCALABLE_AP_DAMPING, SCALABLE_AP_MAX_ITER = 0.97, 2000
 @dataclass
 class ScalablePreparation:
     """Everything :func:`prepare_scalable` measured.
@@ -366,6 +476,9 @@ class ScalablePreparation:
         Sparse Affinity Propagation clusters (``cluster=True``).
     seconds : dict
         Seconds per stage: ``align``, ``reduce``, ``knn``, ``distances``, ``cluster``.
+    cluster_info : dict
+        Affinity Propagation diagnostics (``converged``, ``n_iter``, ``unstable``, ``damping``; see
+        :func:`morphlib.shape_space.sparse_affinity_propagation`), empty without ``cluster``.
     """
 
     aligned: np.ndarray = field(repr=False)
@@ -376,11 +489,13 @@ class ScalablePreparation:
     graph: object = field(repr=False)
     spaces: object = None
     seconds: dict = field(default_factory=dict)
+    cluster_info: dict = field(default_factory=dict)
 
 
 def prepare_scalable(vertices, k=10, n_candidates=30, n_components=48, reference=0, cluster=False,
                      preference=None, out=None, seed=0, align=True, on_stage=None, search_dims=16,
-                     n_iter=2, damping=None, max_iter=None):
+                     n_iter=2, damping=SCALABLE_AP_DAMPING, max_iter=SCALABLE_AP_MAX_ITER, fallback=True,
+                     threads=1):
     """The scalable offline stage: align, reduce, kNN, exact distances, (clusters).
 
     Parameters
@@ -407,9 +522,13 @@ def prepare_scalable(vertices, k=10, n_candidates=30, n_components=48, reference
         force on all of them).
     n_iter : int
         Power iterations of the randomized PCA.
-    damping, max_iter : float, int, optional
-        Affinity Propagation settings (default: those of the dense clustering; on the procedural
-        database of 10^3 models 0.9 oscillates where 0.95 converges).
+    damping, max_iter : float, int
+        Affinity Propagation settings (:data:`SCALABLE_AP_DAMPING`, :data:`SCALABLE_AP_MAX_ITER`).
+    fallback : bool
+        When the messages do not converge in ``max_iter`` iterations, take the majority exemplar
+        decisions of the last window (True, with a warning; ``cluster_info`` records it) or raise.
+    threads : int
+        Threads measuring the Eq. 1 distances of the candidates (:func:`rerank`).
     on_stage : callable, optional
         ``on_stage(name, seconds)`` after every stage (benchmarks measure memory there).
 
@@ -444,7 +563,7 @@ def prepare_scalable(vertices, k=10, n_candidates=30, n_components=48, reference
         cand = reduced_candidates(reduction.coords, max(n_candidates, k))
     done("knn", start)
     start = time.perf_counter()
-    idx, d = rerank(X, cand, k, n)
+    idx, d = rerank(X, cand, k, n, threads=threads)
     graph = connect_components(knn_graph(idx, d, len(X)), X, n, reduction.coords)
     done("distances", start)
     spaces = None
@@ -452,10 +571,12 @@ def prepare_scalable(vertices, k=10, n_candidates=30, n_components=48, reference
         start = time.perf_counter()
         if preference is None:
             preference = -sampled_median_sq_distance(X, n, seed=seed)
-        ap = {key: v for key, v in (("damping", damping), ("max_iter", max_iter)) if v is not None}
-        spaces = sparse_affinity_propagation(graph, preference=preference, **ap)
+        cluster_info = {}
+        spaces = sparse_affinity_propagation(graph, preference=preference, damping=damping, max_iter=max_iter,
+                                             fallback=fallback, info=cluster_info)
         done("cluster", start)
-    return ScalablePreparation(aligned, R, t, reduction, idx, graph, spaces, seconds)
+    return ScalablePreparation(aligned, R, t, reduction, idx, graph, spaces, seconds,
+                               cluster_info if cluster else {})
 
 
 def sampled_median_sq_distance(X, n_vertices, n_pairs=4000, seed=0):

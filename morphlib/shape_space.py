@@ -222,16 +222,109 @@ def _row_argmax(values, indptr):
     return top, hit[first]
 
 
+def _ap_messages(s, indptr, cols, diag, damping, max_iter, convergence_iter):
+    """The message loop of :func:`sparse_affinity_propagation` on the CSR entries ``s``.
+
+    ``s`` holds each model's similarities to its neighbours and itself (CSR order, sorted columns
+    ``cols``, ``diag`` flags the self-similarities). The rows are regrouped by length, so that the
+    row maxima are (rows, length) reductions of plain 2-D blocks; each entry's arithmetic, the
+    tie-breaking (the first maximum of a row) and the order of the column sums are those of the
+    CSR form, and of the dense form of scikit-learn. Work arrays are allocated once.
+
+    Returns
+    -------
+    it : int
+        Iterations run.
+    converged : bool
+    E : (N,) bool
+        Exemplar decisions of the last iteration.
+    held : (N,) int64
+        Of the last ``min(it, convergence_iter)`` iterations, how many had each model an exemplar.
+    evidence : (N,) float64
+        ``a(k,k) + r(k,k)`` after the last iteration.
+    """
+    N = len(indptr) - 1
+    degree = np.diff(indptr)
+    order = np.argsort(degree, kind="stable")
+    length = degree[order]
+    begin = np.r_[0, np.cumsum(length)[:-1]]
+    perm = np.repeat(indptr[order] - begin, length) + np.arange(len(s))  # grouped position -> CSR
+    back = np.empty_like(perm)
+    back[perm] = np.arange(len(perm))  # CSR position -> grouped
+    s = s[perm]
+    col = cols[perm]
+    where_diag = back[np.flatnonzero(diag)]  # grouped position of each model's self-similarity
+    blocks = []  # (first entry, last entry, rows, length) of every group of equal-length rows
+    cuts = np.r_[0, np.flatnonzero(np.diff(length)) + 1, N]
+    for r0, r1 in zip(cuts[:-1], cuts[1:]):
+        if r1 > r0:
+            blocks.append((int(begin[r0]), int(begin[r0] + (r1 - r0) * length[r0]), int(r1 - r0), int(length[r0])))
+    rows = np.arange(N)
+    R = np.zeros_like(s)
+    A = np.zeros_like(s)
+    AS = np.empty_like(s)
+    new = np.empty_like(s)
+    Rp = np.empty_like(s)
+    window = np.zeros((convergence_iter, N), dtype=bool)
+    keep, step = damping, 1.0 - damping
+    converged, it, E = False, 0, np.zeros(N, dtype=bool)
+    for it in range(1, max_iter + 1):
+        # responsibilities: r(i,k) = s(i,k) - max_{k' != k} (a(i,k') + s(i,k'))
+        np.add(A, s, out=AS)
+        for e0, e1, m, w in blocks:
+            block = AS[e0:e1].reshape(m, w)
+            sb = s[e0:e1].reshape(m, w)
+            nb = new[e0:e1].reshape(m, w)
+            r = rows[:m]
+            first = block.argmax(axis=1)
+            top = block[r, first]
+            block[r, first] = -np.inf
+            second = block.max(axis=1)
+            np.subtract(sb, top[:, None], out=nb)
+            nb[r, first] = sb[r, first] - second
+        R *= keep
+        new *= step
+        R += new
+        # availabilities: a(i,k) = min(0, r(k,k) + sum_{i' not in {i,k}} max(0, r(i',k))),
+        # a(k,k) = sum_{i' != k} max(0, r(i',k)); the column sums in CSR order
+        np.maximum(R, 0.0, out=Rp)
+        Rp[where_diag] = R[where_diag]
+        total = np.bincount(cols, weights=Rp[back], minlength=N)
+        np.subtract(total[col], Rp, out=new)
+        self_a = new[where_diag]
+        np.minimum(new, 0.0, out=new)
+        new[where_diag] = self_a
+        A *= keep
+        new *= step
+        A += new
+        E = (A[where_diag] + R[where_diag]) > 0
+        window[it % convergence_iter] = E
+        if it >= convergence_iter:
+            se = window.sum(axis=0)
+            if np.all((se == convergence_iter) | (se == 0)) and E.any():
+                converged = True
+                break
+    return it, converged, E, window.sum(axis=0).astype(np.int64), A[where_diag] + R[where_diag]
+
+
 def sparse_affinity_propagation(graph, preference=None, damping=AP_DAMPING, max_iter=AP_MAX_ITER,
-                                convergence_iter=AP_CONVERGENCE_ITER):
+                                convergence_iter=AP_CONVERGENCE_ITER, fallback=False, info=None):
     """Affinity Propagation [FD07] with messages on the edges of a sparse graph only.
 
     Similarities are ``s(i, k) = -d̄(i, k)²`` (the paper's d = d̄²) on the edges of ``graph`` and
     the preference on the diagonal; a pair without an edge has similarity -inf (it can never be a
-    member and its exemplar). The updates, damping, convergence test and final exemplar refinement
-    are those of :func:`affinity_propagation` (scikit-learn), restricted to the edges, so on a
-    complete graph both give the same clusters. A model with no exemplar among its neighbours
-    joins the exemplar nearest along the graph (Dijkstra on d̄²).
+    member and its exemplar). The updates, damping, convergence test (the exemplar decisions
+    unchanged for ``convergence_iter`` iterations) and final exemplar refinement are those of
+    :func:`affinity_propagation` (scikit-learn), restricted to the edges, so on a complete graph
+    both give the same clusters (scikit-learn's 1e-16 noise aside). A model with no exemplar among
+    its neighbours joins the exemplar nearest along the graph (Dijkstra on d̄²).
+
+    On large kNN graphs the messages of a few models may keep oscillating at any damping (the
+    procedural database of 10^4 models: about 30 of 10^4 decisions still change after 8000
+    iterations at damping 0.99). With ``fallback=True`` the exemplars are then the models that were
+    exemplars in at least half of the last ``convergence_iter`` iterations (Frey and Dueck's own
+    ``apcluster`` returns the last iteration's decisions with a warning; the majority over the
+    window is that, smoothed over an oscillation), and a :class:`RuntimeWarning` says so.
 
     Parameters
     ----------
@@ -241,6 +334,11 @@ def sparse_affinity_propagation(graph, preference=None, damping=AP_DAMPING, max_
         Self-similarity; default: the median edge similarity.
     damping, max_iter, convergence_iter
         As in :func:`affinity_propagation`.
+    fallback : bool
+        Without convergence: False raises, True takes the majority decisions (above).
+    info : dict, optional
+        Filled with ``converged`` (bool), ``n_iter``, ``unstable`` (models whose decision changed
+        within the last window), ``damping``.
 
     Returns
     -------
@@ -249,7 +347,7 @@ def sparse_affinity_propagation(graph, preference=None, damping=AP_DAMPING, max_
     Raises
     ------
     MorphlibError
-        When the messages do not converge.
+        When the messages do not converge (and ``fallback`` is False).
     """
     import scipy.sparse as sp
     from scipy.sparse.csgraph import dijkstra
@@ -275,36 +373,21 @@ def sparse_affinity_propagation(graph, preference=None, damping=AP_DAMPING, max_
     diag = rows == cols
     s = S.data.copy()
     s[diag] = preference
-    R = np.zeros_like(s)
-    A = np.zeros_like(s)
-    window = np.zeros((convergence_iter, N), dtype=bool)
-    converged, it = False, 0
-    for it in range(1, max_iter + 1):
-        # responsibilities: r(i,k) = s(i,k) - max_{k' != k} (a(i,k') + s(i,k'))
-        AS = A + s
-        top, pos = _row_argmax(AS, indptr)
-        AS[pos] = -np.inf
-        second = np.maximum.reduceat(AS, indptr[:-1])
-        new = s - top[rows]
-        new[pos] = s[pos] - second
-        R = damping * R + (1.0 - damping) * new
-        # availabilities: a(i,k) = min(0, r(k,k) + sum_{i' not in {i,k}} max(0, r(i',k))),
-        # a(k,k) = sum_{i' != k} max(0, r(i',k))
-        Rp = np.where(diag, R, np.maximum(R, 0.0))
-        total = np.bincount(cols, weights=Rp, minlength=N)
-        new = total[cols] - Rp
-        new[~diag] = np.minimum(new[~diag], 0.0)
-        A = damping * A + (1.0 - damping) * new
-        E = (A[diag] + R[diag]) > 0  # diagonal entries in row order: one per model
-        window[it % convergence_iter] = E
-        if it >= convergence_iter:
-            se = window.sum(axis=0)
-            if np.all((se == convergence_iter) | (se == 0)) and E.any():
-                converged = True
-                break
+    it, converged, E, held, evidence = _ap_messages(s, indptr, cols, diag, damping, max_iter, convergence_iter)
+    window = min(it, convergence_iter)
+    unstable = int(np.count_nonzero((held > 0) & (held < window)))
+    if info is not None:
+        info.update(converged=bool(converged), n_iter=int(it), unstable=unstable, damping=float(damping))
     if not converged:
-        raise MorphlibError(f"sparse affinity propagation did not converge in {max_iter} iterations "
-                            f"(N={N}, damping={damping}); raise max_iter or damping")
+        message = (f"sparse affinity propagation did not converge in {max_iter} iterations "
+                   f"(N={N}, damping={damping}, {unstable} decisions still changing)")
+        if not fallback:
+            raise MorphlibError(message + "; raise max_iter or damping")
+        E = 2 * held >= window
+        if not E.any():  # no exemplar yet: the one of most evidence a(k,k) + r(k,k)
+            E = evidence == evidence.max()
+        warnings.warn(message + "; exemplars: the majority decisions of the last "
+                      f"{window} iterations", RuntimeWarning, stacklevel=2)
     exemplars = np.flatnonzero(E)
 
     def assign(ex):
@@ -321,9 +404,9 @@ def sparse_affinity_propagation(graph, preference=None, damping=AP_DAMPING, max_
         if len(lost):
             C = G.multiply(G).tocsr()
             _, _, source = dijkstra(C, directed=False, indices=ex, min_only=True, return_predecessors=True)
-            label[lost] = which[source[lost]]
-            if np.any(label < 0):
+            if np.any(source[lost] < 0):
                 raise MorphlibError("sparse affinity propagation: the graph is not connected")
+            label[lost] = which[source[lost]]
         return label
 
     label = assign(exemplars)
@@ -331,10 +414,9 @@ def sparse_affinity_propagation(graph, preference=None, damping=AP_DAMPING, max_
     # summed similarity to the cluster's members (preference on the diagonal)
     same = label[rows] == label[cols]
     score = np.bincount(cols[same], weights=s[same], minlength=N)
-    refined = exemplars.copy()
-    for c in range(len(exemplars)):
-        members = np.flatnonzero(label == c)
-        refined[c] = members[np.argmax(score[members])]
+    # (the first member of each cluster by decreasing score, ties to the lowest index)
+    ranked = np.lexsort((-score, label))
+    refined = ranked[np.r_[0, np.flatnonzero(np.diff(label[ranked])) + 1]]
     label = assign(refined)
     # relabel in order of the smallest member (as affinity_propagation); no cluster is empty
     _, first = np.unique(label, return_index=True)
@@ -343,5 +425,5 @@ def sparse_affinity_propagation(graph, preference=None, damping=AP_DAMPING, max_
     relabel[order] = np.arange(len(order))
     labels = relabel[label]
     centres = refined[order]
-    members = [np.flatnonzero(labels == k).astype(np.int64) for k in range(len(order))]
+    members = np.split(np.argsort(labels, kind="stable"), np.cumsum(np.bincount(labels))[:-1])
     return ShapeSpaces(labels, members, centres, float(preference), int(it))

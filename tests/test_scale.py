@@ -11,8 +11,8 @@ from morphlib.distance import distance_matrix
 from morphlib.errors import MorphlibError
 from morphlib.graph import dijkstra_dense, dijkstra_sparse
 from morphlib.path import ReferencePathFinder, SparseReferencePathFinder
-from morphlib.scalable import (align_chunked, connect_components, knn_graph, knn_recall, prepare_scalable,
-                               randomized_pca, reduced_candidates, rerank)
+from morphlib.scalable import (align_chunked, connect_components, exact_sq_distances, knn_graph, knn_recall,
+                               prepare_scalable, randomized_pca, reduced_candidates, rerank)
 from morphlib.shape_space import cluster_shapes, sparse_affinity_propagation
 from morphlib.synthetic import bent_cylinder_database
 
@@ -45,6 +45,17 @@ def test_align_chunked_matches_align_database():
         align_chunked(V, reference=99)
 
 
+def test_align_chunked_reads_a_memory_map(tmp_path):
+    V = database(30, seed=11).astype(np.float32)
+    np.save(tmp_path / "v.npy", V)
+    mm = np.load(tmp_path / "v.npy", mmap_mode="r")
+    a, R, t = align_chunked(mm, reference=4, chunk=7)  # its pages are released chunk by chunk
+    b, R2, t2 = align_chunked(V, reference=4, chunk=30)
+    assert np.allclose(a, b, atol=1e-6) and np.allclose(R, R2, atol=1e-12) and np.array_equal(mm, V)
+    dense = align_database(V.astype(np.float64), reference=4)[0]
+    assert a.dtype == np.float32 and np.allclose(a, dense, atol=1e-5)
+
+
 def test_randomized_pca_matches_exact_svd():
     X = align_database(database(60))[0].reshape(60, -1)
     red = randomized_pca(X.astype(np.float32), n_components=5, n_iter=6, chunk=17)
@@ -75,8 +86,15 @@ def test_knn_exact_rerank_and_recall():
     red = randomized_pca(X, n_components=8)
     cand = reduced_candidates(red.coords, 18)
     assert cand.shape == (N, 18) and not np.any(cand == np.arange(N)[:, None])
-    idx, _ = rerank(X, cand, 6, n)
+    idx, dist = rerank(X, cand, 6, n)
     assert knn_recall(idx, exact) >= 0.95
+    # each distinct pair measured once (in threads too): the values of exact_sq_distances, bit for bit
+    for X_ in (X, X.astype(np.float32)):
+        full = exact_sq_distances(X_, np.arange(N), cand, n)
+        for threads in (1, 3):
+            i2, d2 = rerank(X_, cand, 6, n, threads=threads)
+            assert np.array_equal(d2, np.take_along_axis(full, np.argsort(full, axis=1, kind="stable")[:, :6], 1))
+            assert np.array_equal(i2, idx)
     # the k-d tree finds the same candidates as brute force (exact in the reduced space)
     tree = reduced_candidates(red.coords, 18, method="tree")
     assert all(set(a) == set(b) for a, b in zip(tree, cand))
@@ -206,3 +224,62 @@ def test_max_references_thins_the_path_evenly():
     assert np.all(np.abs(arc[kept] - np.linspace(0.0, arc[-1], 7)[1:-1]) <= steps.max())
     assert np.isclose(thin.length, full.length)
     assert np.array_equal(thin.references[1:-1], V[kept])
+
+
+def blobs(N, seed, k=8):
+    """Euclidean distances of N points around six centres in 5-D: (N, N) dense, and the connected
+    symmetric kNN graph (k neighbours)."""
+    rng = np.random.default_rng(seed)
+    P = 3.0 * rng.normal(size=(6, 5))[rng.integers(0, 6, N)] + rng.normal(size=(N, 5))
+    D = np.sqrt(((P[:, None] - P[None]) ** 2).sum(-1))
+    idx = np.argsort(D, axis=1)[:, 1:k + 1]
+    G = connect_components(knn_graph(idx, np.take_along_axis(D, idx, axis=1) ** 2, N), P, 1)
+    return D, G
+
+
+@pytest.mark.parametrize("N, damping, quantile", [(60, 0.5, 50), (150, 0.9, 50), (200, 0.9, 10)])
+def test_sparse_affinity_propagation_matches_sklearn(N, damping, quantile):
+    from sklearn.cluster import AffinityPropagation
+
+    D, G = blobs(N, seed=N)
+    S = -D ** 2
+    preference = float(np.percentile(S[~np.eye(N, dtype=bool)], quantile))
+    ref = AffinityPropagation(affinity="precomputed", preference=preference, damping=damping, max_iter=1000,
+                              convergence_iter=50, random_state=0).fit(S)
+    info = {}
+    ours = sparse_affinity_propagation(sp.csr_matrix(D), preference=preference, damping=damping, max_iter=1000,
+                                       convergence_iter=50, info=info)
+    assert info["converged"] and info["unstable"] == 0
+    assert ours.n_iter == ref.n_iter_ < 1000
+    assert sorted(ours.exemplars) == sorted(ref.cluster_centers_indices_)
+    # the same partition (cluster ids differ only by numbering)
+    assert np.array_equal(ours.exemplars[ours.labels], ref.cluster_centers_indices_[ref.labels_])
+    # on a kNN graph: the messages of the dense form with very negative similarities off the graph
+    # (the same iterations and exemplar count; members out of reach are assigned differently)
+    Sg = np.where(G.toarray() > 0, S, -1e10)
+    ref = AffinityPropagation(affinity="precomputed", preference=preference, damping=damping, max_iter=2000,
+                              convergence_iter=50, random_state=0).fit(Sg)
+    ours = sparse_affinity_propagation(G, preference=preference, damping=damping, max_iter=2000,
+                                       convergence_iter=50)
+    assert ours.n_iter == ref.n_iter_ < 2000 and ours.n_clusters == len(ref.cluster_centers_indices_)
+
+
+def test_sparse_affinity_propagation_fallback():
+    # a kNN graph on which both this and scikit-learn's dense form oscillate at damping 0.7
+    D, G = blobs(200, seed=200)
+    preference = float(np.percentile(-D ** 2, 10))
+    with pytest.raises(MorphlibError, match="did not converge"):
+        sparse_affinity_propagation(G, preference=preference, damping=0.7, max_iter=600, convergence_iter=50)
+    info = {}
+    with pytest.warns(RuntimeWarning, match="majority"):
+        spaces = sparse_affinity_propagation(G, preference=preference, damping=0.7, max_iter=600,
+                                             convergence_iter=50, fallback=True, info=info)
+    assert not info["converged"] and info["n_iter"] == 600 and info["unstable"] > 0
+    assert spaces.n_iter == 600 and 1 <= spaces.n_clusters < 200
+    assert np.array_equal(spaces.labels[spaces.exemplars], np.arange(spaces.n_clusters))
+    assert sorted(np.concatenate(spaces.members)) == list(range(200))
+    # before any exemplar emerges: the one of most evidence, every model reached along the graph
+    with pytest.warns(RuntimeWarning):
+        early = sparse_affinity_propagation(G, preference=preference, max_iter=3, convergence_iter=2,
+                                            fallback=True)
+    assert early.n_clusters >= 1 and len(early.labels) == 200

@@ -9,8 +9,11 @@ chunks straight into a float32 memory map under ``--data`` (data creation, timed
 :func:`morphlib.scalable.prepare_scalable`; peak RSS is the process's VmHWM after each stage, so it
 is cumulative (the peak of that stage and every stage before it in the same process). The
 morph query (stage ``query``) is path + placement + interpolation of ``--frames`` frames, warm
-(the second of two calls). ``--quality DATASETS`` runs the dense-vs-scalable plausibility
-comparison instead (:func:`quality`).
+(the second of two calls). Stage ``cluster`` is sparse Affinity Propagation on the kNN graph
+(``--ap-damping``, ``--ap-max-iter``; its detail says whether it converged or took the majority
+fallback of :func:`morphlib.shape_space.sparse_affinity_propagation`). ``--threads`` sets the
+BLAS threads and the threads measuring the candidates' distances. ``--quality DATASETS`` runs
+the dense-vs-scalable plausibility comparison instead (:func:`quality`).
 """
 
 import argparse
@@ -19,6 +22,7 @@ import os
 import subprocess
 import sys
 import time
+import warnings
 from pathlib import Path
 
 STAGES = ("align", "reduce", "knn", "distances", "cluster", "query")
@@ -106,14 +110,21 @@ def run_one(n_models, folder, args):
               file=sys.stderr, flush=True)
 
     prep = prepare_scalable(vertices, k=args.k, n_candidates=args.candidates, n_components=args.components,
-                            cluster=False, on_stage=on_stage, search_dims=args.search_dims)
+                            cluster=False, on_stage=on_stage, search_dims=args.search_dims, threads=args.threads)
     N = n_models
     X = prep.aligned.reshape(N, -1)
     start = time.perf_counter()
-    try:  # as prepare_scalable(cluster=True); a failure to converge is recorded, not fatal
+    try:  # as prepare_scalable(cluster=True); the majority fallback is recorded, a failure is not fatal
         preference = -sampled_median_sq_distance(X, X.shape[1] // 3)
-        spaces = sparse_affinity_propagation(prep.graph, preference=preference)
-        detail = f"{spaces.n_clusters} clusters, {spaces.n_iter} iterations, preference {preference:.3g}"
+        info = {}
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            spaces = sparse_affinity_propagation(prep.graph, preference=preference, damping=args.ap_damping,
+                                                 max_iter=args.ap_max_iter, fallback=True, info=info)
+        state = ("converged" if info["converged"] else
+                 f"not converged, {info['unstable']} of {N} decisions still changing: majority fallback")
+        detail = (f"{spaces.n_clusters} clusters, {spaces.n_iter} iterations ({state}), damping {args.ap_damping}, "
+                  f"preference {preference:.3g}")
     except MorphlibError as exc:
         detail = f"failed: {exc}"
     on_stage("cluster", time.perf_counter() - start)
@@ -283,6 +294,8 @@ def quality(args):
 
 
 def main(argv=None):
+    from morphlib.scalable import SCALABLE_AP_DAMPING, SCALABLE_AP_MAX_ITER
+
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", default="100,1000,10000,100000")
     parser.add_argument("--data", default="/tmp/morphlib_scale", help="folder of the generated memory maps")
@@ -302,7 +315,10 @@ def main(argv=None):
     parser.add_argument("--per-class", type=int, default=3)
     parser.add_argument("--protocol-frames", type=int, default=9)
     parser.add_argument("--baselines", default="linear,poisson,arap")
-    parser.add_argument("--threads", type=int, default=1, help="BLAS threads of each size's process")
+    parser.add_argument("--threads", type=int, default=1,
+                        help="BLAS threads of each size's process, and threads measuring the kNN distances")
+    parser.add_argument("--ap-damping", type=float, default=SCALABLE_AP_DAMPING)
+    parser.add_argument("--ap-max-iter", type=int, default=SCALABLE_AP_MAX_ITER)
     parser.add_argument("--one", type=int, help=argparse.SUPPRESS)
     parser.add_argument("--rows", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -324,7 +340,7 @@ def main(argv=None):
     for N in sizes:
         meta = generate_memmap(N, Path(args.data) / f"n{N}")
         generated.append({"n_models": N, "n_vertices": meta["n_vertices"], "seconds": meta["seconds"]})
-        rows_path = Path(args.data) / f"rows{N}.json"
+        rows_path = Path(args.data) / f"{out.stem}_rows{N}.json"
         cmd = [sys.executable, __file__, "--one", str(N), "--rows", str(rows_path)] + [
             a for a in (argv if argv is not None else sys.argv[1:])]
         env = {**os.environ, "OPENBLAS_NUM_THREADS": str(args.threads), "OMP_NUM_THREADS": str(args.threads)}
