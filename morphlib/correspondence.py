@@ -188,7 +188,7 @@ class CompatibleClosestPoints:
     """
 
     def __init__(self, V, F, cos_normal, geodesic=None):
-        self.V, self.F = np.asarray(V, dtype=np.float64), np.asarray(F, dtype=np.int64)
+        self.V, self.F = np.ascontiguousarray(V, dtype=np.float64), np.ascontiguousarray(F, dtype=np.int64)
         self.N = face_normals(self.V, self.F)
         self.cos = float(cos_normal)
         self.boundary = mesh_boundary(len(self.V), self.F)
@@ -215,7 +215,11 @@ class CompatibleClosestPoints:
         import igl
 
         P = np.ascontiguousarray(P, dtype=np.float64)
-        d2, face, C = igl.point_mesh_squared_distance(P, self.V, self.F)
+        tree = getattr(self, "_aabb", None)
+        if tree is None:  # built once (the same tree igl.point_mesh_squared_distance builds per call)
+            tree = self._aabb = igl.AABB()
+            tree.init(self.V, self.F)
+        d2, face, C = tree.squared_distance(self.V, self.F, P)
         face = face.astype(np.int64)
         dist = np.sqrt(np.maximum(d2, 0.0))
         agree = (np.einsum("ij,ij->i", N_P, self.N[face]) > self.cos) | (dist < near)

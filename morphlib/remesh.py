@@ -22,7 +22,11 @@ geometry (the paper's \\hat N_S from N_S). Steps:
    self-intersecting and flipped faces and projecting them again; then coverage: rounds of the
    surface fit and projection taken per vertex only as far as they make no new flipped or
    self-intersecting face (flip-aware line search), which gives back the thin parts and tips
-   the relaxation shrank.
+   the relaxation shrank;
+5. a local repair of the faces still flipped (per patch: Tutte re-embedding on the target,
+   local ARAP toward the template, or local relaxation, each taken only without new flips,
+   intersections or lost coverage), single vertices pulled onto target tips still uncovered,
+   and the repair again.
 
 :meth:`CorrespondenceRemesher.carry` remeshes another pose of the same connectivity without a
 second registration (barycentric correspondence, :mod:`morphlib.correspondence`).
@@ -333,6 +337,19 @@ class CorrespondenceRemesher:
     cover_stiffness : sequence of float
     finish_rounds : int
         Rounds of untangling + coverage after the projection (the later untanglings guarded).
+    flip_repair_rounds : int
+        After the finishing, passes of a local repair of the faces still flipped against the
+        target (:meth:`_repair_flips`: per patch of flipped faces and its rings, a Tutte
+        re-embedding on the target surface or a local ARAP toward the template's shape, taken
+        only when it lowers the flipped faces without new intersecting pairs or lost coverage);
+        0: none. The untangling and coverage steps keep judging flips by the plain normal of the
+        closest face (what their schedules were set with); the repair and the reported count use
+        the pseudo-normal (:func:`faces_against_surface`).
+    tip_tolerance : float or None
+        Between two flip repairs, target samples farther than this (bounding-box diagonals) from
+        the remeshing pull single vertices onto them where that makes no new defect
+        (:meth:`_reach_tips`); the first repair may lose coverage up to twice this, the second up
+        to this. None: no tip step (the repairs keep coverage within 0.004).
     geodesic_tolerance : float or None
         Part-aware correspondences (:class:`~morphlib.correspondence.GeodesicConsistency`): a
         template point only takes target points whose geodesic distances to the landmarks agree
@@ -355,7 +372,8 @@ class CorrespondenceRemesher:
                  degenerate_area=1e-10, repair_iterations=10, require_closed=False,
                  untangle_iterations=150, untangle_patience=10, snap_distance=0.0, geodesic_tolerance=0.5,
                  geodesic_slack=0.15, fit_stiffness=(1.0, 0.1, 0.01), fit_iterations=3, cover_rounds=6,
-                 cover_stiffness=(0.1, 0.01), finish_rounds=1, verbose=False):
+                 cover_stiffness=(0.1, 0.01), finish_rounds=1, flip_repair_rounds=3, tip_tolerance=0.004,
+                 verbose=False):
         self.V, self.F = check_mesh(template_V, template_F, "template", require_closed)
         self.stiffness = np.asarray(default_stiffness() if stiffness is None else stiffness,
                                     dtype=np.float64).ravel()
@@ -385,6 +403,8 @@ class CorrespondenceRemesher:
         self.fit_iterations = int(fit_iterations)
         self.cover_rounds = int(cover_rounds)
         self.finish_rounds = int(finish_rounds)
+        self.flip_repair_rounds = int(flip_repair_rounds)
+        self.tip_tolerance = None if tip_tolerance is None else float(tip_tolerance)
         self.cover_stiffness = tuple(float(m) for m in cover_stiffness)
         self.snap_distance = float(snap_distance)
         self.geodesic_tolerance = None if geodesic_tolerance is None else float(geodesic_tolerance)
@@ -426,7 +446,7 @@ class CorrespondenceRemesher:
 
         def defects(X):
             mask = _own_intersections(X, self.F, target)
-            flipped = faces_against_surface(X, self.F, target.V, target.F, target.N)
+            flipped = _flipped_on(X, self.F, target, plain=True)
             return int(mask.sum()) + int(flipped.sum()), mask | flipped
 
         score, mask = defects(Vp)
@@ -463,6 +483,17 @@ class CorrespondenceRemesher:
             Vp, face, ok = self._untangle(Vp, face, ok, target, guard=guard or k > 0)
             Vp = self._cover(Vp, target, T_VN, T_samples)
             face, ok = self._faces_of(Vp, target)
+        # local repair of the faces still flipped (coverage kept within twice the tip tolerance),
+        # tips reached again, and a second repair that keeps the coverage within the tolerance
+        tol = 0.004 if self.tip_tolerance is None else self.tip_tolerance
+        if self.flip_repair_rounds > 0:
+            Vp = self._repair_flips(Vp, target, 2 * tol, rounds=self.flip_repair_rounds)
+        if self.tip_tolerance is not None:
+            Vp = self._reach_tips(Vp, target, self.tip_tolerance, rounds=6)
+        if self.flip_repair_rounds > 0:
+            Vp = self._repair_flips(Vp, target, tol, rounds=self.flip_repair_rounds)
+        if self.flip_repair_rounds > 0 or self.tip_tolerance is not None:
+            face, ok = self._faces_of(Vp, target)
         return Vp, face, ok
 
     def _fit_surface(self, V, target, T_VN, T_samples, stiffness, iterations):
@@ -493,10 +524,10 @@ class CorrespondenceRemesher:
         F = self.F
 
         def defects(X):
-            return faces_against_surface(X, F, target.V, target.F, target.N) | _own_intersections(X, F, target)
+            return _flipped_on(X, F, target, plain=True) | _own_intersections(X, F, target)
 
         def distance(X):
-            d1, _, _ = _closest_points(_surface_samples(X, F), target.V, target.F)
+            d1, _, _ = _tree_closest(target, _surface_samples(X, F))
             d2, _, _ = _closest_points(_surface_samples(target.V, target.F), X, F)
             return max(float(d1.max()), float(d2.max()))
 
@@ -526,10 +557,322 @@ class CorrespondenceRemesher:
                 best = (d, Vp)
         return best[1]
 
+    def _reach_tips(self, Vp, target, tolerance, rounds=3):
+        """Moves single vertices onto the target samples (vertices, face points) still farther
+        than ``tolerance`` from the remeshed surface (tips the template does not reach): per such
+        sample, farthest first, the vertex of the nearest remeshed face nearest to it goes to the
+        sample (or half-way, projected) when it is no farther than twice the sample's distance
+        from it (the sample lies beyond it, not beside it) and that makes no new flipped face and no new
+        intersecting face pair among its faces and keeps their samples within ``tolerance`` of the
+        target (or no farther than before)."""
+        F = self.F
+        n = len(Vp)
+        VF = sp.csr_matrix((np.ones(3 * len(F)), (F.ravel(), np.repeat(np.arange(len(F)), 3))),
+                           shape=(n, len(F)))
+        S = _surface_samples(target.V, target.F)
+        Vp = Vp.copy()
+        moved = np.zeros(n, dtype=bool)
+        for _ in range(rounds):
+            d2, face, C = _closest_points(S, Vp, F)
+            tri = F[face]
+            # not across a border of the template (a hole it has, the target has not)
+            border = on_boundary(face, barycentric(C, Vp[tri[:, 0]], Vp[tri[:, 1]], Vp[tri[:, 2]]), F, self.boundary)
+            far = np.flatnonzero((d2 > tolerance) & ~border)
+            if len(far) == 0:
+                break
+            changed = False
+            for s in far[np.argsort(-d2[far], kind="stable")]:
+                dist, _, _ = _closest_points(S[s:s + 1], Vp, F)
+                if dist[0] <= tolerance:
+                    continue
+                tri = F[face[s]]
+                gap = np.linalg.norm(Vp[tri] - S[s], axis=1)
+                v = tri[np.argmin(gap)]
+                # a tip lies beyond its nearest vertex (about as far from it as from the surface);
+                # a sample beside the vertices (the chord of a coarse mesh) is no tip
+                if moved[v] or gap.min() > 2.0 * dist[0]:
+                    continue
+                faces = VF[v].indices
+                fl0 = int(_flipped_on(Vp, F[faces], target).sum())
+                si0 = _local_intersections(Vp, F, faces)
+                e0 = _local_distance(Vp, F, faces, target)
+                for goal in (S[s], None):
+                    X = Vp.copy()
+                    if goal is None:
+                        X[v] = _tree_closest(target, 0.5 * (Vp[v] + S[s])[None])[2][0]
+                    else:
+                        X[v] = goal
+                    if _flipped_on(X, F[faces], target).sum() > fl0:
+                        continue
+                    if _local_distance(X, F, faces, target) > max(e0, tolerance):
+                        continue
+                    if _local_intersections(X, F, faces) > si0:
+                        continue
+                    Vp, moved[v], changed = X, True, True
+                    break
+            if not changed:
+                break
+        return Vp
+
+    def _repair_flips(self, Vp, target, tolerance, rings=(1, 2, 3, 4, 6), rounds=3, arap_iterations=6,
+                      data_weight=0.1, margin=0.05):
+        """Local repair of the faces still flipped against the target surface
+        (:func:`faces_against_surface`).
+
+        For each connected patch of flipped faces (sharing a vertex), its vertices dilated by
+        ``r - 1`` vertex rings (r in ``rings``, smallest first) are solved for with their next
+        ring fixed, by the first of these local problems whose result is accepted:
+        :meth:`_local_flatten` (Tutte embedding on the plane of the target under the ring, lifted
+        onto the target faces facing that way), :meth:`_local_arap` (ARAP toward the template's
+        shape with a soft pull ``data_weight`` to the target, then compatible projection; again
+        with plain closest-point projection), :meth:`_local_relax` (3, 10, 30 rounds of the
+        untangling's 1-ring averaging on the patch). A result is accepted when the patch's faces
+        have no more flipped faces, fewer flipped-or-nearly-on-edge ones (flipped counting twice;
+        normal within ``margin`` cosine of the surface's tangent plane counting once), no more
+        intersecting face pairs involving them (checked locally against the faces near them), and
+        their two-way distance to the target near them stays within ``max(before, tolerance)``.
+        ``rounds`` passes over the remaining flipped faces. Deterministic (patches in order of
+        their smallest face index)."""
+        F = self.F
+        flipped = faces_against_surface(Vp, F, target.V, target.F, target.N)
+        if not flipped.any():
+            return Vp
+        Vp = Vp.copy()
+        n = len(Vp)
+        adj = self._avg.copy()
+        adj.data[:] = 1.0
+        VF = sp.csr_matrix((np.ones(3 * len(F)), (F.ravel(), np.repeat(np.arange(len(F)), 3))),
+                           shape=(n, len(F)))
+        for _ in range(rounds):
+            idx = np.flatnonzero(flipped)
+            if len(idx) == 0:
+                break
+            # patches: flipped faces sharing a vertex
+            FF = (VF[:, idx].T @ VF[:, idx]).tocsr()
+            _, label = connected_components(FF, directed=False)
+            changed = False
+            for c in range(label.max() + 1):
+                patch = idx[label == c]
+                if not flipped[patch].any():
+                    continue
+                for r, method in ((r, m) for r in rings for m in ("flatten", "arap", "project", 3, 10, 30)):
+                    free = np.zeros(n, dtype=bool)
+                    free[F[patch].ravel()] = True
+                    for _ in range(r - 1):
+                        free |= (adj @ free.astype(np.float64)) > 0
+                    faces = np.flatnonzero((VF[free].sum(0).A1) > 0)
+                    if method == "flatten":
+                        X = self._local_flatten(Vp, free, faces, target)
+                    elif not isinstance(method, str):
+                        X = self._local_relax(Vp, free, faces, target, method)
+                    elif method == "arap":
+                        X = self._local_arap(Vp, free, faces, target, arap_iterations, data_weight)
+                    else:
+                        X = self._local_arap(Vp, free, faces, target, arap_iterations, data_weight, compatible=False)
+                    if X is None:
+                        continue
+                    # flipped faces count twice, faces standing nearly on edge once (a repair
+                    # that leaves them barely turned over would not survive small changes)
+                    before = int(_flipped_on(Vp, F[faces], target).sum())
+                    new_fl = _flipped_on(X, F[faces], target)
+                    if new_fl.sum() > before or (int(new_fl.sum()) + int(_flipped_on(X, F[faces], target, margin).sum())
+                                                 >= before + int(_flipped_on(Vp, F[faces], target, margin).sum())):
+                        continue
+                    if _local_intersections(X, F, faces) > _local_intersections(Vp, F, faces):
+                        continue
+                    if _local_distance(X, F, faces, target) > max(_local_distance(Vp, F, faces, target), tolerance):
+                        continue
+                    Vp = X
+                    flipped[faces] = new_fl
+                    changed = True
+                    break
+            if not changed:
+                break
+        return Vp
+
+    def _local_flatten(self, Vp, free, faces, target):
+        """Positions with the ``free`` vertices of ``faces`` re-placed (see :meth:`_repair_flips`):
+        the patch is flattened onto the plane of the target's mean normal under it, the free
+        vertices placed by a uniform Tutte embedding with the others fixed, and lifted onto the
+        target faces under them (the target faces near the patch facing that way, as a height
+        field over the plane). None when the plane is undefined or a free vertex has no target
+        face under it."""
+        F = self.F
+        sub = F[faces]
+        verts = np.unique(sub)
+        fi = verts[free[verts]]
+        if len(fi) == 0:
+            return None
+        # the plane: the target's normal under the fixed ring (the free vertices may lie on the
+        # wrong side of a thin part)
+        ring = verts[~free[verts]]
+        _, tf, _ = _tree_closest(target, Vp[ring if len(ring) else verts])
+        nrm = target.N[tf].sum(0)
+        length = np.linalg.norm(nrm)
+        if length < 1e-12:
+            return None
+        nrm = nrm / length
+        u = np.cross(nrm, [1.0, 0.0, 0.0] if abs(nrm[0]) < 0.9 else [0.0, 1.0, 0.0])
+        u /= np.linalg.norm(u)
+        v = np.cross(nrm, u)
+        origin = Vp[verts].mean(0)
+        E = np.unique(np.sort(np.concatenate([sub[:, [0, 1]], sub[:, [1, 2]], sub[:, [2, 0]]]), axis=1), axis=0)
+        E = E[free[E[:, 0]] | free[E[:, 1]]]
+        loc = -np.ones(len(Vp), dtype=np.int64)
+        loc[fi] = np.arange(len(fi))
+        uv = np.stack([(Vp - origin) @ u, (Vp - origin) @ v], axis=1)
+        nf = len(fi)
+        # uniform Laplacian rows of the free vertices
+        i_, j_ = np.concatenate([E[:, 0], E[:, 1]]), np.concatenate([E[:, 1], E[:, 0]])
+        keep = loc[i_] >= 0
+        i_, j_ = i_[keep], j_[keep]
+        deg = np.bincount(loc[i_], minlength=nf).astype(np.float64)
+        inner = loc[j_] >= 0
+        L = sp.csr_matrix((np.r_[deg, -np.ones(inner.sum())],
+                           (np.r_[np.arange(nf), loc[i_][inner]], np.r_[np.arange(nf), loc[j_][inner]])),
+                          shape=(nf, nf))
+        rhs = np.zeros((nf, 2))
+        np.add.at(rhs, loc[i_][~inner], uv[j_[~inner]])
+        from scipy.sparse.linalg import splu
+        try:
+            lu = splu(L.tocsc())
+        except RuntimeError:
+            return None
+        P2 = np.stack([lu.solve(rhs[:, 0]), lu.solve(rhs[:, 1])], axis=1)
+        # target faces under the patch: near it, facing along the plane normal
+        T = target.V[target.F]
+        lo, hi = Vp[verts].min(0), Vp[verts].max(0)
+        pad = 0.5 * (hi - lo).max()
+        cand = np.flatnonzero(((T.min(1) <= hi + pad) & (T.max(1) >= lo - pad)).all(1)
+                              & (target.N @ nrm > 0.1))
+        if len(cand) == 0:
+            return None
+        T2 = np.stack([(T[cand] - origin) @ u, (T[cand] - origin) @ v], axis=2)  # (c, 3, 2)
+        a, b, c = T2[:, 0], T2[:, 1], T2[:, 2]
+        d00 = ((b - a) * (b - a)).sum(1)
+        d01 = ((b - a) * (c - a)).sum(1)
+        d11 = ((c - a) * (c - a)).sum(1)
+        den = d00 * d11 - d01 * d01
+        ok_face = np.abs(den) > 1e-30
+        Q = P2[:, None, :] - a[None]  # (nf, c, 2)
+        d20 = (Q * (b - a)[None]).sum(2)
+        d21 = (Q * (c - a)[None]).sum(2)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            wb = (d11 * d20 - d01 * d21) / den
+            wc = (d00 * d21 - d01 * d20) / den
+        wa = 1 - wb - wc
+        inside = (wa >= -1e-9) & (wb >= -1e-9) & (wc >= -1e-9) & ok_face[None]
+        if not inside.any(axis=1).all():
+            return None
+        lift = (wa[..., None] * T[cand][None, :, 0] + wb[..., None] * T[cand][None, :, 1]
+                + wc[..., None] * T[cand][None, :, 2])  # (nf, c, 3)
+        dist = np.where(inside, np.linalg.norm(lift - Vp[fi][:, None], axis=2), np.inf)
+        pick = dist.argmin(1)
+        X = Vp.copy()
+        X[fi] = lift[np.arange(nf), pick]
+        return X
+
+    def _local_relax(self, Vp, free, faces, target, iterations):
+        """Positions after ``iterations`` rounds of moving the ``free`` vertices (of ``faces``, all
+        faces around them) to their 1-ring average and onto the target where compatible (the
+        untangling's step, on the patch)."""
+        X = Vp.copy()
+        idx = np.flatnonzero(free)
+        G = _rows(target, idx)
+        A = self._avg[idx]
+        sub = self.F[faces]
+        for _ in range(iterations):
+            P = A @ X
+            Nf = np.cross(X[sub[:, 1]] - X[sub[:, 0]], X[sub[:, 2]] - X[sub[:, 0]])
+            Nv = np.zeros_like(X)
+            for k in range(3):
+                np.add.at(Nv, sub[:, k], Nf)
+            Nv = Nv[idx]
+            Nv /= np.maximum(np.linalg.norm(Nv, axis=1, keepdims=True), 1e-300)
+            _, _, C, ok = target.query(P, Nv, near=self.snap_distance, G_P=G)
+            X[idx] = np.where(ok[:, None], C, P)
+        return X
+
+    def _local_arap(self, Vp, free, faces, target, iterations, data_weight, compatible=True):
+        """Positions with the ``free`` vertices of ``faces`` re-solved (see :meth:`_repair_flips`);
+        None when the local problem is degenerate."""
+        F = self.F
+        sub = F[faces]
+        E = np.unique(np.sort(np.concatenate([sub[:, [0, 1]], sub[:, [1, 2]], sub[:, [2, 0]]]), axis=1), axis=0)
+        verts = np.unique(sub)
+        fi = np.flatnonzero(free[verts])
+        if len(fi) == 0:
+            return None
+        loc = -np.ones(len(free), dtype=np.int64)
+        loc[verts[fi]] = np.arange(len(fi))
+        rest, cur = self.V[verts], Vp[verts]
+        pos = -np.ones(len(free), dtype=np.int64)
+        pos[verts] = np.arange(len(verts))
+        a, b = pos[E[:, 0]], pos[E[:, 1]]
+        # scale and rotation of the template patch onto the current one
+        rc, cc = rest - rest.mean(0), cur - cur.mean(0)
+        s = np.sqrt((cc ** 2).sum() / max((rc ** 2).sum(), 1e-300))
+        U, _, Wt = np.linalg.svd(cc.T @ rc)
+        R0 = U @ np.diag([1, 1, np.sign(np.linalg.det(U @ Wt))]) @ Wt
+        R = np.repeat(R0[None], len(verts), axis=0)
+        nf = len(fi)
+        # edges with at least one free end: (x_a - x_b) = s R (t_a - t_b) (R the mean of both ends)
+        use = free[E[:, 0]] | free[E[:, 1]]
+        a, b = a[use], b[use]
+        la, lb = loc[verts[a]], loc[verts[b]]
+        rows = np.arange(len(a))
+        Am = []
+        for l_, sign in ((la, 1.0), (lb, -1.0)):
+            m = l_ >= 0
+            Am.append((rows[m], l_[m], np.full(m.sum(), sign)))
+        A = sp.csr_matrix((np.concatenate([d[2] for d in Am]), (np.concatenate([d[0] for d in Am]),
+                                                               np.concatenate([d[1] for d in Am]))),
+                          shape=(len(a), nf))
+        W = sp.eye(nf, format="csr") * data_weight
+        M = (A.T @ A + W.T @ W).tocsc()
+        try:
+            from scipy.sparse.linalg import factorized
+            solve = factorized(M)
+        except RuntimeError:
+            return None
+        X = Vp.copy()
+        fixed_a, fixed_b = la < 0, lb < 0
+        for k in range(iterations + 1):
+            xv = X[verts]
+            if k > 0:  # per-vertex rotations of the template's edges onto the current ones
+                S = np.zeros((len(verts), 3, 3))
+                er, ec = rest[a] - rest[b], xv[a] - xv[b]
+                outer = np.einsum("ei,ej->eij", ec, er)
+                np.add.at(S, a, outer)
+                np.add.at(S, b, outer)
+                U, _, Wt = np.linalg.svd(S)
+                d = np.sign(np.linalg.det(U @ Wt))
+                U[:, :, 2] *= d[:, None]
+                R = U @ Wt
+            Re = 0.5 * (R[a] + R[b])
+            rhs = s * np.einsum("eij,ej->ei", Re, rest[a] - rest[b])
+            rhs[fixed_a] -= xv[a][fixed_a]
+            rhs[fixed_b] += xv[b][fixed_b]
+            _, _, C = _tree_closest(target, xv[fi])
+            B = A.T @ rhs + data_weight ** 2 * C
+            Y = np.stack([solve(np.ascontiguousarray(B[:, j])) for j in range(3)], axis=1)
+            if not np.isfinite(Y).all():
+                return None
+            X[verts[fi]] = Y
+        Pf = X[verts[fi]]
+        Nv = vertex_normals(X, F)[verts[fi]]
+        if compatible:
+            _, _, C, ok = target.query(Pf, Nv)
+        else:  # every free vertex onto its closest point, whatever the normal there
+            _, _, C = _tree_closest(target, Pf)
+            ok = np.ones(len(Pf), dtype=bool)
+        X[verts[fi]] = np.where(ok[:, None], C, Pf)
+        return X
+
     def _faces_of(self, Vp, target):
         """Faces of the target holding the closest point of each vertex, and whether the vertex
         lies on the target (unprojected vertices: farther than 1e-9 diagonals)."""
-        dist, face, _ = _closest_points(Vp, target.V, target.F)
+        dist, face, _ = _tree_closest(target, Vp)
         return face, dist < 1e-9
 
     def _bad_faces(self, Vp, N_before):
@@ -784,12 +1127,70 @@ class CorrespondenceRemesher:
             correspondence=corr, n_unprojected=result.n_unprojected)
 
 
-def faces_against_surface(V, F, S_V, S_F, S_N):
-    """(m,) bool: faces of the remeshed ``(V, F)`` whose normal points against the normal
-    ``S_N (q, 3)`` of the surface ``(S_V, S_F)`` at the closest point of their centroid: the
-    faces that are flipped on the surface they cover."""
-    _, face, _ = _closest_points(V[F].mean(axis=1), S_V, S_F)
-    return np.einsum("ij,ij->i", face_normals(V, F), S_N[face]) < 0
+def faces_against_surface(V, F, S_V, S_F, S_N, pseudo=True):
+    """(m,) bool: faces of the remeshed ``(V, F)`` whose normal points against the normal of the
+    surface ``(S_V, S_F)`` (face normals ``S_N (q, 3)``) at the closest point of their centroid:
+    the faces that are flipped on the surface they cover.
+
+    The surface normal at a closest point on an edge or a vertex of the surface is its
+    pseudo-normal (the sum of the two faces' normals, the angle-weighted vertex normal;
+    Bærentzen & Aanæs 2005), not the normal of whichever incident face the closest-point query
+    returns: that choice is arbitrary (tie-breaking of the search), and a centroid above a ridge
+    or a crease would be counted flipped or not by it."""
+    _, face, C = _closest_points(V[F].mean(axis=1), S_V, S_F)
+    N = _pseudo_normals(S_V, S_F, S_N, face, C) if pseudo else S_N[face]
+    return np.einsum("ij,ij->i", face_normals(V, F), N) < 0
+
+
+def _pseudo_normals(S_V, S_F, S_N, face, C, tol=1e-9, cache=None):
+    """Normals of the surface ``(S_V, S_F)`` (face normals ``S_N``) at the points ``C`` of the
+    faces ``face``: the face normal inside a face, the sum of both faces' normals on an edge, the
+    angle-weighted vertex normal at a vertex (not normalised: only their sign against a direction
+    is used)."""
+    S_V, S_F = np.asarray(S_V, dtype=np.float64), np.asarray(S_F, dtype=np.int64)
+    tri = S_F[face]
+    b = barycentric(C, S_V[tri[:, 0]], S_V[tri[:, 1]], S_V[tri[:, 2]])
+    N = S_N[face].copy()
+    low = b < tol
+    k = low.sum(1)
+    edge = np.flatnonzero(k == 1)
+    if len(edge):
+        # the edge opposite the vanishing coordinate; its other face by the sorted edge keys
+        opp = np.argmax(low[edge], axis=1)
+        a_, b_ = tri[edge, (opp + 1) % 3], tri[edge, (opp + 2) % 3]
+        if cache is not None and "edge_keys" in cache:
+            key, fof = cache["edge_keys"]
+        else:
+            E = np.concatenate([S_F[:, [0, 1]], S_F[:, [1, 2]], S_F[:, [2, 0]]])
+            key = np.minimum(E[:, 0], E[:, 1]) * len(S_V) + np.maximum(E[:, 0], E[:, 1])
+            fof = np.tile(np.arange(len(S_F)), 3)
+            order = np.argsort(key, kind="stable")
+            key, fof = key[order], fof[order]
+            if cache is not None:
+                cache["edge_keys"] = (key, fof)
+        q = np.minimum(a_, b_) * len(S_V) + np.maximum(a_, b_)
+        lo_, hi_ = np.searchsorted(key, q, "left"), np.searchsorted(key, q, "right")
+        for i, (l_, h_) in enumerate(zip(lo_, hi_)):
+            N[edge[i]] = S_N[fof[l_:h_]].sum(0)
+    corner = np.flatnonzero(k >= 2)
+    if len(corner):
+        VN = None if cache is None else cache.get("vertex_normals")
+        if VN is None:
+            P = S_V[S_F]
+            ang = np.stack([_corner_angle(P[:, j], P[:, (j + 1) % 3], P[:, (j + 2) % 3]) for j in range(3)], axis=1)
+            VN = np.zeros_like(S_V)
+            for j in range(3):
+                np.add.at(VN, S_F[:, j], ang[:, j, None] * S_N)
+            if cache is not None:
+                cache["vertex_normals"] = VN
+        which = np.argmax(b[corner], axis=1)
+        N[corner] = VN[tri[corner, which]]
+    return N
+
+
+def _corner_angle(A, B, C):
+    u, v = B - A, C - A
+    return np.arctan2(np.linalg.norm(np.cross(u, v), axis=1), np.einsum("ij,ij->i", u, v))
 
 
 def _own_intersections(X, F, target):
@@ -802,9 +1203,75 @@ def _own_intersections(X, F, target):
         own = target._self_intersecting = self_intersecting_faces(target.V, target.F)[1]
     mask = self_intersecting_faces(X, F)[1]
     if mask.any() and own.any():
-        _, face, _ = _closest_points(X[F[mask]].mean(axis=1), target.V, target.F)
+        _, face, _ = _tree_closest(target, X[F[mask]].mean(axis=1))
         mask[np.flatnonzero(mask)[own[face]]] = False
     return mask
+
+
+def _tree_closest(target, P):
+    """Closest points of ``P`` on ``target``'s surface (its AABB tree built once and cached)."""
+    tree = getattr(target, "_aabb", None)
+    if tree is None:
+        tree = target._aabb = igl.AABB()
+        tree.init(target.V, target.F)
+    d2, face, C = tree.squared_distance(target.V, target.F, np.ascontiguousarray(P, dtype=np.float64))
+    return np.sqrt(np.maximum(d2, 0.0)), face.astype(np.int64), C
+
+
+def _flipped_on(X, F, target, margin=None, plain=False):
+    """:func:`faces_against_surface` of the faces ``F`` of ``X`` on ``target`` (cached tree); with
+    ``margin``, the faces whose unit normal is not at least ``margin`` along the surface's (cosine:
+    flipped or standing nearly on edge)."""
+    _, face, C = _tree_closest(target, X[F].mean(axis=1))
+    if plain:  # the normal of the face the search returns (the untangling's criterion)
+        N = target.N[face]
+    else:
+        cache = getattr(target, "_pseudo_cache", None)
+        if cache is None:
+            cache = target._pseudo_cache = {}
+        N = _pseudo_normals(target.V, target.F, target.N, face, C, cache=cache)
+    dot = np.einsum("ij,ij->i", face_normals(X, F), N)
+    if margin is None:
+        return dot < 0
+    return dot < margin * np.linalg.norm(N, axis=1)
+
+
+def _local_distance(X, F, faces, target):
+    """Two-way sampled distance between the faces ``faces`` of ``(X, F)`` and the target near
+    them: their samples to the target, and the target's samples within their bounding box
+    (padded by its size) to the whole of ``(X, F)``."""
+    S = getattr(target, "_samples", None)
+    if S is None:
+        S = target._samples = _surface_samples(target.V, target.F)
+    P = X[F[faces]].reshape(-1, 3)
+    lo, hi = P.min(0), P.max(0)
+    pad = (hi - lo).max()
+    near = S[((S >= lo - pad) & (S <= hi + pad)).all(1)]
+    d1 = _tree_closest(target, _surface_samples(X, F[faces])[len(X):])[0].max()
+    d2 = _closest_points(near, X, F)[0].max() if len(near) else 0.0
+    return max(float(d1), float(d2))
+
+
+def _local_intersections(X, F, faces):
+    """Intersecting face pairs (not sharing a vertex) of ``(X, F)`` with at least one face among
+    ``faces``: those faces against every face whose bounding box meets theirs."""
+    import igl.predicates
+
+    T = X[F]
+    lo, hi = T[faces].min(axis=(0, 1)), T[faces].max(axis=(0, 1))
+    cand = np.flatnonzero(((T.min(1) <= hi) & (T.max(1) >= lo)).all(1))
+    if len(cand) < 2:
+        return 0
+    _, pairs, _ = igl.predicates.find_self_intersections(np.ascontiguousarray(X, dtype=np.float64),
+                                                         np.ascontiguousarray(F[cand]), False)
+    pairs = cand[np.asarray(pairs, dtype=np.int64).reshape(-1, 2)]
+    if len(pairs) == 0:
+        return 0
+    A, B = F[pairs[:, 0]], F[pairs[:, 1]]
+    pairs = pairs[~(A[:, :, None] == B[:, None, :]).any(axis=(1, 2))]
+    inside = np.zeros(len(F), dtype=bool)
+    inside[faces] = True
+    return int(np.count_nonzero(inside[pairs].any(axis=1)))
 
 
 def _rows(target, which):

@@ -226,3 +226,53 @@ def test_closest_pose_by_landmarks_picks_the_matching_pose():
     index, rms = closest_pose_by_landmarks(V, moved, pairs)
     assert index == 4
     assert rms[4] < 1e-12 and np.all(np.delete(rms, 4) > 1e-3)
+
+
+# ------------------------------------------------------------------ flip repair
+
+
+def test_flip_repair_unfolds_folded_faces_on_the_surface():
+    """A few vertices of a sphere remeshing pushed across their 1-ring (folded faces, still on
+    the sphere) come out of the local flip repair with no flipped face, on the surface."""
+    from morphlib.correspondence import CompatibleClosestPoints
+    from morphlib.metrics import self_intersections
+    from morphlib.remesh import CorrespondenceRemesher, _closest_points, faces_against_surface
+
+    V, F = icosphere(3)
+    R = CorrespondenceRemesher(V, F)
+    target = CompatibleClosestPoints(V, F, R.cos_normal)
+    X = V.copy()
+    nbr = R._avg
+    for v in (0, 40, 200, 500):  # far apart
+        ring = nbr[v].indices
+        p = X[v] + 1.6 * (X[ring[0]] - X[v])  # past its first neighbour: its faces fold
+        X[v] = p / np.linalg.norm(p)
+    before = faces_against_surface(X, F, V, F, target.N).sum()
+    assert before >= 4
+    Y = R._repair_flips(X, target, 0.01)
+    assert faces_against_surface(Y, F, V, F, target.N).sum() == 0
+    assert self_intersections(Y, F) <= self_intersections(X, F)
+    d, _, _ = _closest_points(Y, V, F)
+    assert d.max() < 1e-6
+
+
+def test_flipped_faces_on_an_edge_use_the_pseudo_normal():
+    """A face above an edge of a cube (its centroid's closest point on the edge) is judged by the
+    edge's pseudo-normal, not by whichever of the two cube faces the search returns."""
+    from morphlib.geometry import face_normals
+    from morphlib.remesh import faces_against_surface
+
+    V, F = unit_cube()
+    lo, hi = V.min(0), V.max(0)
+    edge_mid = np.array([0.5 * (lo[0] + hi[0]), hi[1], hi[2]])  # the edge y = z = max
+    c = edge_mid + 0.01 * np.array([0.0, 1.0, 1.0]) / np.sqrt(2)  # closest point: the edge
+    for normal, flipped in (((0.0, -0.3, 1.0), False), ((0.0, 1.0, -0.3), False),
+                            ((0.0, 0.3, -1.0), True)):
+        n = np.array(normal) / np.linalg.norm(normal)
+        u = np.array([1.0, 0.0, 0.0])
+        w = np.cross(n, u)
+        T = c + 0.01 * np.array([u, w, -u - w])
+        tri = np.array([[0, 1, 2]])
+        if face_normals(T, tri)[0] @ n < 0:
+            tri = tri[:, ::-1]
+        assert faces_against_surface(T, tri, V, F, face_normals(V, F))[0] == flipped, normal
