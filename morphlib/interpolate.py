@@ -107,6 +107,42 @@ def bspline_knots(times):
     return np.r_[np.zeros(p + 1), inner, np.ones(p + 1)], p
 
 
+def bspline_basis(x, knots, p):
+    """Values at ``x`` of every B-spline basis function of degree ``p`` on ``knots``.
+
+    Cox-de Boor recursion on the knot span of ``x`` (Piegl and Tiller, algorithm A2.2), the
+    values of ``scipy.interpolate.BSpline.design_matrix`` without importing scipy.interpolate
+    (a quarter of a second of a command-line morph). ``x`` is clamped to the knot range; at its
+    right end the last non-empty span is used, so a clamped basis gives its last function 1.
+
+    Returns
+    -------
+    (len(knots) - p - 1,) float64
+    """
+    knots = np.asarray(knots, dtype=np.float64)
+    n = len(knots) - p - 1
+    x = min(max(float(x), knots[p]), knots[n])
+    i = int(np.searchsorted(knots, x, side="right")) - 1
+    i = min(max(i, p), n - 1)
+    while i > p and knots[i] == knots[i + 1]:  # x at the right end: the last non-empty span
+        i -= 1
+    N = np.zeros(p + 1)
+    N[0] = 1.0
+    left, right = np.zeros(p + 1), np.zeros(p + 1)
+    for j in range(1, p + 1):
+        left[j] = x - knots[i + 1 - j]
+        right[j] = knots[i + j] - x
+        saved = 0.0
+        for r in range(j):
+            temp = N[r] / (right[r + 1] + left[j - r])
+            N[r] = saved + right[r + 1] * temp
+            saved = left[j - r] * temp
+        N[j] = saved
+    w = np.zeros(n)
+    w[i - p:i + 1] = N
+    return w
+
+
 def reference_weights(t, times, eps=defaults.EPS, kind="gaussian", sharpen_endpoints=True,
                       threshold=WEIGHT_THRESHOLD):
     """Partition-of-unity weights ``omega_k(t)`` of Eq. 6, with small ones dropped.
@@ -152,13 +188,11 @@ def reference_weights(t, times, eps=defaults.EPS, kind="gaussian", sharpen_endpo
             w = np.zeros(K)
             w[j - 1], w[j] = 1.0 - a, a
     elif kind == "bspline":
-        from scipy.interpolate import BSpline
-
         if len(times) == 1:
             w = np.ones(1)
         else:
             knots, p = bspline_knots(times)
-            w = BSpline.design_matrix(np.array([min(max(t, 0.0), 1.0)]), knots, p).toarray()[0]
+            w = bspline_basis(min(max(t, 0.0), 1.0), knots, p)
     elif kind == "gaussian":
         e = float(eps)
         if sharpen_endpoints:

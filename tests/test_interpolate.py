@@ -205,3 +205,19 @@ def test_horse_gallop_endpoints_and_convergence():
     assert np.isfinite(X).all()
     d = interp.history[-1].displacement
     assert d[-1] < d[0]
+
+
+def test_bspline_basis_equals_scipy_design_matrix():
+    from scipy.interpolate import BSpline
+
+    from morphlib.interpolate import bspline_basis, bspline_knots
+
+    rng = np.random.default_rng(3)
+    for K in (2, 3, 4, 7, 12):
+        times = np.r_[0.0, np.sort(rng.random(K - 2)), 1.0]
+        if K == 7:
+            times[3] = times[2]  # repeated reference times give repeated inner knots
+        knots, p = bspline_knots(times)
+        for x in np.r_[0.0, 1.0, rng.random(25), times]:
+            expected = BSpline.design_matrix(np.array([x]), knots, p).toarray()[0]
+            np.testing.assert_allclose(bspline_basis(x, knots, p), expected, atol=1e-14)
