@@ -87,24 +87,30 @@ def test_previous_start_warm_starts_from_the_last_frame(sequence):
 
 
 # ---------------------------------------------------------------------------- reference placement
+def jittered(V, seed):
+    """The inner shapes of ``V`` each moved by a random rigid motion."""
+    rng = np.random.default_rng(seed)
+    out = V.copy()
+    for k in range(1, len(V) - 1):
+        out[k] = V[k] @ synthetic.random_rotation(rng).T + rng.normal(scale=0.2, size=3)
+    return out
+
+
 def test_place_chain_removes_rigid_jitter_and_never_increases_the_energy(sequence):
     V, _ = sequence
-    rng = np.random.default_rng(1)
-    jittered = V.copy()
-    for k in range(1, len(V) - 1):
-        jittered[k] = V[k] @ synthetic.random_rotation(rng).T + rng.normal(scale=0.2, size=3)
-    placed, energies = place_chain(jittered)
+    moved = jittered(V, 1)
+    placed, energies = place_chain(moved)
     assert np.all(np.diff(energies) <= 1e-12 * energies[0])
-    np.testing.assert_array_equal(placed[0], jittered[0])
-    np.testing.assert_array_equal(placed[-1], jittered[-1])
+    np.testing.assert_array_equal(placed[0], moved[0])
+    np.testing.assert_array_equal(placed[-1], moved[-1])
     assert energies[-1] <= ((V[1:] - V[:-1]) ** 2).sum() * (1 + 1e-6)
     assert energies[-1] < 0.1 * energies[0]
     # the 3×3 bookkeeping of the passes is the placement returned: its sum of squared steps, and
     # every inner shape is a rigid motion of its input
     np.testing.assert_allclose(energies[-1], ((placed[1:] - placed[:-1]) ** 2).sum(), rtol=1e-9)
     for k in range(1, len(V) - 1):
-        R, t = procrustes(jittered[k], placed[k])
-        np.testing.assert_allclose(jittered[k] @ R.T + t, placed[k], atol=1e-10)
+        R, t = procrustes(moved[k], placed[k])
+        np.testing.assert_allclose(moved[k] @ R.T + t, placed[k], atol=1e-10)
 
 
 def test_place_chain_compiled_passes_match_the_numpy_passes(sequence, monkeypatch):
@@ -113,13 +119,10 @@ def test_place_chain_compiled_passes_match_the_numpy_passes(sequence, monkeypatc
     if not kernels.AVAILABLE:
         pytest.skip("numba is not installed: only the numpy passes exist")
     V, _ = sequence
-    rng = np.random.default_rng(2)
-    jittered = V.copy()
-    for k in range(1, len(V) - 1):
-        jittered[k] = V[k] @ synthetic.random_rotation(rng).T + rng.normal(scale=0.2, size=3)
-    compiled, e_compiled = place_chain(jittered)
+    moved = jittered(V, 2)
+    compiled, e_compiled = place_chain(moved)
     monkeypatch.setattr(kernels, "AVAILABLE", False)
-    numpy_placed, e_numpy = place_chain(jittered)
+    numpy_placed, e_numpy = place_chain(moved)
     assert len(e_compiled) == len(e_numpy)
     np.testing.assert_allclose(e_compiled, e_numpy, rtol=1e-9)
     np.testing.assert_allclose(compiled, numpy_placed, atol=1e-9)
