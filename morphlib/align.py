@@ -82,6 +82,18 @@ def rigid_align(X, Y, weights=None):
     return np.asarray(X, dtype=np.float64) @ R.T + t
 
 
+def kabsch_rotations(H):
+    """Best rotations ``(K, 3, 3)`` for cross-covariances ``H (K, 3, 3)``, ``H_k = X_kᵀ Y_k`` of
+    centred point sets: ``R_k`` maximises ``tr(R H_kᵀ)``, never a reflection."""
+    U, _, Vt = np.linalg.svd(H)
+    V = Vt.transpose(0, 2, 1)
+    # reflection fix: flip the singular vector of the smallest singular value when det < 0
+    d = np.sign(np.linalg.det(np.matmul(V, U.transpose(0, 2, 1))))
+    d[d == 0] = 1.0
+    V[:, :, 2] *= d[:, None]
+    return np.matmul(V, U.transpose(0, 2, 1))
+
+
 def procrustes_batch(X, Y):
     """Best rigid motions taking each ``X[k]`` onto ``Y`` (or ``Y[k]``).
 
@@ -100,14 +112,7 @@ def procrustes_batch(X, Y):
     Y = np.asarray(Y, dtype=np.float64)
     cx, cy = X.mean(axis=1), Y.mean(axis=-2)
     # H_k = (X_k - cx_k)ᵀ (Y_k - cy_k) = X_kᵀ (Y_k - cy_k): the centred Y sums to zero
-    H = np.matmul(X.transpose(0, 2, 1), Y - cy[..., None, :])
-    U, _, Vt = np.linalg.svd(H)
-    V = Vt.transpose(0, 2, 1)
-    # reflection fix: flip the singular vector of the smallest singular value when det < 0
-    d = np.sign(np.linalg.det(np.matmul(V, U.transpose(0, 2, 1))))
-    d[d == 0] = 1.0
-    V[:, :, 2] *= d[:, None]
-    R = np.matmul(V, U.transpose(0, 2, 1))
+    R = kabsch_rotations(np.matmul(X.transpose(0, 2, 1), Y - cy[..., None, :]))
     return R, np.broadcast_to(cy, cx.shape) - np.einsum("kj,kij->ki", cx, R)
 
 

@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .align import kabsch_rotations
 from .errors import MorphlibError
 
 
@@ -37,17 +38,6 @@ def _as_rows(vertices):
 
 
 # ------------------------------------------------------------------------------------- align
-def _rotations(H):
-    """Kabsch rotations ``(K, 3, 3)`` from cross-covariances ``H_k = X_kᵀ (Y - c_Y)`` (as
-    :func:`morphlib.align.procrustes_batch`: reflection fixed on the smallest singular value)."""
-    U, _, Vt = np.linalg.svd(H)
-    V = Vt.transpose(0, 2, 1)
-    d = np.sign(np.linalg.det(np.matmul(V, U.transpose(0, 2, 1))))
-    d[d == 0] = 1.0
-    V[:, :, 2] *= d[:, None]
-    return np.matmul(V, U.transpose(0, 2, 1))
-
-
 def _release(array, lo, hi):
     """Drop the pages of rows ``lo:hi`` of a read-only memory map from this process (they stay in
     the page cache): a pass over a large memory map then does not count it all as resident."""
@@ -113,7 +103,7 @@ def align_chunked(vertices, reference=0, out=None, chunk=1024, dtype=np.float32)
         X = np.asarray(vertices[lo:lo + chunk])
         hi = lo + len(X)
         P = X.reshape(len(X), -1).astype(np.float64, copy=False) @ M
-        R[lo:hi] = _rotations(P[:, :9].reshape(-1, 3, 3))
+        R[lo:hi] = kabsch_rotations(P[:, :9].reshape(-1, 3, 3))
         t[lo:hi] = cy - np.einsum("kj,kij->ki", P[:, 9:], R[lo:hi])
         if lo <= reference < hi:
             R[reference], t[reference] = np.eye(3), 0.0
