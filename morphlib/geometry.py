@@ -220,9 +220,11 @@ def vertex_normals(V, F):
     V, F = as_mesh_arrays(V, F)
     P = V[F]
     N = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])  # 2 * area * unit normal
-    out = np.zeros_like(V)
-    for k in range(3):
-        np.add.at(out, F[:, k], N)
+    out = np.empty_like(V)
+    # the same additions in the same order as np.add.at over F[:, 0], F[:, 1], F[:, 2]
+    corners = F.T.ravel()
+    for c in range(3):
+        out[:, c] = np.bincount(corners, weights=np.tile(N[:, c], 3), minlength=len(V))
     norm = np.linalg.norm(out, axis=1, keepdims=True)
     return np.divide(out, norm, out=np.zeros_like(out), where=norm > 0)
 

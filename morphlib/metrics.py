@@ -116,8 +116,10 @@ class DistortionMetrics:
 
         V = self._as_mesh(V)
         e_def = V[self._i] - V[self._j]
-        P = np.zeros((len(V), 3, 3))
-        np.add.at(P, self._i, self._w[:, None, None] * self._e_ref[:, :, None] * e_def[:, None, :])
+        C = (self._w[:, None, None] * self._e_ref[:, :, None] * e_def[:, None, :]).reshape(-1, 9)
+        # per-vertex sums in edge order: the additions of np.add.at, at a tenth of its cost
+        P = np.stack([np.bincount(self._i, weights=C[:, k], minlength=len(V)) for k in range(9)],
+                     axis=1).reshape(-1, 3, 3)
         R = best_rotations(P)
         r = e_def - np.einsum("kab,kb->ka", R[self._i], self._e_ref)
         E = float(np.dot(self._w, np.einsum("ka,ka->k", r, r)))

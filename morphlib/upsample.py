@@ -6,6 +6,7 @@ of models of the same cluster.
 """
 
 import os
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from itertools import combinations
 
@@ -181,24 +182,28 @@ def interpolate_cluster_pairs(vertices, F, clusters, t=0.5, workers=1, show_prog
         pool = None
     else:
         import multiprocessing
-
         import sys
+        from concurrent.futures import ProcessPoolExecutor
 
         # fork shares the models without copying them; a process running jax threads (the peer
-        # baselines) must spawn instead
+        # baselines) must spawn instead. Unlike multiprocessing.Pool, whose imap waits forever
+        # for the task of a worker that died, the executor reports the dead worker.
         fork = "fork" in multiprocessing.get_all_start_methods() and "jax" not in sys.modules
         context = multiprocessing.get_context("fork" if fork else "spawn")
-        pool = context.Pool(workers, initializer=_init_pair_worker, initargs=(state,))
-        results = pool.imap(_interpolate_block, tasks)
+        pool = ProcessPoolExecutor(workers, mp_context=context, initializer=_init_pair_worker, initargs=(state,))
+        results = pool.map(_interpolate_block, tasks)
     try:
         blocks = progress(results, desc="upsample: interpolating pairs", total=len(tasks)) if show_progress \
             else results
         for (_, _, positions), block in zip(tasks, blocks):
             out[positions] = block
+    except BrokenProcessPool as error:
+        raise MorphlibError(f"upsampling: a worker process died ({error}); out of memory? "
+                            "try fewer workers (--cores)") from None
     finally:
         _PAIR_STATE.clear()
         if pool is not None:
-            pool.terminate()
+            pool.shutdown(wait=True, cancel_futures=True)
     return out
 
 

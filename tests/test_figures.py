@@ -115,3 +115,42 @@ def test_save_morph_gif(cylinders, tmp_path):
     path = figures.save_morph_gif(frames, F, tmp_path / "m.gif", fps=8, size=(30, 40))
     with Image.open(path) as im:
         assert im.n_frames == len(frames) and im.size == (40, 30)
+
+
+def test_comparison_searches_intersections_only_in_frames_the_metrics_count(tmp_path, monkeypatch):
+    """With the metrics' per-frame counts, the exact self-intersection search runs only on the
+    shown frames that have a pair, and the figure is the same as with the search on every frame."""
+    import pandas as pd
+
+    import morphlib.metrics
+    from morphlib import results
+    from morphlib.experiments import Experiment
+    from morphlib.stages.evaluate import plot_experiment
+
+    V, F = synthetic.icosphere(2)
+    frames = np.stack([V * (1.0 + 0.05 * k) for k in range(6)])
+    frames[3, :40] *= -0.2  # pushes a patch through the sphere: intersections in frame 3 only
+    morph = tmp_path / "m.npz"
+    results.save_morph(morph, frames, F, np.linspace(0, 1, 6))
+    counts = [morphlib.metrics.self_intersections(X, F) for X in frames]
+    assert counts[3] > 0 and counts.count(0) == 5
+    table = tmp_path / "m.frames.tsv"
+    results.save_table(table, pd.DataFrame({"frame": range(6), "self_intersections": counts}))
+    experiments = tmp_path / "e.json"
+    results.save_experiments(experiments, {"x": Experiment("x", "showcase", 0, 1)}, ["a", "b"])
+    searched = []
+    real = morphlib.metrics.self_intersecting_faces
+
+    def spy(X, G, **kw):
+        searched.append(X.copy())
+        return real(X, G, **kw)
+
+    monkeypatch.setattr(morphlib.metrics, "self_intersecting_faces", spy)
+    out = {}
+    for name, tables in (("all", None), ("counted", [table])):
+        searched.clear()
+        fig, strip = tmp_path / f"{name}.png", tmp_path / f"{name}_strip.png"
+        plot_experiment([morph], ["m"], experiments, "x", fig, [], strip, n_columns=6, frame_tables=tables)
+        out[name] = (len(searched), np.asarray(Image.open(fig)))
+    assert out["all"][0] == 6 and out["counted"][0] == 1
+    assert np.array_equal(out["all"][1], out["counted"][1])

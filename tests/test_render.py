@@ -233,3 +233,23 @@ def test_non_finite_vertices_skip_their_faces_only():
     assert not (part & ~full).any()
     blank = render.render_mesh(np.full_like(V, np.nan), F, camera=cam, size=(10, 10))
     assert np.all(blank == 255)
+
+
+@pytest.mark.skipif(not render._COMPILED, reason="numba is not installed")
+@pytest.mark.parametrize("size", [(48, 48), (61, 97), (200, 150)])
+def test_compiled_rasteriser_matches_the_numpy_batches(size):
+    """Same covered pixels, visible faces and barycentric coordinates on a twisted, self-
+    overlapping mesh (many depth conflicts), including faces with a non-finite vertex."""
+    rng = np.random.default_rng(3)
+    V, F = synthetic.icosphere(3)
+    V = V + 0.3 * np.sin(4.0 * V[:, [1, 2, 0]])  # folds: several layers per pixel
+    V[5] = np.nan
+    cam = render.Camera.fit([V[np.isfinite(V).all(1)]], azimuth=35.0, elevation=20.0)
+    xy, depth = cam.project(V, size)
+    depth = depth + 1e-3 * rng.standard_normal(len(depth))  # no exact depth ties
+    pix_n, face_n, bary_n = render._rasterize(xy, depth, F, size, compiled=False)
+    pix_c, face_c, bary_c = render._rasterize(xy, depth, F, size)
+    assert len(pix_n) > size[0] * size[1] // 10
+    assert np.array_equal(pix_n, pix_c) and np.array_equal(face_n, face_c)
+    assert np.allclose(bary_n, bary_c, rtol=0, atol=1e-12)
+    assert not np.isin(face_c, np.flatnonzero((F == 5).any(1))).any()

@@ -1,5 +1,6 @@
 """Upsampling (Sec. 3.2 step 1) and local shape spaces (Sec. 3.2 step 2)."""
 
+import os
 from math import comb
 
 import numpy as np
@@ -131,3 +132,20 @@ def test_upsample_with_real_arap_interpolation():
     for k, (i, j) in enumerate(up.provenance):
         if j >= 0:  # the half-way model lies between its two parents
             assert max(d[k, i], d[k, j]) < d[i, j]
+
+
+def _die(task):
+    os._exit(3)
+
+
+def test_dead_worker_is_an_error_not_a_hang(monkeypatch):
+    """A worker killed mid-task (e.g. by the kernel's out-of-memory killer) must end the
+    upsampling with a clear error; multiprocessing.Pool.imap would wait for its task forever."""
+    import morphlib.upsample as upsample
+
+    if "fork" not in __import__("multiprocessing").get_all_start_methods():
+        pytest.skip("needs the fork start method (the patched task is inherited)")
+    monkeypatch.setattr(upsample, "_interpolate_block", _die)
+    V, F = bent_cylinder_database()
+    with pytest.raises(MorphlibError, match="worker process died"):
+        upsample_database(V, F, show_progress=False, workers=2)

@@ -15,11 +15,11 @@ interpolated centroid of source and aligned target.
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.csgraph as csgraph
-import scipy.sparse.linalg as spla
 from scipy.spatial.transform import Rotation
 
 from morphlib.baselines._common import PairInterpolator
 from morphlib.errors import MorphlibError
+from morphlib.factorization import SparseCholesky
 from morphlib.geometry import face_areas
 from morphlib.gradients import face_frames, gradient_operator
 
@@ -167,8 +167,9 @@ class PoissonInterpolator(PairInterpolator):
     Notes
     -----
     The setup factorises the reduced Poisson matrix ``G^T M G`` (one vertex per connected
-    component removed) once; :meth:`frame` costs ``m`` matrix exponentials, one sparse product
-    and one back substitution.
+    component removed; symmetric positive definite) once
+    (:class:`morphlib.factorization.SparseCholesky`); :meth:`frame` costs ``m`` matrix
+    exponentials, one sparse product and one back substitution.
     """
 
     def __init__(self, source, target, F, align=True, seed_face=None):
@@ -197,7 +198,7 @@ class PoissonInterpolator(PairInterpolator):
         self._c0 = self._centroids(V0)
         self._c1 = self._centroids(V1)
         if len(self._free):
-            self._lu = spla.splu(L[self._free][:, self._free].tocsc(), permc_spec="MMD_AT_PLUS_A")
+            self._lu = SparseCholesky(L[self._free][:, self._free])
 
     def _centroids(self, X):
         return np.stack([np.bincount(self._labels, weights=X[:, d], minlength=self._n_comp)

@@ -47,25 +47,33 @@ def evaluate_morph(morph, aligned, upsampled, experiments_json, dataset, experim
 
 
 def plot_experiment(morphs, methods, experiments_json, experiment, figure, gifs, strip, up="y", azimuth=30.0,
-                    elevation=15.0, n_columns=8):
+                    elevation=15.0, n_columns=8, frame_tables=None):
     """Figures 4/6-9 analogue (one row per method, self-intersecting faces in red), a strip of the
     first method's morph (every frame) and one GIF for each of the first ``len(gifs)`` methods
-    (the workflow's peer methods, listed last, get none)."""
+    (the workflow's peer methods, listed last, get none).
+
+    ``frame_tables`` (optional, in the order of ``methods``): the metrics' ``.frames.tsv`` of each
+    morph, whose ``self_intersections`` counts spare the exact search in frames without any."""
+    import pandas as pd
+
     from morphlib.figures import column_indices, plot_method_comparison, plot_morph_strip, save_morph_gif
     from morphlib.metrics import self_intersecting_faces
     from morphlib.render import Camera
 
     e = load_experiment(experiments_json, experiment)
-    rows, highlight, F = {}, {}, None
-    for method, path in zip(methods, morphs):
+    rows, highlight, counts, F = {}, {}, {}, None
+    for k, (method, path) in enumerate(zip(methods, morphs)):
         frames, F = load_frames(path)
         rows[method] = frames
+        counts[method] = (pd.read_csv(frame_tables[k], sep="\t")["self_intersections"].to_numpy()
+                          if frame_tables else np.ones(len(frames), dtype=np.int64))
     columns = column_indices(len(next(iter(rows.values()))), n_columns)
     for method, frames in rows.items():
         # masks only for the frames shown; the figure takes one per frame of the sequence
         masks = [np.zeros(len(F), dtype=bool)] * len(frames)
         for c in columns:
-            masks[c] = self_intersecting_faces(frames[c], F)[1]
+            if counts[method][c] > 0:
+                masks[c] = self_intersecting_faces(frames[c], F)[1]
         highlight[method] = masks
     camera = Camera.fit([f for frames in rows.values() for f in frames[columns]], azimuth=azimuth,
                         elevation=elevation, up=up)

@@ -23,6 +23,7 @@ rule evaluate_morph:
 rule plot_comparison:
     input:
         morphs=experiment_morphs,
+        frames=experiment_frame_metrics,
         experiments="results/experiments/{dataset}.json",
     output:
         figure=report(
