@@ -380,15 +380,22 @@ def variant_spaces(vertices, F, variant=defaults.PATH_VARIANT, max_size=defaults
 
 
 def scalable_spaces(vertices, variant=defaults.PATH_VARIANT, k=10, n_candidates=30, n_components=48,
-                    preference=None, seed=defaults.SEED, aligned=True, out=None, on_stage=None):
+                    preference=None, seed=defaults.SEED, aligned=True, out=None, on_stage=None, F=None,
+                    max_size=defaults.UPSAMPLE_MAX_SIZE, interpolation=None, workers=1, show_progress=True,
+                    complete_max=None):
     """The offline stage of a :data:`PATH_VARIANTS` entry for large databases (10^5 models).
 
     :func:`morphlib.scalable.prepare_scalable`: randomized PCA, kNN candidates in the principal
     coordinates, Eq. 1 re-measured on them, a sparse d̄ graph; for ``neighbourhood``/``paper``
     spaces, Affinity Propagation on that graph
-    (:func:`morphlib.shape_space.sparse_affinity_propagation`, no upsampling). Paths are searched
-    on the graph (:class:`~morphlib.path.SparseReferencePathFinder`) for the variants without
-    local spaces (``discrete``, ``chain``); paths through local spaces use the dense finder, up to
+    (:func:`morphlib.shape_space.sparse_affinity_propagation`). For ``paper`` a database of fewer
+    than ``max_size`` models is first upsampled as by the dense stage (:func:`upsample`: the same
+    models and provenance), and the graph and clusters are those of the upsampled models. A stack
+    to cluster of at most ``complete_max`` models gets the complete graph (the dense Eq. 1 matrix;
+    :func:`~morphlib.scalable.prepare_scalable`) and the dense Affinity Propagation settings: the
+    clusters of the dense stage. Paths are searched on the graph
+    (:class:`~morphlib.path.SparseReferencePathFinder`) for the variants without local spaces
+    (``discrete``, ``chain``); paths through local spaces use the dense finder, up to
     :data:`morphlib.path.DENSE_LIMIT` models.
 
     Parameters
@@ -399,27 +406,55 @@ def scalable_spaces(vertices, variant=defaults.PATH_VARIANT, k=10, n_candidates=
         Graph neighbours, candidates per model, principal coordinates.
     out : (N, n, 3) float32 array, optional
         Storage of the aligned models when ``aligned=False``.
+    F : (m, 3) int64, optional
+        Faces; needed to upsample (``paper`` below ``max_size`` models).
+    max_size, interpolation, workers, show_progress
+        Upsampling (:func:`upsample`), as in :func:`variant_spaces`.
+    complete_max : int, optional
+        Largest stack clustered on the complete graph (default
+        :data:`morphlib.scalable.COMPLETE_GRAPH_MAX`; 0: always the kNN graph). The variants
+        without clusters (``discrete``, ``chain``) keep the kNN graph.
 
     Returns
     -------
     ShapeSpaceDatabase
-        ``vertices`` (float32 when aligned here), ``graph`` set, its finder holding the reduction.
+        ``vertices`` (M, n, 3): the models (float32 when aligned here), or, upsampled, the
+        originals then the interpolated models (float64); ``provenance`` (M, 2) and
+        ``upsample_labels`` as :func:`upsample` gives them; ``graph`` (M, M) set, its finder holding
+        the reduction (none on a complete graph).
     """
     from morphlib.path import SparseReferencePathFinder
-    from morphlib.scalable import prepare_scalable
+    from morphlib.scalable import COMPLETE_GRAPH_MAX, align_chunked, prepare_scalable
     from morphlib.upsample import original_provenance
 
     spec = variant_spec(variant)
     start = time.perf_counter()
+    N = len(vertices)
+    provenance, upsample_labels, upsample_s = original_provenance(N), None, 0.0
+    if spec["spaces"] == "upsampled" and N < max_size:
+        if F is None:
+            raise MorphlibError(f"path variant {variant!r} upsamples databases of fewer than {max_size} models "
+                                f"(this one has {N}): the faces are needed")
+        if not aligned:
+            vertices, aligned = align_chunked(vertices, reference=0, out=out)[0], True
+        upsampled = upsample(np.asarray(vertices, dtype=np.float64), F, max_size, preference, seed, interpolation,
+                             show_progress, workers)
+        vertices, provenance, upsample_labels = upsampled.vertices, upsampled.provenance, upsampled.labels
+        upsample_s = time.perf_counter() - start
+    start = time.perf_counter()
+    cluster = spec["spaces"] != "originals"
+    limit = (COMPLETE_GRAPH_MAX if complete_max is None else int(complete_max)) if cluster else 0
     prep = prepare_scalable(vertices, k=k, n_candidates=n_candidates, n_components=n_components,
-                            cluster=spec["spaces"] != "originals", preference=preference, seed=seed,
-                            out=out, align=not aligned, on_stage=on_stage)
-    N = len(prep.aligned)
+                            cluster=cluster, preference=preference, seed=seed,
+                            out=out, align=not aligned, on_stage=on_stage, complete_max=limit)
+    M = len(prep.aligned)
+    if prep.complete:  # outside shapes join every model too (as in the dense finder), no reduction
+        k = n_candidates = M - 1
     if prep.spaces is None:
-        labels, exemplars = np.arange(N, dtype=np.int64), np.arange(N, dtype=np.int64)
+        labels, exemplars = np.arange(M, dtype=np.int64), np.arange(M, dtype=np.int64)
     else:
         labels, exemplars = prep.spaces.labels, prep.spaces.exemplars
-    space_db = ShapeSpaceDatabase(prep.aligned, original_provenance(N), labels, exemplars, None, 0.0,
+    space_db = ShapeSpaceDatabase(prep.aligned, provenance, labels, exemplars, upsample_labels, upsample_s,
                                   time.perf_counter() - start, graph=prep.graph)
     space_db._finder = SparseReferencePathFinder(prep.aligned, prep.graph, labels, prep.reduction, k=k,
                                                  n_candidates=n_candidates)
@@ -494,8 +529,10 @@ def prepare(database, variant=defaults.PATH_VARIANT, max_size=defaults.UPSAMPLE_
         Processes for the upsampling.
     scalable : bool, optional
         Prepare for large databases instead (:func:`scalable_spaces`: float32 models, a sparse
-        kNN graph of Eq. 1 distances, no upsampling). Default: when the database has more than
-        :data:`morphlib.path.DENSE_LIMIT` models.
+        kNN graph of Eq. 1 distances, sparse Affinity Propagation; ``paper`` upsamples databases
+        of fewer than ``max_size`` models as the dense stage does, and clusters at most
+        :data:`morphlib.scalable.COMPLETE_GRAPH_MAX` models on the complete graph). Default: when
+        the database has more than :data:`morphlib.path.DENSE_LIMIT` models.
 
     Returns
     -------
@@ -517,7 +554,8 @@ def prepare(database, variant=defaults.PATH_VARIANT, max_size=defaults.UPSAMPLE_
     align_s = time.perf_counter() - start
     if scalable:
         space_db = scalable_spaces(aligned if keep.all() else aligned[keep], variant, preference=preference,
-                                   seed=seed)
+                                   seed=seed, F=database.faces, max_size=max_size, interpolation=interpolation,
+                                   workers=workers, show_progress=show_progress)
     else:
         space_db = variant_spaces(aligned[keep], database.faces, variant, max_size=max_size, preference=preference,
                                   seed=seed, interpolation=interpolation, show_progress=show_progress,
@@ -532,8 +570,11 @@ def prepare(database, variant=defaults.PATH_VARIANT, max_size=defaults.UPSAMPLE_
         config.update(scalable=True, k=int(finder.k), n_candidates=int(finder.n_candidates))
     timings = {"align_s": align_s, "upsample_s": space_db.upsample_s, "cluster_s": space_db.cluster_s,
                "total_s": time.perf_counter() - start}
+    # the thinning of long discrete paths on the graph; paths through local spaces, and the spaces
+    # of the other variants derived from these (spaces_for), are the dense finder's
+    sparse_paths = scalable and not variant_spec(variant)["local_spaces"]
     meta = spaces_meta(database, variant, space_db, kept, config, timings,
-                       path_options=dict(SCALABLE_PATH_OPTIONS) if scalable else {})
+                       path_options=dict(SCALABLE_PATH_OPTIONS) if sparse_paths else {})
     return PreparedSpaces(aligned_db, kept, space_db, meta)
 
 

@@ -18,7 +18,10 @@ Propagation messages). Here every step is O(N·k) in memory:
 Clusters (the local spaces of Sec. 3.2) come from
 :func:`morphlib.shape_space.sparse_affinity_propagation` on that graph (damping
 :data:`SCALABLE_AP_DAMPING`; where a few decisions keep oscillating, the majority fallback); paths from
-:class:`morphlib.path.SparseReferencePathFinder` (Dijkstra on it).
+:class:`morphlib.path.SparseReferencePathFinder` (Dijkstra on it). A stack of at most
+``complete_max`` models (:data:`COMPLETE_GRAPH_MAX` from :func:`morphlib.pipeline.scalable_spaces`)
+gets the complete graph instead, from the dense Eq. 1 matrix, and the dense Affinity Propagation
+settings: its clusters are those of the dense stage.
 """
 
 import time
@@ -449,6 +452,15 @@ def knn_graph(idx, d, n_models):
 #: scikit-learn's dense form restricted to the graph). From 10^4 models on, a few tens of decisions
 #: keep changing at any damping (0.99 and 8000 iterations included): the majority fallback.
 SCALABLE_AP_DAMPING, SCALABLE_AP_MAX_ITER = 0.97, 2000
+
+#: Stacks of at most this many models to cluster get the complete graph of Eq. 1 distances
+#: (:func:`morphlib.pipeline.scalable_spaces`): the upsampled small databases of Sec. 3.2 (the
+#: samba's 175 models give 2,375). The dense (N, N) matrix costs 8 N² bytes (72 MB here), the
+#: graph and the messages on its edges a few times that; sparse Affinity Propagation on it gives
+#: the dense stage's clusters (upsampled samba: the same 21 in 27 s, scikit-learn's in 16 s).
+COMPLETE_GRAPH_MAX = 3000
+
+
 @dataclass
 class ScalablePreparation:
     """Everything :func:`prepare_scalable` measured.
@@ -458,7 +470,8 @@ class ScalablePreparation:
     aligned : (N, n, 3) float32
     rotations : (N, 3, 3) float64
     translations : (N, 3) float64
-    reduction : Reduction
+    reduction : Reduction or None
+        None on a complete graph (no neighbour search needs it).
     neighbours : (N, k) int64
     graph : (N, N) scipy.sparse CSR float64
         Eq. 1 d̄ on the (symmetrised, connected) kNN edges.
@@ -469,6 +482,8 @@ class ScalablePreparation:
     cluster_info : dict
         Affinity Propagation diagnostics (``converged``, ``n_iter``, ``unstable``, ``damping``; see
         :func:`morphlib.shape_space.sparse_affinity_propagation`), empty without ``cluster``.
+    complete : bool
+        The graph joins every pair (``complete_max``); ``neighbours`` are then (N, N - 1).
     """
 
     aligned: np.ndarray = field(repr=False)
@@ -480,12 +495,12 @@ class ScalablePreparation:
     spaces: object = None
     seconds: dict = field(default_factory=dict)
     cluster_info: dict = field(default_factory=dict)
+    complete: bool = False
 
 
 def prepare_scalable(vertices, k=10, n_candidates=30, n_components=48, reference=0, cluster=False,
                      preference=None, out=None, seed=0, align=True, on_stage=None, search_dims=16,
-                     n_iter=2, damping=SCALABLE_AP_DAMPING, max_iter=SCALABLE_AP_MAX_ITER, fallback=True,
-                     threads=1):
+                     n_iter=2, damping=None, max_iter=None, fallback=True, threads=1, complete_max=0):
     """The scalable offline stage: align, reduce, kNN, exact distances, (clusters).
 
     Parameters
@@ -502,7 +517,8 @@ def prepare_scalable(vertices, k=10, n_candidates=30, n_components=48, reference
     cluster : bool
         Also compute sparse Affinity Propagation clusters (the local spaces of ``paper``).
     preference : float, optional
-        Affinity Propagation preference (default: median similarity of random pairs).
+        Affinity Propagation preference (default: median similarity of random pairs; on a complete
+        graph, of all pairs, as the dense stage).
     out : (N, n, 3) float32 array, optional
         Storage of the aligned models (e.g. a memory map).
     align : bool
@@ -512,13 +528,21 @@ def prepare_scalable(vertices, k=10, n_candidates=30, n_components=48, reference
         force on all of them).
     n_iter : int
         Power iterations of the randomized PCA.
-    damping, max_iter : float, int
-        Affinity Propagation settings (:data:`SCALABLE_AP_DAMPING`, :data:`SCALABLE_AP_MAX_ITER`).
+    damping, max_iter : float, int, optional
+        Affinity Propagation settings (default: :data:`SCALABLE_AP_DAMPING`,
+        :data:`SCALABLE_AP_MAX_ITER` on a kNN graph; the dense stage's
+        :data:`morphlib.shape_space.AP_DAMPING`, :data:`~morphlib.shape_space.AP_MAX_ITER` on a
+        complete graph).
     fallback : bool
         When the messages do not converge in ``max_iter`` iterations, take the majority exemplar
         decisions of the last window (True, with a warning; ``cluster_info`` records it) or raise.
     threads : int
         Threads measuring the Eq. 1 distances of the candidates (:func:`rerank`).
+    complete_max : int
+        Up to this many models (and at least two) the graph is complete instead: d̄ of every pair
+        from the dense (N, N) Eq. 1 matrix (:func:`morphlib.distance.distance_matrix`, the dense
+        stage's), no principal coordinates nor candidate search, ``k = n_candidates = N - 1``.
+        0: never.
     on_stage : callable, optional
         ``on_stage(name, seconds)`` after every stage (benchmarks measure memory there).
 
@@ -543,30 +567,49 @@ def prepare_scalable(vertices, k=10, n_candidates=30, n_components=48, reference
     X = _as_rows(aligned)
     n = aligned.shape[1]
     done("align", start)
+    N = len(X)
+    complete = 1 < N <= int(complete_max or 0)
     start = time.perf_counter()
-    reduction = randomized_pca(X, n_components=n_components, n_iter=n_iter, seed=seed)
+    reduction = None if complete else randomized_pca(X, n_components=n_components, n_iter=n_iter, seed=seed)
     done("reduce", start)
     start = time.perf_counter()
-    if search_dims:
+    if complete:  # every pair is an edge: no candidates to search
+        cand = None
+    elif search_dims:
         cand = reduced_candidates(reduction.coords[:, :search_dims], max(n_candidates, k), method="tree")
     else:
         cand = reduced_candidates(reduction.coords, max(n_candidates, k))
     done("knn", start)
     start = time.perf_counter()
-    idx, d = rerank(X, cand, k, n, threads=threads)
-    graph = connect_components(knn_graph(idx, d, len(X)), X, n, reduction.coords)
+    if complete:
+        from .distance import distance_matrix
+
+        d = distance_matrix(np.asarray(aligned, dtype=np.float64), squared=True)  # as the dense stage
+        np.fill_diagonal(d, np.inf)
+        idx = np.argsort(d, axis=1, kind="stable")[:, :N - 1].astype(np.int64)
+        d = np.take_along_axis(d, idx, axis=1)
+        graph = knn_graph(idx, d, N)
+    else:
+        idx, d = rerank(X, cand, k, n, threads=threads)
+        graph = connect_components(knn_graph(idx, d, N), X, n, reduction.coords)
     done("distances", start)
     spaces = None
     if cluster:
+        from .shape_space import AP_DAMPING, AP_MAX_ITER
+
         start = time.perf_counter()
-        if preference is None:
+        if damping is None:
+            damping = AP_DAMPING if complete else SCALABLE_AP_DAMPING
+        if max_iter is None:
+            max_iter = AP_MAX_ITER if complete else SCALABLE_AP_MAX_ITER
+        if preference is None and not complete:  # complete: the median edge similarity, of all pairs
             preference = -sampled_median_sq_distance(X, n, seed=seed)
         cluster_info = {}
         spaces = sparse_affinity_propagation(graph, preference=preference, damping=damping, max_iter=max_iter,
                                              fallback=fallback, info=cluster_info)
         done("cluster", start)
     return ScalablePreparation(aligned, R, t, reduction, idx, graph, spaces, seconds,
-                               cluster_info if cluster else {})
+                               cluster_info if cluster else {}, complete)
 
 
 def sampled_median_sq_distance(X, n_vertices, n_pairs=4000, seed=0):

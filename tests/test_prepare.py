@@ -188,6 +188,39 @@ def test_scalable_prepared_spaces_round_trip_and_find_the_dense_chain(tmp_path, 
     assert np.abs(a.frames - dense.frames).max() < 1e-4 * diag  # float32 storage of the models
 
 
+def test_scalable_paper_spaces_upsample_as_the_dense_ones_and_round_trip(tmp_path, database):
+    dense = pipeline.prepare(database, variant="paper", show_progress=False, exclude=[3])
+    prepared = pipeline.prepare(database, variant="paper", show_progress=False, exclude=[3], scalable=True)
+    space_db = prepared.space_db
+    assert prepared.meta["config"]["scalable"] and space_db.graph is not None
+    # the small database is upsampled as by the dense stage: same models, provenance, clusters
+    assert space_db.n_models == dense.space_db.n_models > len(prepared.kept)
+    assert prepared.meta["models_after_interp"] == dense.meta["models_after_interp"]
+    for name in ("provenance", "upsample_labels", "labels", "exemplars"):
+        assert np.array_equal(getattr(space_db, name), getattr(dense.space_db, name)), name
+    assert np.allclose(space_db.vertices, dense.space_db.vertices, atol=1e-5)  # float32 alignment
+    assert prepared.meta["timings"]["upsample_s"] > 0
+    path = results.save_spaces(tmp_path / "scalable_paper.npz", prepared)
+    back = results.load_spaces(path, mmap=True)
+    for name in ("vertices", "provenance", "upsample_labels", "labels", "exemplars"):
+        assert np.array_equal(getattr(back.space_db, name), getattr(space_db, name)), name
+    assert (back.space_db.graph != space_db.graph).nnz == 0
+    a, _ = pipeline.morph(database, 0, 6, n_frames=5, variant="paper", prepared=prepared, show_progress=False)
+    b, _ = pipeline.morph(database, 0, 6, n_frames=5, variant="paper", prepared=back, show_progress=False)
+    assert np.array_equal(a.frames, b.frames)
+    # the path through the local spaces is the dense one (interpolated members included)
+    c, _ = pipeline.morph(database, 0, 6, n_frames=5, variant="paper", prepared=dense, show_progress=False)
+    refs, expected = a.summary(space_db)["references"], c.summary(dense.space_db)["references"]
+    assert [r["members"] for r in refs] == [r["members"] for r in expected]
+    assert [r["provenance"] for r in refs] == [r["provenance"] for r in expected]
+    diag = np.linalg.norm(np.ptp(database.vertices[0], axis=0))
+    assert np.abs(a.frames - c.frames).max() < 1e-4 * diag
+    # the variants of the original models come from them too (the dense finder of the originals)
+    chain, _ = pipeline.morph(database, 0, 6, n_frames=5, prepared=back, show_progress=False)
+    fresh, _ = pipeline.morph(database, 0, 6, n_frames=5, exclude=[3], show_progress=False)
+    assert np.abs(chain.frames - fresh.frames).max() < 1e-4 * diag
+
+
 def test_cli_prepare_scalable(tmp_path, tiny_database):
     spaces = tmp_path / "big.npz"
     assert main(["prepare", "--database", str(tiny_database), "--out", str(spaces), "--scalable", "--quiet"]) == 0

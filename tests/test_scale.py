@@ -283,3 +283,63 @@ def test_sparse_affinity_propagation_fallback():
         early = sparse_affinity_propagation(G, preference=preference, max_iter=3, convergence_iter=2,
                                             fallback=True)
     assert early.n_clusters >= 1 and len(early.labels) == 200
+
+
+# ------------------------------------------------------------------ small databases (Sec. 3.2)
+def small_database(N=30, seed=0):
+    """(N, n, 3) aligned bent and twisted cylinders (a coarse mesh) and their faces."""
+    rng = np.random.default_rng(seed)
+    V, F = bent_cylinder_database(rng.uniform(0.0, np.pi / 2, N), rng.uniform(-0.6, 0.6, N), n_around=8, n_along=10)
+    return align_database(V)[0], F
+
+
+def test_scalable_paper_spaces_upsample_and_cluster_as_the_dense_ones():
+    V, F = small_database()
+    dense = pipeline.variant_spaces(V, F, "paper", show_progress=False)
+    space_db = pipeline.scalable_spaces(V, "paper", F=F, show_progress=False)
+    M = dense.n_models
+    assert M > len(V) + 10  # upsampled, beyond the k = 10 neighbours of a kNN graph
+    # the dense stage's upsampled models, provenance and clusters (complete graph, dense AP settings)
+    assert space_db.n_models == M and space_db.n_original == len(V)
+    assert np.array_equal(space_db.provenance, dense.provenance)
+    assert np.array_equal(space_db.vertices, dense.vertices)
+    assert np.array_equal(space_db.upsample_labels, dense.upsample_labels)
+    assert space_db.graph.shape == (M, M) and space_db.graph.nnz == M * (M - 1)
+    assert np.array_equal(space_db.labels, dense.labels) and np.array_equal(space_db.exemplars, dense.exemplars)
+    assert space_db.finder.k == M - 1
+    # so the paths through the local spaces are the dense ones
+    options = pipeline.variant_options("paper")[0]
+    inner = 0
+    for a, b in ((0, 17), (3, 25), (11, 4)):
+        expected = pipeline.find_path(dense, V[a], V[b], **options)
+        found = pipeline.find_path(space_db, V[a], V[b], **options)
+        assert np.array_equal(found.clusters, expected.clusters)
+        assert np.isclose(found.length, expected.length, rtol=1e-9)
+        assert np.allclose(found.references, expected.references, atol=1e-9)
+        inner += expected.n_references
+    assert inner >= 3
+    # on the kNN graph (complete_max=0) the same upsampled models, other clusters
+    knn = pipeline.scalable_spaces(V, "paper", F=F, show_progress=False, complete_max=0)
+    assert np.array_equal(knn.provenance, dense.provenance) and knn.graph.nnz < M * (M - 1)
+    assert knn.finder.k == 10
+
+
+def test_scalable_paper_spaces_upsample_only_small_databases():
+    V, F = small_database(12, seed=1)
+    # at max_size models or more, nothing is upsampled (the originals, as the dense stage)
+    big = pipeline.scalable_spaces(V, "paper", F=F, max_size=12, show_progress=False)
+    dense = pipeline.variant_spaces(V, F, "paper", max_size=12)
+    assert big.n_models == dense.n_models == 12 and big.upsample_labels is None
+    assert np.array_equal(big.provenance, dense.provenance) and np.array_equal(big.labels, dense.labels)
+    # the variants of the original models are never upsampled
+    assert pipeline.scalable_spaces(V, "chain").n_models == 12
+    with pytest.raises(MorphlibError, match="faces"):
+        pipeline.scalable_spaces(V, "paper")
+    # models not aligned yet: aligned (float32) before upsampling, as by prepare(scalable=True)
+    rng = np.random.default_rng(2)
+    Q, _ = np.linalg.qr(rng.standard_normal((3, 3)))
+    moved = np.concatenate([V[:1], V[1:] @ (Q * np.sign(np.linalg.det(Q))).T + 1.0])
+    here = pipeline.scalable_spaces(moved, "paper", F=F, aligned=False, show_progress=False)
+    small = pipeline.variant_spaces(V, F, "paper", show_progress=False)
+    assert np.array_equal(here.provenance, small.provenance)
+    assert np.allclose(here.vertices, small.vertices, atol=1e-4)

@@ -4,7 +4,13 @@
     python workflow/benchmarks/realism.py procedural:default --out default.csv
 
 The workflow runs the same protocol (rule ``evaluate_realism``, :mod:`morphlib.realism`); this
-script adds switches to try other interpolation options or path variants on it.
+script adds switches to try other interpolation options or path variants on it. ``--scalable``
+takes the spaces from the scalable preparation (:func:`morphlib.pipeline.scalable_spaces`, as
+``morphlib prepare --scalable``) instead of the dense one (:func:`morphlib.pipeline.variant_spaces`);
+``--scalable both`` runs both, the scalable variants named ``<variant>_scalable``::
+
+    python workflow/benchmarks/realism.py DATASET.npz --first 0 --last 174 --variants paper,chain \
+        --baselines linear,poisson,arap --scalable both --out samba.csv
 """
 
 import argparse
@@ -24,6 +30,11 @@ def main(argv=None):
     parser.add_argument("--baselines", default="linear,poisson,arap,spacetime")
     parser.add_argument("--interpolation", default="{}", help="JSON options of the interpolator (all variants)")
     parser.add_argument("--suffix", default="", help="appended to the variant names in the table")
+    parser.add_argument("--scalable", nargs="?", const="only", choices=("only", "both"), default=None,
+                        help="spaces of the scalable preparation (only), or dense and scalable side by side (both)")
+    parser.add_argument("--max-size", type=int, default=None, help="upsample databases of fewer models (default 200)")
+    parser.add_argument("--complete-max", type=int, default=None,
+                        help="scalable spaces: largest stack clustered on the complete graph (0: the kNN graph)")
     parser.add_argument("--name", default=None)
     parser.add_argument("--out", required=True)
     args = parser.parse_args(argv)
@@ -51,16 +62,29 @@ def main(argv=None):
                else aligned[setup["heldout"]])
     keep = np.setdiff1d(np.arange(database.n_models), setup["exclude"])
     variants = [v for v in args.variants.split(",") if v]
-    spaces = {}
-    for variant in variants:
-        start = time.perf_counter()
-        spaces[variant] = pipeline.variant_spaces(aligned[keep], database.faces, variant, show_progress=False)
-        say(f"variant {variant}: {spaces[variant].n_models} models, {len(spaces[variant].exemplars)} spaces "
-            f"({time.perf_counter() - start:.1f} s)")
-    methods = realism.protocol_methods(aligned, database.faces, spaces, variants,
-                                       [b for b in args.baselines.split(",") if b], args.frames,
-                                       json.loads(args.interpolation))
-    methods = {name + (args.suffix if name in variants else ""): m for name, m in methods.items()}
+    kinds = {None: ["dense"], "only": ["scalable"], "both": ["dense", "scalable"]}[args.scalable]
+    baselines = [b for b in args.baselines.split(",") if b]
+    methods = {}
+    for kind in kinds:
+        spaces = {}
+        for variant in variants:
+            start = time.perf_counter()
+            sizes = {} if args.max_size is None else {"max_size": args.max_size}
+            if kind == "dense":
+                spaces[variant] = pipeline.variant_spaces(aligned[keep], database.faces, variant, show_progress=False,
+                                                          **sizes)
+            else:
+                spaces[variant] = pipeline.scalable_spaces(aligned[keep], variant, F=database.faces,
+                                                           show_progress=False, complete_max=args.complete_max,
+                                                           **sizes)
+            space_db = spaces[variant]
+            say(f"{kind} variant {variant}: {space_db.n_models} models, {len(space_db.exemplars)} spaces "
+                f"({time.perf_counter() - start:.1f} s: upsampling {space_db.upsample_s:.1f} s, "
+                f"clusters {space_db.cluster_s:.1f} s)")
+        own = realism.protocol_methods(aligned, database.faces, spaces, variants, baselines if not methods else (),
+                                       args.frames, json.loads(args.interpolation))
+        tag = "_scalable" if kind == "scalable" and args.scalable == "both" else ""
+        methods.update({name + (tag + args.suffix if name in variants else ""): m for name, m in own.items()})
     table = realism.run_pairs(aligned, database.faces, [tuple(p) for p in setup["pairs"]], heldout, methods,
                               n_frames=args.frames, say=say)
     table.insert(0, "dataset", args.name or str(args.database))
