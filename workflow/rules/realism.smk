@@ -9,6 +9,9 @@ rule evaluate_realism:
         spaces=lambda wildcards: f"results/shape_spaces/{wildcards.dataset}/{realism_variant(wildcards.dataset)}.npz",
     output:
         "results/realism/{dataset}/{realism_method}.csv",
+    # the longest jobs of a run (minutes each on the real sequences): started as soon as their
+    # inputs exist, so that they do not set the end of the run
+    priority: 10
     params:
         frames=config["realism"]["frames"],
         interpolation=interpolation_params(),
