@@ -188,7 +188,8 @@ def test_global_matrix_factorised_once(bend, monkeypatch):
     interp.frames(np.linspace(0, 1, 9))
     interp.frames([0.0, 0.2, 0.7, 1.0])
     interp.frame(0.4)
-    assert calls == [(len(V), len(V))]
+    # once the space-time matrix, once the Poisson start's (one vertex pinned), nothing per solve
+    assert sorted(calls) == [(len(V) - 1, len(V) - 1), (len(V), len(V))]
     assert interp.iterations > 1
 
 
@@ -244,3 +245,51 @@ def test_arap_poisson_start_ends_and_difference():
     assert edge_stretch(b[2], V, F) < 0.6 * edge_stretch(a[2], V, F)
     with pytest.raises(MorphlibError):
         ARAPInterpolator(V, W, F, start="spline")
+
+
+# --------------------------------------------------------------------------- L-BFGS solver
+def test_lbfgs_and_anderson_reach_the_same_optimum(bend):
+    V, W, F = bend
+    ts = np.linspace(0, 1, 7)
+    scale = np.linalg.norm(np.ptp(V, axis=0))
+    tight = {"tol": 1e-13, "max_iterations": 3000}
+    a = SpacetimeInterpolator(V, W, F, **tight)
+    b = SpacetimeInterpolator(V, W, F, accelerate="anderson", **tight)
+    fa, fb = a.frames(ts), b.frames(ts)
+    assert non_increasing(a.energies) and non_increasing(b.energies)
+    # the same minimum (both creep along its soft directions at the end)
+    assert a.energies[-1] == pytest.approx(b.energies[-1], rel=1e-8)
+    np.testing.assert_allclose(fa, fb, atol=2e-4 * scale)
+    # at the default tolerance the L-BFGS stop is no worse than the Anderson one, and ends exact
+    c = SpacetimeInterpolator(V, W, F)
+    d = SpacetimeInterpolator(V, W, F, accelerate="anderson")
+    fc = c.frames(ts)
+    d.frames(ts)
+    assert c.energies[-1] <= d.energies[-1] * (1 + 1e-6)
+    assert c.energies[-1] == pytest.approx(spacetime_energy(fc, V, F, ts, c.mu), rel=1e-9)
+    np.testing.assert_array_equal(fc[0], V)
+    np.testing.assert_array_equal(fc[-1], c.target)
+    # the last iteration is a plain local/global one that lowered the energy by less than tol
+    assert c.energies[-2] - c.energies[-1] <= c.tol * c.energies[-2]
+    with pytest.raises(MorphlibError):
+        SpacetimeInterpolator(V, W, F, accelerate="newton")
+
+
+def test_compiled_kernels_match_the_numpy_operators(bend):
+    V, W, F = bend
+    a = SpacetimeInterpolator(V, W, F, compiled=True)
+    b = SpacetimeInterpolator(V, W, F, compiled=False)
+    if not a.compiled:  # pragma: no cover - numba missing
+        pytest.skip("numba not installed")
+    X = a._start_frames(np.linspace(0, 1, 6)) - a._origin
+    Xa = np.ascontiguousarray(X.transpose(1, 0, 2))  # compiled layout (n, K, 3)
+    Xb = np.ascontiguousarray(X.transpose(2, 0, 1))  # numpy layout (3, K, n)
+    c = np.linspace(0.8, 1.3, 5)
+    # fresh rotations: Newton from the identity (compiled) against SVD (numpy)
+    Ta, Ea = a._local_step(Xa, None, c)
+    Tb, Eb = b._local_step(Xb, None, c)
+    np.testing.assert_allclose(Ta, Tb, atol=1e-6)
+    assert Ea == pytest.approx(Eb, rel=1e-12)
+    Qa = a._q_operator(Tb, c)(Xa)
+    Qb = b._q_operator(Tb, c)(Xb)
+    np.testing.assert_allclose(Qa.transpose(2, 1, 0), Qb, atol=1e-12 * np.abs(Qb).max())

@@ -42,11 +42,24 @@ Every CG step lowers the quadratic, so each local/global iteration lowers the en
 few steps are taken; the rotations between consecutive frames are close to the identity when
 the frames are dense, so the preconditioner is close to the true matrix.
 
-The local/global iterations converge linearly and slowly (as ARAP does); Anderson acceleration
-of the positions [Peng, Deng, Zhang, Zhang 2018] (window ``anderson``) extrapolates from the
-last iterates, and the extrapolated frames are kept only where their energy, with their own
-optimal rotations, is below the current one (otherwise the plain iterate is taken), so the
-recorded energies never increase.
+The local/global iterations converge linearly and slowly (as ARAP does). The default solver
+(``accelerate="lbfgs"``) therefore minimises the reduced energy ``f(X) = min_R E(X, R)`` by
+L-BFGS instead: by the envelope theorem its gradient is ``2 Q(R*) X`` at the optimal rotations
+``R*`` (one local step and one product with ``Q``, no CG), the inverse Hessian starts from the
+same rotation-free ``(2 T (x) A)^{-1}`` (one back substitution per iteration) and is corrected
+from the last ``memory`` steps, as for projective dynamics [Liu, Bouaziz, Kavan 2017]; a step
+is kept only when it passes an Armijo test (the full step almost always does), so the recorded
+energies never increase. ``accelerate="anderson"`` keeps local/global iterations with Anderson
+acceleration of the positions [Peng, Deng, Zhang, Zhang 2018] (window ``anderson``): the
+extrapolated frames are kept only where their energy, with their own optimal rotations, is
+below the current one (otherwise the plain iterate is taken). Both stop by the same rule: once
+an accelerated step lowers the energy by less than ``tol`` times its value, a plain
+local/global iteration follows, and the solve ends when that one does too.
+
+With numba (``compiled``) the frame stacks are vertex-major inside the solver and the
+covariances, rotation sums, products with ``Q`` and the L-BFGS recursion run as kernels of
+:mod:`morphlib.kernels` (one pass over the one-rings each); the numpy path computes the same
+quantities with sparse products.
 """
 
 import numpy as np
@@ -87,21 +100,27 @@ class SpacetimeInterpolator(PairInterpolator):
         Initial frames: :class:`~morphlib.baselines.poisson.PoissonInterpolator` frames
         (rotation-aware, default) or linear vertex interpolation.
     cg_iterations : int
-        At most this many preconditioned CG steps per global step (2: the cheapest to
-        convergence on a 10k-vertex morph).
+        At most this many preconditioned CG steps per global step of a local/global iteration
+        (2: the cheapest to convergence of the Anderson solver on a 10k-vertex morph).
     cg_tol : float
         A global step also stops once the preconditioned residual norm has fallen by this
         factor.
     anderson : int
-        Window of the Anderson acceleration (0: plain local/global iterations).
+        Window of the Anderson acceleration of ``accelerate="anderson"`` (0: plain
+        local/global iterations).
     clamp : float or None
         Lower bound on the cotangent weights (see :class:`morphlib.arap.ARAPSystem`).
     backend : str
         :class:`morphlib.factorization.SparseCholesky` backend.
     compiled : bool or None
-        Refine the rotations with the numba kernel :func:`morphlib.kernels.refine_rotations`
-        (default: when numba is installed) or with
-        :func:`morphlib.rotations.refine_rotations_stacked` (same rotations to round-off).
+        Use the numba kernels of :mod:`morphlib.kernels` (default: when numba is installed) or
+        numpy and sparse products (:func:`morphlib.rotations.refine_rotations_stacked` for the
+        rotations): the same iterates to round-off.
+    accelerate : {"lbfgs", "anderson"}
+        L-BFGS on the reduced energy (default) or Anderson-accelerated local/global iterations
+        (see the module docstring; same stopping rule).
+    memory : int
+        Step pairs kept by L-BFGS.
 
     Attributes
     ----------
@@ -109,11 +128,13 @@ class SpacetimeInterpolator(PairInterpolator):
         Eq. ST after each local step of the latest joint solve: ``energies[0]`` at the start
         frames (with their optimal rotations), then one value per iteration; non-increasing.
     iterations : int
-        Local/global iterations used by the latest joint solve.
+        Iterations (L-BFGS steps or local/global iterations) used by the latest joint solve.
     cg_steps : int
-        CG steps used by the latest joint solve.
+        CG steps used by the latest joint solve (L-BFGS: only in its plain local/global
+        iterations).
     accepted : int
-        Iterations of the latest joint solve that kept the Anderson extrapolation.
+        Iterations of the latest joint solve that kept the L-BFGS step or the Anderson
+        extrapolation.
     closeness : float
         The raw motion weight ``mu'``.
     system : morphlib.arap.ARAPSystem
@@ -131,16 +152,20 @@ class SpacetimeInterpolator(PairInterpolator):
 
     def __init__(self, source, target, F, align=True, n_frames=None, mu=0.1, tol=1e-6,
                  max_iterations=200, start="poisson", cg_iterations=2, cg_tol=1e-2,
-                 anderson=5, clamp=ARAP_WEIGHT_CLAMP, backend="auto", compiled=None):
+                 anderson=5, clamp=ARAP_WEIGHT_CLAMP, backend="auto", compiled=None,
+                 accelerate="lbfgs", memory=8):
         super().__init__(source, target, F, align)
         if start not in ("poisson", "linear"):
             raise MorphlibError(f"unknown start {start!r} (use 'poisson' or 'linear')")
         if not mu > 0:
             raise MorphlibError(f"spacetime motion weight mu must be positive, got {mu}")
+        if accelerate not in ("lbfgs", "anderson"):
+            raise MorphlibError(f"unknown acceleration {accelerate!r} (use 'lbfgs' or 'anderson')")
         self.mu, self.tol = float(mu), float(tol)
         self.max_iterations = int(max_iterations)
         self.cg_iterations, self.cg_tol = int(cg_iterations), float(cg_tol)
         self.anderson = int(anderson)
+        self.accelerate, self.memory = accelerate, int(memory)
         self.start = start
         self.n = len(self.source)
         self.closeness = self.mu * relative_closeness_scale(self.source, self.F)
@@ -149,8 +174,11 @@ class SpacetimeInterpolator(PairInterpolator):
         self.compiled = kernels.AVAILABLE if compiled is None else bool(compiled)
         if self.compiled and not kernels.AVAILABLE:
             raise MorphlibError("compiled=True needs numba (pip install numba)")
-        self._W = (sp.diags(self.system.L.diagonal()) - self.system.L).tocsr()  # weight matrix
-        self._ends = abs(self.system.D).T.tocsr()  # (n, e): adds an edge quantity to both ends
+        if self.compiled:  # directed one-rings of the kernels
+            self._ring = kernels.one_ring_csr(self.system.E, self.system.w, self.n)
+        else:  # sparse operators of the numpy path
+            self._W = (sp.diags(self.system.L.diagonal()) - self.system.L).tocsr()  # weight matrix
+            self._ends = abs(self.system.D).T.tocsr()  # (n, e): adds an edge quantity to both ends
         self._origin = self.source.mean(axis=0)
         self._poisson = None
         if start == "poisson":
@@ -214,7 +242,8 @@ class SpacetimeInterpolator(PairInterpolator):
     def _start_frames(self, grid):
         """Start frames (K, n, 3) on ``grid``, with the exact source and target at the ends."""
         if self._poisson is not None:
-            X = self._poisson.frames(grid)
+            X = np.empty((len(grid),) + self.source.shape)
+            X[1:-1] = self._poisson.frames(grid[1:-1])  # the ends are replaced anyway
         else:
             X = (1.0 - grid[:, None, None]) * self.source + grid[:, None, None] * self.target
         X[0], X[-1] = self.source, self.target
@@ -227,9 +256,9 @@ class SpacetimeInterpolator(PairInterpolator):
     def _solve(self, grid, X):
         """:meth:`_minimise` with single-threaded BLAS.
 
-        The only BLAS calls are tiny, memory-bound products (the ``K x K`` time mixing of the
-        preconditioner, the Anderson Gram matrix); threading them only costs, up to 30 times
-        on a busy two-core machine.
+        The only BLAS calls are tiny, memory-bound products (dot products, the ``K x K`` time
+        mixing of the preconditioner on the numpy path, the Anderson Gram matrix); threading
+        them only costs, up to 30 times on a busy two-core machine.
         """
         try:
             from threadpoolctl import threadpool_limits
@@ -241,10 +270,10 @@ class SpacetimeInterpolator(PairInterpolator):
     def _minimise(self, grid, X):
         """Minimise Eq. ST on the times ``grid`` (K,) from start frames ``X (K, n, 3)``.
 
-        Local/global iterations with Anderson acceleration [Peng et al. 2018] of the positions:
-        the extrapolated frames are kept only when their energy (with their optimal rotations)
-        is lower than the current one, otherwise the plain local/global iterate is taken, so
-        the recorded energies never increase.
+        With :attr:`accelerate` ``"lbfgs"`` (:meth:`_lbfgs`) or ``"anderson"``
+        (:meth:`_anderson`); either way the recorded energies never increase and the solve
+        stops only after a plain local/global iteration lowered the energy by less than ``tol``
+        times its value (or after ``max_iterations``).
         """
         K = len(grid)
         dt = np.diff(grid)
@@ -253,7 +282,7 @@ class SpacetimeInterpolator(PairInterpolator):
         c = (grid[-1] - grid[0]) / (K - 1) / dt
         first, last = np.array(X[0], dtype=np.float64), np.array(X[-1], dtype=np.float64)
         X = np.asarray(X, dtype=np.float64) - self._origin
-        X = np.ascontiguousarray(X.transpose(2, 0, 1))
+        X = np.ascontiguousarray(X.transpose(1, 0, 2) if self.compiled else X.transpose(2, 0, 1))
         T, E = self._local_step(X, None, c)
         self.energies = [E]
         self.iterations = self.cg_steps = self.accepted = 0
@@ -261,46 +290,159 @@ class SpacetimeInterpolator(PairInterpolator):
             # time Laplacian of the interior frames (path graph weighted by c, ends fixed)
             Tm = np.diag(c[:-1] + c[1:]) - np.diag(c[1:-1], 1) - np.diag(c[1:-1], -1)
             Tinv = np.linalg.inv(Tm)
-            m = self.anderson
-            dF, dG = np.empty((m, X[:, 1:-1].size)), np.empty((m, X[:, 1:-1].size))
-            gram = np.zeros((m, m))
-            count = 0  # differences in the history
-            f_old = g_old = None
-            for _ in range(self.max_iterations):
-                Xg = self._global_step(X, T, c, Tinv)
-                g = Xg[:, 1:-1].ravel()
-                f = g - X[:, 1:-1].ravel()
-                accelerated = False
-                if m and f_old is not None:
-                    slot = count % m
-                    np.subtract(f, f_old, out=dF[slot])
-                    np.subtract(g, g_old, out=dG[slot])
-                    count += 1
-                    h = min(count, m)
-                    gram[slot, :h] = gram[:h, slot] = dF[:h] @ dF[slot]
-                    reg = 1e-12 * np.trace(gram[:h, :h]) * np.eye(h)  # rank-deficient history
-                    theta = np.linalg.solve(gram[:h, :h] + reg, dF[:h] @ f)
-                    Xa = Xg.copy()
-                    Xa[:, 1:-1] -= (theta @ dG[:h]).reshape(Xa[:, 1:-1].shape)
-                    Ta, Ea = self._local_step(Xa, T.copy(), c)
-                    if Ea < E:
-                        X, T, accelerated = Xa, Ta, True
-                        self.accepted += 1
-                    else:
-                        count = 0
-                f_old, g_old = f, g
-                if not accelerated:
-                    X = Xg
-                    T, Ea = self._local_step(X, T, c)
-                previous, E = E, Ea
-                self.energies.append(E)
-                self.iterations += 1
-                if previous - E <= self.tol * abs(previous):
-                    if not accelerated:
-                        break
-                    count, f_old = 0, None  # judge convergence on a plain local/global step
-        X = X.transpose(1, 2, 0) + self._origin
+            if self.accelerate == "lbfgs":
+                X = self._lbfgs(X, T, E, c, Tinv)
+            else:
+                X = self._anderson(X, T, E, c, Tinv)
+        X = (X.transpose(1, 0, 2) if self.compiled else X.transpose(1, 2, 0)) + self._origin
         X[0], X[-1] = first, last  # exactly, not up to the centring round-off
+        return X
+
+    def _plain_step(self, X, T, c, Tinv, apply_Q=None):
+        """One local/global iteration from ``X`` with its optimal rotations ``T``: (X, T, E)."""
+        Xg = self._global_step(X, T, c, Tinv, apply_Q)
+        Tg, Eg = self._local_step(Xg, T.copy(), c)
+        return Xg, Tg, Eg
+
+    def _record(self, previous, E):
+        """Append ``E`` to :attr:`energies`; True when it is below ``previous`` by ``tol``."""
+        self.energies.append(E)
+        self.iterations += 1
+        return previous - E <= self.tol * abs(previous)
+
+    def _lbfgs(self, X, T, E, c, Tinv):
+        """L-BFGS on ``f(X) = min_R E(X, R)`` over the interior frames, from ``X`` (solver layout).
+
+        ``f`` has the gradient ``2 Q(R*) X`` (the rotations are optimal, so their variation does
+        not enter), one :meth:`_q_operator` product; the inverse Hessian starts from the
+        preconditioner ``(2 T (x) A)^{-1}`` (one back substitution per iteration) and is updated
+        from the last ``memory`` steps (two-loop recursion, curvature pairs with ``s . y > 0``
+        only). A step is taken when it satisfies the Armijo condition, halving it otherwise
+        (the full step almost always passes). When a step lowers the energy by less than
+        ``tol``, a plain local/global iteration follows and the solve stops if that lowers it
+        by less than ``tol`` too: the stopping rule of :meth:`_anderson`.
+        """
+        shape = X[:, 1:-1].shape
+        N = X[:, 1:-1].size
+        m = max(self.memory, 0)
+        S, Y, rho = np.empty((m, N)), np.empty((m, N)), np.zeros(m)
+        order = []  # rows of S, Y from the newest to the oldest
+        Q = self._q_operator(T, c)
+        g = 2.0 * Q(X)
+        check = False
+        while self.iterations < self.max_iterations:
+            if check:  # judge convergence on a plain local/global iteration
+                Xn, Tn, En = self._plain_step(X, T, c, Tinv, Q)
+            else:
+                d = self._lbfgs_direction(g, Tinv, S, Y, rho, order)
+                gd = float(np.vdot(g, d))
+                if not gd < 0:  # not a descent direction: restart from the preconditioner
+                    order = []
+                    d = self._lbfgs_direction(g, Tinv, S, Y, rho, order)
+                    gd = float(np.vdot(g, d))
+                step = 1.0
+                for _ in range(30):
+                    Xn = X.copy()
+                    Xn[:, 1:-1] += step * d.reshape(shape)
+                    Tn, En = self._local_step(Xn, T.copy(), c)
+                    if En <= E + 1e-4 * step * gd:
+                        break
+                    step *= 0.5
+                else:  # no decrease along d (round-off level): fall back to a plain step
+                    order = []
+                    check = True
+                    continue
+                self.accepted += 1
+            Qn = self._q_operator(Tn, c)
+            gn = 2.0 * Qn(Xn)
+            if m:
+                # the oldest row, or a free one
+                slot = order[-1] if len(order) == m else min(set(range(m)) - set(order))
+                order = [k for k in order if k != slot]
+                s_, y_ = S[slot].reshape(shape), Y[slot].reshape(shape)
+                np.subtract(Xn[:, 1:-1], X[:, 1:-1], out=s_)
+                np.subtract(gn, g, out=y_)
+                sy = float(np.vdot(s_, y_))
+                if sy > 1e-12 * np.sqrt(float(np.vdot(s_, s_)) * float(np.vdot(y_, y_))):
+                    rho[slot] = 1.0 / sy
+                    order = [slot] + order
+            previous = E
+            X, T, E, g, Q = Xn, Tn, En, gn, Qn
+            small = self._record(previous, E)
+            if check and small:
+                break
+            check = small
+        return X
+
+    def _lbfgs_direction(self, g, Tinv, S, Y, rho, order):
+        """L-BFGS direction ``-H g`` (two-loop recursion) for the gradient ``g`` (interior stack).
+
+        ``H`` starts from ``(2 T (x) A)^{-1}`` and is updated with the pairs ``S[k], Y[k]``,
+        ``rho[k] = 1 / (s_k . y_k)`` for the rows ``order`` (newest first). Returns (N,).
+        """
+        q = g.ravel().copy()
+        alphas = np.empty(len(order))
+        idx = np.array(order, dtype=np.int64)
+        if self.compiled:
+            kernels.lbfgs_first_loop(S, Y, rho, idx, q, alphas)
+        else:
+            for t, k in enumerate(order):
+                alphas[t] = rho[k] * float(np.dot(S[k], q))
+                q -= alphas[t] * Y[k]
+        d = self._precondition(q.reshape(g.shape), Tinv).ravel()
+        d *= -0.5
+        # -H g: the recursion on -q, so the signs of the alphas flip
+        alphas = -alphas
+        if self.compiled:
+            kernels.lbfgs_second_loop(S, Y, rho, idx, alphas, d)
+        else:
+            for t in range(len(order) - 1, -1, -1):
+                k = order[t]
+                d += (alphas[t] - rho[k] * float(np.dot(Y[k], d))) * S[k]
+        return d
+
+    def _anderson(self, X, T, E, c, Tinv):
+        """Local/global iterations with Anderson acceleration [Peng et al. 2018] of the positions.
+
+        The extrapolated frames are kept only when their energy (with their optimal rotations)
+        is lower than the current one, otherwise the plain local/global iterate is taken.
+        """
+        m = self.anderson
+        dF, dG = np.empty((m, X[:, 1:-1].size)), np.empty((m, X[:, 1:-1].size))
+        gram = np.zeros((m, m))
+        count = 0  # differences in the history
+        f_old = g_old = None
+        for _ in range(self.max_iterations):
+            Xg = self._global_step(X, T, c, Tinv)
+            g = Xg[:, 1:-1].ravel()
+            f = g - X[:, 1:-1].ravel()
+            accelerated = False
+            if m and f_old is not None:
+                slot = count % m
+                np.subtract(f, f_old, out=dF[slot])
+                np.subtract(g, g_old, out=dG[slot])
+                count += 1
+                h = min(count, m)
+                gram[slot, :h] = gram[:h, slot] = dF[:h] @ dF[slot]
+                reg = 1e-12 * np.trace(gram[:h, :h]) * np.eye(h)  # rank-deficient history
+                theta = np.linalg.solve(gram[:h, :h] + reg, dF[:h] @ f)
+                Xa = Xg.copy()
+                Xa[:, 1:-1] -= (theta @ dG[:h]).reshape(Xa[:, 1:-1].shape)
+                Ta, Ea = self._local_step(Xa, T.copy(), c)
+                if Ea < E:
+                    X, T, accelerated = Xa, Ta, True
+                    self.accepted += 1
+                else:
+                    count = 0
+            f_old, g_old = f, g
+            if not accelerated:
+                X = Xg
+                T, Ea = self._local_step(X, T, c)
+            previous, E = E, Ea
+            if self._record(previous, E):
+                if not accelerated:
+                    break
+                count, f_old = 0, None  # judge convergence on a plain local/global step
         return X
 
     def _along(self, M, Y):
@@ -321,9 +463,10 @@ class SpacetimeInterpolator(PairInterpolator):
 
         Parameters
         ----------
-        X : (3, K, n)
+        X : (3, K, n), or (n, K, 3) when compiled
         T : (3, (K-1) n, 3) or None
-            Rotations to refine in place (warm start); ``None``: fresh by SVD.
+            Rotations to refine in place (warm start); ``None``: fresh (by SVD, or compiled by
+            Newton from the identity with SVD where that does not converge).
         c : (K-1,)
 
         Returns
@@ -334,13 +477,24 @@ class SpacetimeInterpolator(PairInterpolator):
             Eq. ST of ``X`` with these rotations.
         """
         K1 = X.shape[1] - 1
-        w = self.system.w
-        d = self._along(self.system.D, X)  # (3, K, e) edge vectors
-        wd = w * d
-        # an undirected edge gives the same outer product w b a^T to both its endpoints
-        outer = wd[:, None, :-1] * d[None, :, 1:]  # (3, 3, K-1, e)
-        P = self._along(self._ends, outer)  # P[a, b, k, i] = P_{k,i}[a, b]
-        P = np.ascontiguousarray(P.transpose(0, 2, 3, 1)).reshape(3, K1 * self.n, 3)
+        if self.compiled:
+            P = np.empty((3, K1 * self.n, 3))
+            norms, motion = np.empty(K1 + 1), np.empty(K1)
+            kernels.spacetime_covariances(*self._ring, X.reshape(self.n, -1), P, norms, motion)
+        else:
+            w = self.system.w
+            d = self._along(self.system.D, X)  # (3, K, e) edge vectors
+            wd = w * d
+            # an undirected edge gives the same outer product w b a^T to both its endpoints
+            outer = wd[:, None, :-1] * d[None, :, 1:]  # (3, 3, K-1, e)
+            P = self._along(self._ends, outer)  # P[a, b, k, i] = P_{k,i}[a, b]
+            P = np.ascontiguousarray(P.transpose(0, 2, 3, 1)).reshape(3, K1 * self.n, 3)
+            norms = 2.0 * np.einsum("ake,ake->k", wd, d)
+            motion = ((X[:, 1:] - X[:, :-1]) ** 2).sum(axis=(0, 2))
+        if T is None and self.compiled:
+            # Newton from the identity (consecutive frames are close), SVD where that fails
+            T = np.zeros(P.shape)
+            T[0, :, 0] = T[1, :, 1] = T[2, :, 2] = 1.0
         if T is None:
             T = np.ascontiguousarray(best_rotations_stacked(P).transpose(2, 1, 0))
         elif self.compiled:
@@ -352,10 +506,13 @@ class SpacetimeInterpolator(PairInterpolator):
                 T[:, bad] = R.transpose(2, 1, 0)
         else:
             refine_rotations_stacked(P, T, out=T)
-        s = np.einsum("ake,ake->k", wd, d)
-        trace = np.einsum("ckia,ckia->k", T.reshape(3, K1, self.n, 3), P.reshape(3, K1, self.n, 3))
-        motion = ((X[:, 1:] - X[:, :-1]) ** 2).sum(axis=(0, 2))
-        arap = 2.0 * (s[1:] + s[:-1]) - 2.0 * trace
+        if self.compiled:
+            trace = np.empty(K1)
+            kernels.spacetime_traces(P, T, self.n, trace)
+        else:
+            trace = np.einsum("ckia,ckia->k", T.reshape(3, K1, self.n, 3),
+                              P.reshape(3, K1, self.n, 3))
+        arap = norms[1:] + norms[:-1] - 2.0 * trace
         return T, float(np.dot(c, np.maximum(arap, 0.0) + self.closeness * motion))
 
     def _apply_Q(self, X, R, G, c):
@@ -395,37 +552,71 @@ class SpacetimeInterpolator(PairInterpolator):
         return out
 
     def _precondition(self, r, Tinv):
-        """``(T (x) A)^{-1} r`` for interior residuals ``r (3, K-2, n)``: ``A^{-1}`` along the
-        vertices, ``T^{-1}`` along the frames."""
+        """``(T (x) A)^{-1} r`` for interior residuals ``r (3, K-2, n)`` (``(n, K-2, 3)`` when
+        compiled): ``A^{-1}`` along the vertices, ``T^{-1}`` along the frames."""
+        if self.compiled:  # r (n, K-2, 3)
+            z = np.empty(r.shape)
+            kernels.time_mix(Tinv, np.ascontiguousarray(r), z)
+            return self.system.solve(z.reshape(self.n, -1)).reshape(r.shape)
         z = np.matmul(Tinv, r)  # T is symmetric
         z = self.system.solve(z.reshape(-1, self.n).T)
         return np.ascontiguousarray(z.T).reshape(r.shape)
 
-    def _global_step(self, X, T, c, Tinv):
-        """Preconditioned CG on the interior frames for fixed rotations, warm-started at ``X``."""
-        K1 = X.shape[1] - 1
-        R = np.ascontiguousarray(T.reshape(3, K1, self.n, 3).transpose(3, 0, 1, 2))
-        G = self._along(self._W, R)
+    def _q_operator(self, T, c):
+        """``Y -> interior rows of Q Y`` for the rotations ``T (3, (K-1) n, 3)``.
+
+        ``Y`` a full frame stack in the solver layout, ``(3, K, n)`` or, compiled, ``(n, K, 3)``
+        (:func:`morphlib.kernels.spacetime_gradient`, one pass over the one-rings); the result
+        has the same layout without the ends.
+        """
+        K1 = len(c)
+        if self.compiled:
+            R9 = np.empty((self.n, 9 * K1))
+            kernels.spacetime_vertex_rotations(T, R9)
+
+            def apply_Q(Y):
+                out = np.empty((self.n, K1 - 1, 3))
+                kernels.spacetime_gradient(*self._ring, Y.reshape(self.n, -1), R9, c, self.closeness,
+                                           out.reshape(self.n, -1))
+                return out
+        else:
+            R = np.ascontiguousarray(T.reshape(3, K1, self.n, 3).transpose(3, 0, 1, 2))
+            G = self._along(self._W, R)
+
+            def apply_Q(Y):
+                return self._apply_Q(Y, R, G, c)
+        return apply_Q
+
+    def _global_step(self, X, T, c, Tinv, apply_Q=None):
+        """Preconditioned CG on the interior frames for fixed rotations, warm-started at ``X``.
+
+        ``apply_Q``: :meth:`_q_operator` of ``T``, if already built.
+        """
+        if apply_Q is None:
+            apply_Q = self._q_operator(T, c)
         X = X.copy()
-        r = -self._apply_Q(X, R, G, c)
+        r = -apply_Q(X)
         z = self._precondition(r, Tinv)
         p = z
         rz = rz0 = float(np.vdot(r, z))
-        pad = np.zeros((3, 1, self.n))
-        for _ in range(self.cg_iterations):
+        padded = np.zeros(X.shape)  # search direction with zero ends
+        for step in range(self.cg_iterations):
             if not (rz > 0 and rz > self.cg_tol ** 2 * rz0):
                 break
-            q = self._apply_Q(np.concatenate([pad, p, pad], axis=1), R, G, c)
+            padded[:, 1:-1] = p
+            q = apply_Q(padded)
             pq = float(np.vdot(p, q))
             if not pq > 0:
                 break
             alpha = rz / pq
             X[:, 1:-1] += alpha * p
+            self.cg_steps += 1
+            if step + 1 == self.cg_iterations:
+                break  # the next residual and direction would not be used
             r -= alpha * q
             z = self._precondition(r, Tinv)
             rz, rz_old = float(np.vdot(r, z)), rz
             p = z + (rz / rz_old) * p
-            self.cg_steps += 1
         return X
 
 
