@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from morphlib.geometry import edge_face_counts, face_areas, face_normals
+from morphlib.geometry import edge_face_counts, edges, face_areas, face_normals
 
 #: barycentric tolerance: a closest point this close to an edge (in barycentric units) lies on it
 ON_EDGE = 1e-7
@@ -102,7 +102,7 @@ def landmark_geodesics(V, F, landmarks):
     from scipy.sparse.csgraph import dijkstra
 
     V, F = np.asarray(V, dtype=np.float64), np.asarray(F, dtype=np.int64)
-    E = np.unique(np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1), axis=0)
+    E = edges(F)
     length = np.maximum(np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1), 1e-300)
     graph = coo_matrix((length, (E[:, 0], E[:, 1])), shape=(len(V), len(V))).tocsr()
     G = dijkstra(graph, directed=False, indices=np.asarray(landmarks, dtype=np.int64)).T

@@ -61,7 +61,18 @@ def edges(F):
     F = np.asarray(F, dtype=np.int64)
     half = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
     half.sort(axis=1)
-    return np.unique(half, axis=0)
+    return _unique_pairs(half)[0]
+
+
+def _unique_pairs(P):
+    """``np.unique(P, axis=0, return_inverse=True)`` for non-negative int64 pairs ``P (k, 2)``, on
+    one int64 key per row (a tenth of the cost of the row-wise unique): ``(unique (u, 2), inverse
+    (k,))``, rows sorted lexicographically."""
+    if len(P) == 0:
+        return P.reshape(0, 2), np.zeros(0, dtype=np.int64)
+    base = int(P.max()) + 1
+    keys, inverse = np.unique(P[:, 0] * base + P[:, 1], return_inverse=True)
+    return np.stack([keys // base, keys % base], axis=1), inverse.ravel()
 
 
 def directed_edges(F):
@@ -144,8 +155,8 @@ def edge_weights(V, F, clamp=None):
     # corner k is opposite the edge (k+1, k+2)
     half = np.concatenate([F[:, [1, 2]], F[:, [2, 0]], F[:, [0, 1]]])
     half.sort(axis=1)
-    E, inverse = np.unique(half, axis=0, return_inverse=True)
-    w = np.bincount(inverse.ravel(), weights=C.T.ravel(), minlength=len(E))
+    E, inverse = _unique_pairs(half)
+    w = np.bincount(inverse, weights=C.T.ravel(), minlength=len(E))
     if clamp is not None:
         w = np.maximum(w, float(clamp))
     return E, w

@@ -716,7 +716,7 @@ class CorrespondenceRemesher:
         u /= np.linalg.norm(u)
         v = np.cross(nrm, u)
         origin = Vp[verts].mean(0)
-        E = np.unique(np.sort(np.concatenate([sub[:, [0, 1]], sub[:, [1, 2]], sub[:, [2, 0]]]), axis=1), axis=0)
+        E = edges(sub)
         E = E[free[E[:, 0]] | free[E[:, 1]]]
         loc = -np.ones(len(Vp), dtype=np.int64)
         loc[fi] = np.arange(len(fi))
@@ -798,7 +798,7 @@ class CorrespondenceRemesher:
         None when the local problem is degenerate."""
         F = self.F
         sub = F[faces]
-        E = np.unique(np.sort(np.concatenate([sub[:, [0, 1]], sub[:, [1, 2]], sub[:, [2, 0]]]), axis=1), axis=0)
+        E = edges(sub)
         verts = np.unique(sub)
         fi = np.flatnonzero(free[verts])
         if len(fi) == 0:
