@@ -64,7 +64,7 @@ class FrameRecord:
     iteration_s: list = field(default_factory=list)
 
 
-def reference_times(references, time_spacing="uniform"):
+def reference_times(references, time_spacing="uniform", power=1.0):
     """Times ``t_k`` of the references.
 
     Parameters
@@ -73,6 +73,12 @@ def reference_times(references, time_spacing="uniform"):
     time_spacing : {"uniform", "distance"}
         ``"uniform"``: ``t_k = (k - 1) / (K - 1)`` (Sec. 3.4). ``"distance"``: proportional to
         the cumulative Eq. 1 distance between consecutive references, from 0 to 1.
+    power : float
+        With ``"distance"``: each step between consecutive references lasts ``d̄^power``
+        (``1``: constant speed in Eq. 1 distance; ``0``: the uniform spacing). A power below 1
+        gives a short step more time than its length: frames then linger where the path's
+        references lie close together, i.e. where the database is dense in real poses, and cross
+        the long steps (gaps that no database pose fills) faster.
 
     Returns
     -------
@@ -86,6 +92,8 @@ def reference_times(references, time_spacing="uniform"):
     if time_spacing == "distance":
         refs = np.asarray(references, dtype=np.float64)
         steps = np.sqrt(((refs[1:] - refs[:-1]) ** 2).sum(-1).mean(-1))
+        if float(power) != 1.0:
+            steps = steps ** float(power)
         total = steps.sum()
         if total <= 0:
             return np.linspace(0.0, 1.0, K)
@@ -238,6 +246,8 @@ class ReferenceGuidedInterpolator:
         bracketing ``t`` (Sec. 3.4), the ``"blend"`` ``sum_k omega_k(t) S_k`` of the references
         weighted as in Eq. 6, or the ``"previous"`` frame computed (the blend for the first).
     time_spacing : {"uniform", "distance"}
+    spacing_power : float
+        Power of the step distances with ``time_spacing="distance"`` (see :func:`reference_times`).
     weight_threshold : float
         Normalised weights below it are skipped (default 1e-4).
     weights : {"gaussian", "linear", "bspline"}
@@ -277,14 +287,14 @@ class ReferenceGuidedInterpolator:
                  iterations=defaults.ITERATIONS, tol=None, time_spacing=defaults.TIME_SPACING,
                  weight_threshold=WEIGHT_THRESHOLD, weights="gaussian", sharpen_endpoints=True, weights_from=0,
                  clamp=ARAP_WEIGHT_CLAMP, record_energy=False, backend="auto", warm_start=True, compiled=None,
-                 relative_tol=False, start="linear"):
+                 relative_tol=False, start="linear", spacing_power=1.0):
         refs = np.asarray(references, dtype=np.float64)
         if refs.ndim != 3 or refs.shape[2] != 3 or len(refs) < 1:
             raise MorphlibError(f"references must have shape (K, n, 3), got {refs.shape}")
         self.references = refs
         self.K, self.n = refs.shape[:2]
         if times is None:
-            self.times = reference_times(refs, time_spacing)
+            self.times = reference_times(refs, time_spacing, spacing_power)
         else:
             self.times = np.asarray(times, dtype=np.float64)
             if self.times.shape != (self.K,):

@@ -347,9 +347,13 @@ PATH_VARIANTS = {
     "neighbourhood": {"spaces": "neighbourhoods", "local_spaces": True, "rigid": True, "place": True,
                       "interpolation": REALISM_INTERPOLATION},
     # the original models, edges costing d̄⁴ instead of d̄²: the path walks through chains of near
-    # real poses instead of jumping across gaps that no real pose fills
+    # real poses instead of jumping across gaps that no real pose fills. The references, real poses,
+    # get the paper's uniform t_k (Sec. 3.4, the knots of the Eq. 6 weights), not times by
+    # distance: frames then linger where consecutive references lie close (the database is dense
+    # in real poses there) and cross the long steps quickly (protocol medians of the mean ratio:
+    # default 0.615 -> 0.566, samba 0.322 -> 0.218, pjump 0.291 -> 0.204, horse 0.646 unchanged)
     "chain": {"spaces": "originals", "local_spaces": False, "edge_power": 2.0, "rigid": False, "place": True,
-              "interpolation": REALISM_INTERPOLATION},
+              "interpolation": {**REALISM_INTERPOLATION, "time_spacing": "uniform"}},
 }
 
 

@@ -25,6 +25,25 @@ def test_reference_times():
         reference_times(refs, "bogus")
 
 
+def test_reference_times_spacing_power():
+    """Steps of d̄ = 1, 2, 1 (in Eq. 1 units): power p gives step k the share d_k^p / sum d^p, so
+    p = 0 is the uniform spacing, p = 1 the plain distance one, and in between a short step gets
+    more time than its length (the long middle step less)."""
+    refs = np.zeros((4, 3, 3))
+    refs[1] += 1.0 / np.sqrt(3.0)
+    refs[2] += 3.0 / np.sqrt(3.0)
+    refs[3] += 4.0 / np.sqrt(3.0)
+    np.testing.assert_allclose(reference_times(refs, "distance", power=1.0), [0, 0.25, 0.75, 1.0])
+    np.testing.assert_allclose(reference_times(refs, "distance", power=0.0), reference_times(refs, "uniform"))
+    r = np.sqrt(2.0)
+    np.testing.assert_allclose(reference_times(refs, "distance", power=0.5), [0, 1 / (2 + r), (1 + r) / (2 + r), 1])
+    middle = np.diff(reference_times(refs, "distance", power=0.5))[1]
+    assert 1 / 3 < middle < 0.5
+    interp = ReferenceGuidedInterpolator(np.eye(3)[None] + refs, np.array([[0, 1, 2]]), spacing_power=0.5,
+                                         time_spacing="distance")
+    np.testing.assert_allclose(interp.times, reference_times(refs, "distance", power=0.5))
+
+
 def test_weights_partition_of_unity_and_threshold():
     times = np.linspace(0, 1, 5)
     for t in [0.0, 0.1, 0.37, 0.5, 0.9, 1.0]:

@@ -172,6 +172,23 @@ def test_every_path_variant_morphs_end_to_end(sequence, variant):
         pipeline.variant_spec("shortcut")
 
 
+def test_chain_reference_times_give_short_steps_more_time_than_their_length(sequence):
+    """The chain variant gives every step between consecutive references the same time (the
+    paper's uniform t_k): a short step lasts longer than its share of the path length, a long one
+    shorter; an explicit ``time_spacing`` still overrides it."""
+    from morphlib.interpolate import reference_times
+
+    V, F = sequence
+    refs = V[[0, 1, 2, 6, 7]]  # short steps around one long jump
+    _, interp = pipeline.variant_options("chain")
+    times = pipeline.interpolate(refs, F, 5, interp).reference_times
+    np.testing.assert_allclose(times, np.linspace(0.0, 1.0, 5))
+    plain = reference_times(refs, "distance")
+    assert np.diff(times)[0] > np.diff(plain)[0] and np.diff(times)[2] < np.diff(plain)[2]
+    _, by_distance = pipeline.variant_options("chain", interpolation={"time_spacing": "distance"})
+    np.testing.assert_allclose(pipeline.interpolate(refs, F, 5, by_distance).reference_times, plain)
+
+
 # ------------------------------------------------------------------------------------- protocol
 def test_sequence_split_and_pairs_are_even_deterministic_and_spread():
     split = realism.split_sequence(1, 24)
