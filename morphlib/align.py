@@ -151,7 +151,11 @@ def place_chain(shapes, sweeps=200, tol=1e-9):
     Minimises ``sum_k ||S_{k+1} - S_k||^2`` over one rigid motion per inner shape, the first and
     last shape fixed, by block coordinate descent: each inner shape is moved by Procrustes onto
     the midpoint of its two neighbours, which minimises its two terms exactly, so the sum never
-    increases. Used to place reference models without whole-body jitter.
+    increases. The first pass moves the inner shapes one by one from the first to the last (which
+    carries the first shape's placement along the chain); every later pass moves the odd inner
+    shapes, then the even ones: shapes of one parity share no term, so moving them together (one
+    batched 3×3 SVD) is the same as moving them one by one. Used to place reference models without
+    whole-body jitter.
 
     A pass costs O(K) 3×3 operations: with centred shapes ``S̄_k``, rotations ``R_k`` and
     centroids ``p_k``, the covariance of shape ``k`` with its neighbours' midpoint is
@@ -186,20 +190,13 @@ def place_chain(shapes, sweeps=200, tol=1e-9):
         cross = np.einsum("kij,kij->k", R[:-1] @ C, R[1:])
         return float(max((norms[:-1] + norms[1:] - 2.0 * cross).sum(), 0.0) + n * ((p[1:] - p[:-1]) ** 2).sum())
 
-    from morphlib import kernels
-
-    if kernels.AVAILABLE:
-        out = np.empty(sweeps + 1)
-        count = kernels.chain_sweeps(np.ascontiguousarray(C), R, p, norms, float(n), int(sweeps), float(tol), out)
-        X = S.copy()
-        X[1:-1] = centred[1:-1] @ np.swapaxes(R[1:-1], 1, 2) + p[1:-1, None, :]
-        return X, out[:count].tolist()
     energies = [energy()]
-    for _ in range(sweeps if K > 2 else 0):
-        for k in range(1, K - 1):
-            H = 0.5 * (C[k - 1].T @ R[k - 1].T + C[k] @ R[k + 1].T)
-            U, _, Vt = np.linalg.svd(H)
-            R[k] = _proper_rotation(Vt.T, U.T)[0]
+    parities = [k for k in (np.arange(1, K - 1, 2), np.arange(2, K - 1, 2)) if len(k)]
+    for sweep in range(sweeps if K > 2 else 0):
+        for k in ([np.array([k]) for k in range(1, K - 1)] if sweep == 0 else parities):
+            # covariance of shape k with its neighbours' midpoint: (C_{k-1}ᵀ R_{k-1}ᵀ + C_k R_{k+1}ᵀ) / 2
+            H = 0.5 * (np.swapaxes(R[k - 1] @ C[k - 1], 1, 2) + C[k] @ np.swapaxes(R[k + 1], 1, 2))
+            R[k] = kabsch_rotations(H)
             p[k] = 0.5 * (p[k - 1] + p[k + 1])
         energies.append(energy())
         if energies[-2] - energies[-1] <= tol * max(energies[-2], 1e-300):

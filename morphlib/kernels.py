@@ -5,8 +5,9 @@ These do exactly what :class:`morphlib.operators.ReferenceOperators` and
 :func:`morphlib.rotations.refine_rotations_stacked` do with sparse products and vectorised numpy,
 in one pass over the one-rings and without temporaries; they read and write the same stacked
 layouts, so the two paths are interchangeable (the tests check they agree to round-off).
-numba is optional: :data:`AVAILABLE` is False when it cannot be imported, and callers fall back
-to the numpy path. Kernels are compiled on first use and cached on disk (``cache=True``).
+numba is optional: :data:`AVAILABLE` is False when it is not installed, and callers fall back
+to the numpy path. numba is imported, and the kernels compiled (or loaded from the on-disk cache,
+``cache=True``), on first use of a kernel.
 
 Layouts (``n`` vertices, one-ring in CSR form ``indptr (n+1,)``, ``indices (nnz,)``):
 
@@ -23,15 +24,12 @@ operations. It lives in this file because numba's on-disk cache of a kernel is i
 by edits to the kernel's own source file.
 """
 
+import importlib.util
+
 import numpy as np
 
-try:
-    import numba
-except ImportError:  # pragma: no cover - exercised only where numba is absent
-    numba = None
-
 #: True when the compiled kernels can be used
-AVAILABLE = numba is not None
+AVAILABLE = importlib.util.find_spec("numba") is not None
 
 
 def one_ring_csr(E, w, n):
@@ -151,7 +149,34 @@ def cayley_step(g, c, det):
     return q, n2
 
 
-if AVAILABLE:
+#: the compiled kernels, built by :func:`_compile` on first use (so that importing this module,
+#: for the plain-Python helpers above or for :data:`AVAILABLE`, does not import numba)
+COMPILED = ("covariances", "refine_rotations", "add_rotation_rhs", "spacetime_covariances", "spacetime_traces",
+            "time_mix", "lbfgs_first_loop", "lbfgs_second_loop", "spacetime_vertex_rotations", "spacetime_gradient")
+
+
+def __getattr__(name):
+    if name in COMPILED and AVAILABLE:
+        try:
+            import numba  # noqa: F401
+        except ImportError as error:  # pragma: no cover - a broken numba installation
+            from morphlib.errors import MorphlibError
+
+            raise MorphlibError(f"numba is installed but cannot be imported ({error}); "
+                                "reinstall it or uninstall it to use the numpy path") from error
+        _compile_local_step()
+        _compile_spacetime()
+        return globals()[name]
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+# The kernels are defined inside functions, but as module globals (the ``global`` statements), so
+# that they call each other and the inlined helpers as globals: numba caches a kernel on disk
+# only when it is no closure.
+def _compile_local_step():
+    global _jit, _inline, _mul3, _newton_system, _cayley_step, covariances, refine_rotations, add_rotation_rhs
+    import numba
+
     _jit = numba.njit(cache=True, nogil=True, fastmath=False)
     _inline = numba.njit(inline="always", nogil=True, fastmath=False)
     _mul3, _newton_system, _cayley_step = (_inline(mul3), _inline(newton_system),
@@ -237,54 +262,6 @@ if AVAILABLE:
             b[i, 1] += omega * s1
             b[i, 2] += omega * s2
 
-    @_jit
-    def chain_sweeps(C, R, p, norms, n, sweeps, tol, energies):  # pragma: no cover - compiled
-        """The passes of :func:`morphlib.align.place_chain` on its 3×3 bookkeeping, in place.
-
-        ``C (K-1, 3, 3)`` neighbour covariances, ``R (K, 3, 3)`` rotations, ``p (K, 3)`` centroids,
-        ``norms (K,)``; ``energies`` (at least ``sweeps + 1`` long) receives the sum before the first
-        pass and after each. Returns the number of energies written.
-        """
-        K = R.shape[0]
-
-        def energy():
-            total = 0.0
-            for k in range(K - 1):
-                cross = 0.0
-                RC = R[k] @ C[k]
-                for a in range(3):
-                    for b in range(3):
-                        cross += RC[a, b] * R[k + 1, a, b]
-                total += norms[k] + norms[k + 1] - 2.0 * cross
-            steps = 0.0
-            for k in range(K - 1):
-                for a in range(3):
-                    d = p[k + 1, a] - p[k, a]
-                    steps += d * d
-            return max(total, 0.0) + n * steps
-
-        energies[0] = energy()
-        count = 1
-        if K <= 2:
-            return count
-        for _ in range(sweeps):
-            for k in range(1, K - 1):
-                H = 0.5 * (C[k - 1].T @ R[k - 1].T + C[k] @ R[k + 1].T)
-                U, _, Vt = np.linalg.svd(H)
-                A = Vt.T.copy()
-                B = U.T.copy()
-                if np.linalg.det(A @ B) < 0.0:  # reflection fix, as align._proper_rotation
-                    A[:, 2] = -A[:, 2]
-                R[k] = A @ B
-                for a in range(3):
-                    p[k, a] = 0.5 * (p[k - 1, a] + p[k + 1, a])
-            energies[count] = energy()
-            count += 1
-            if energies[count - 2] - energies[count - 1] <= tol * max(energies[count - 2], 1e-300):
-                break
-        return count
-
-
 
 # ----------------------------------------------------------------------------------------------
 # Space-time ARAP (:mod:`morphlib.baselines.spacetime`). A stack of ``K`` frames is vertex-major,
@@ -295,7 +272,9 @@ if AVAILABLE:
 # ``P[a, k n + i, b] = P_{k,i}[a, b]``; ``R9 (n, 9 (K-1))`` holds the rotations vertex-major,
 # ``R9[i, 9 k + 3 a + c] = R_{k,i}[a, c]``. ``indptr``, ``indices``, ``weights`` are the directed
 # one-rings of :func:`one_ring_csr`.
-if AVAILABLE:
+def _compile_spacetime():
+    global spacetime_covariances, spacetime_traces, time_mix, lbfgs_first_loop, lbfgs_second_loop
+    global spacetime_vertex_rotations, spacetime_gradient
 
     @_jit
     def spacetime_covariances(indptr, indices, weights, X, P, norms, motion):  # pragma: no cover

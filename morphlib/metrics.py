@@ -460,16 +460,21 @@ def nearest_distance(frames, pool, align=True, scale=None, return_index=False):
     return (dist, index) if return_index else dist
 
 
-def sequence_distance(frames_a, frames_b, align=True, scale=None):
+def sequence_distance(frames_a, frames_b, align=True, scale=None, ab=None):
     """Symmetric mean nearest-frame distance between two sequences (fidelity protocol).
 
     ``0.5 * (mean_k nearest(a_k, b) + mean_l nearest(b_l, a))`` in units of ``scale`` (default:
-    bounding-box diagonal of ``frames_a[0]``). Returns float.
+    bounding-box diagonal of ``frames_a[0]``). ``ab (len(frames_a),)``, optional: the first
+    nearest distances, when already measured (:func:`nearest_distance` with the same ``align``
+    and ``scale``). Returns float.
     """
     frames_a = _check_stack(frames_a, "frames_a")
     frames_b = _check_stack(frames_b, "frames_b")
     scale = _diag(frames_a[0]) if scale is None else float(scale)
-    ab = nearest_distance(frames_a, frames_b, align=align, scale=scale)
+    if ab is None:
+        ab = nearest_distance(frames_a, frames_b, align=align, scale=scale)
+    elif np.shape(ab) != (len(frames_a),):
+        raise MorphlibError(f"{np.shape(ab)} nearest distances given for {len(frames_a)} frames")
     ba = nearest_distance(frames_b, frames_a, align=align, scale=scale)
     return float(0.5 * (ab.mean() + ba.mean()))
 
@@ -566,10 +571,11 @@ def morph_metrics(frames, F, source, database=None, heldout=None, times=None,
                               times=times, adjacent=adjacent, align=align)
     scale = _diag(np.asarray(source, dtype=np.float64))
     si = table["self_intersections"].to_numpy()
-    ends = max(int(self_intersections(source, F, adjacent=adjacent)), int(si[-1]))
+    source_si = int(self_intersections(source, F, adjacent=adjacent))
+    ends = max(source_si, int(si[-1]))
     out = {
         "n_frames": int(len(frames)),
-        "source_self_intersections": int(self_intersections(source, F, adjacent=adjacent)),
+        "source_self_intersections": source_si,
         "target_self_intersections": int(si[-1]),
         "frames_with_self_intersections": int((si > 0).sum()),
         "self_intersections_total": int(si.sum()),
@@ -598,6 +604,8 @@ def morph_metrics(frames, F, source, database=None, heldout=None, times=None,
             out[f"{col}_max"] = float(vals.max())
             out[f"{col}_mean"] = float(vals.mean())
     if heldout is not None:
-        out["heldout_sequence_distance"] = sequence_distance(frames, heldout, align=align,
-                                                             scale=scale)
+        # the table's heldout_distance is the first half (same alignment and unit)
+        out["heldout_sequence_distance"] = sequence_distance(
+            frames, heldout, align=align, scale=scale,
+            ab=table["heldout_distance"].to_numpy() if "heldout_distance" in table else None)
     return out

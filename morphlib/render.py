@@ -10,6 +10,7 @@ Conventions: images are ``(H, W, 3) uint8``; colours are RGB floats in ``[0, 1]`
 renders keeps their scale and position comparable (morph strips, method comparisons).
 """
 
+import importlib.util
 import os
 
 import numpy as np
@@ -209,8 +210,9 @@ def _rasterize(xy, depth, F, size, compiled=None):
         zbuf = np.full(H * W, -np.inf)
         fbuf = np.full(H * W, -1, dtype=np.int64)
         bbuf = np.zeros((H * W, 3))
-        _rasterize_faces(np.ascontiguousarray(xy, dtype=np.float64), np.ascontiguousarray(depth, dtype=np.float64),
-                         np.ascontiguousarray(F, dtype=np.int64), H, W, zbuf, fbuf, bbuf)
+        kernel = _compiled_rasterizer()
+        kernel(np.ascontiguousarray(xy, dtype=np.float64), np.ascontiguousarray(depth, dtype=np.float64),
+               np.ascontiguousarray(F, dtype=np.int64), H, W, zbuf, fbuf, bbuf)
         pix = np.flatnonzero(fbuf >= 0)
         return pix, fbuf[pix], bbuf[pix]
     finite = np.isfinite(xy[F]).all(axis=(1, 2))
@@ -287,56 +289,61 @@ def _rasterize(xy, depth, F, size, compiled=None):
     return pix[first], face[sel], bary[sel]
 
 
-try:
-    import numba
-except ImportError:  # pragma: no cover - exercised only where numba is absent
-    numba = None
+#: True when the compiled rasteriser is used by default (numba installed; it is imported, and the
+#: kernel loaded from its on-disk cache, on the first compiled rasterisation)
+_COMPILED = importlib.util.find_spec("numba") is not None
+_compiled_kernel = None
 
-#: True when the compiled rasteriser is used by default
-_COMPILED = numba is not None
 
-if _COMPILED:
+def _compiled_rasterizer():
+    """:func:`_rasterize_faces` compiled by numba (once per process)."""
+    global _compiled_kernel
+    if _compiled_kernel is None:
+        import numba
 
-    @numba.njit(cache=True, nogil=True)
-    def _rasterize_faces(xy, depth, F, H, W, zbuf, fbuf, bbuf):  # pragma: no cover - compiled
-        """Every face in turn into the z-buffer ``zbuf (H W,)`` (nearest: largest depth; the
-        earlier face keeps a tie), ``fbuf (H W,)`` (visible face, -1 where none) and ``bbuf
-        (H W, 3)`` (barycentric coordinates): the coverage rule and arithmetic of the numpy
-        batches of :func:`_rasterize`."""
-        eps = -1e-9
-        for f in range(F.shape[0]):
-            i0, i1, i2 = F[f, 0], F[f, 1], F[f, 2]
-            x0, y0 = xy[i0, 0], xy[i0, 1]
-            x1, y1, x2, y2 = xy[i1, 0], xy[i1, 1], xy[i2, 0], xy[i2, 1]
-            if not (np.isfinite(x0) and np.isfinite(y0) and np.isfinite(x1) and np.isfinite(y1)
-                    and np.isfinite(x2) and np.isfinite(y2)):
-                continue
-            e1x, e1y, e2x, e2y = x1 - x0, y1 - y0, x2 - x0, y2 - y0
-            area = e1x * e2y - e1y * e2x
-            if not abs(area) > 1e-12:
-                continue
-            cmin = max(np.ceil(min(x0, x1, x2) - 0.5), 0.0)
-            cmax = min(np.floor(max(x0, x1, x2) - 0.5), W - 1.0)
-            rmin = max(np.ceil(min(y0, y1, y2) - 0.5), 0.0)
-            rmax = min(np.floor(max(y0, y1, y2) - 0.5), H - 1.0)
-            if cmax < cmin or rmax < rmin:
-                continue
-            inv = 1.0 / area
-            d0, d1, d2 = depth[i0], depth[i1], depth[i2]
-            for r in range(int(rmin), int(rmax) + 1):
-                dy = r + 0.5 - y0
-                for c in range(int(cmin), int(cmax) + 1):
-                    dx = c + 0.5 - x0
-                    b1 = (dx * e2y - dy * e2x) * inv
-                    b2 = (e1x * dy - e1y * dx) * inv
-                    b0 = 1.0 - b1 - b2
-                    if b0 >= eps and b1 >= eps and b2 >= eps:
-                        z = b0 * d0 + b1 * d1 + b2 * d2
-                        p = r * W + c
-                        if z > zbuf[p]:
-                            zbuf[p] = z
-                            fbuf[p] = f
-                            bbuf[p, 0], bbuf[p, 1], bbuf[p, 2] = b0, b1, b2
+        _compiled_kernel = numba.njit(cache=True, nogil=True)(_rasterize_faces)
+    return _compiled_kernel
+
+
+def _rasterize_faces(xy, depth, F, H, W, zbuf, fbuf, bbuf):  # pragma: no cover - compiled
+    """Every face in turn into the z-buffer ``zbuf (H W,)`` (nearest: largest depth; the
+    earlier face keeps a tie), ``fbuf (H W,)`` (visible face, -1 where none) and ``bbuf
+    (H W, 3)`` (barycentric coordinates): the coverage rule and arithmetic of the numpy
+    batches of :func:`_rasterize`."""
+    eps = -1e-9
+    for f in range(F.shape[0]):
+        i0, i1, i2 = F[f, 0], F[f, 1], F[f, 2]
+        x0, y0 = xy[i0, 0], xy[i0, 1]
+        x1, y1, x2, y2 = xy[i1, 0], xy[i1, 1], xy[i2, 0], xy[i2, 1]
+        if not (np.isfinite(x0) and np.isfinite(y0) and np.isfinite(x1) and np.isfinite(y1)
+                and np.isfinite(x2) and np.isfinite(y2)):
+            continue
+        e1x, e1y, e2x, e2y = x1 - x0, y1 - y0, x2 - x0, y2 - y0
+        area = e1x * e2y - e1y * e2x
+        if not abs(area) > 1e-12:
+            continue
+        cmin = max(np.ceil(min(x0, x1, x2) - 0.5), 0.0)
+        cmax = min(np.floor(max(x0, x1, x2) - 0.5), W - 1.0)
+        rmin = max(np.ceil(min(y0, y1, y2) - 0.5), 0.0)
+        rmax = min(np.floor(max(y0, y1, y2) - 0.5), H - 1.0)
+        if cmax < cmin or rmax < rmin:
+            continue
+        inv = 1.0 / area
+        d0, d1, d2 = depth[i0], depth[i1], depth[i2]
+        for r in range(int(rmin), int(rmax) + 1):
+            dy = r + 0.5 - y0
+            for c in range(int(cmin), int(cmax) + 1):
+                dx = c + 0.5 - x0
+                b1 = (dx * e2y - dy * e2x) * inv
+                b2 = (e1x * dy - e1y * dx) * inv
+                b0 = 1.0 - b1 - b2
+                if b0 >= eps and b1 >= eps and b2 >= eps:
+                    z = b0 * d0 + b1 * d1 + b2 * d2
+                    p = r * W + c
+                    if z > zbuf[p]:
+                        zbuf[p] = z
+                        fbuf[p] = f
+                        bbuf[p, 0], bbuf[p, 1], bbuf[p, 2] = b0, b1, b2
 
 
 def _as_color(c, name):

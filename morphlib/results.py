@@ -82,6 +82,20 @@ def save_table(path, frame, sep="\t", float_format="%.6g"):
     return Path(path)
 
 
+def load_table_column(path, column, sep="\t", dtype=np.float64):
+    """One column of a table written by :func:`save_table`: (rows,) array of ``dtype``. Read with
+    the csv module, for the jobs that need no pandas (its import costs most of a small job)."""
+    import csv
+
+    with open(path, newline="", encoding="utf-8") as handle:
+        reader = csv.reader(handle, delimiter=sep)
+        header = next(reader, None)
+        if header is None or column not in header:
+            raise MorphlibError(f"{path}: no column {column!r} (columns: {', '.join(header or [])})")
+        k = header.index(column)
+        return np.asarray([float(row[k]) for row in reader if row], dtype=dtype)
+
+
 # --------------------------------------------------------------------------------- database
 def save_distances(path, dbar, names):
     """Eq. 1 distances d̄ (N, N) and d = d̄²."""

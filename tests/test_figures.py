@@ -117,6 +117,20 @@ def test_save_morph_gif(cylinders, tmp_path):
         assert im.n_frames == len(frames) and im.size == (40, 30)
 
 
+def test_a_table_column_reads_back_without_pandas_as_written(tmp_path):
+    import pandas as pd
+
+    from morphlib import results
+
+    frame = pd.DataFrame({"frame": range(4), "t": [0.0, 1 / 3, 2 / 3, 1.0], "self_intersections": [0, 7, 0, 12]})
+    path = results.save_table(tmp_path / "m.frames.tsv", frame)
+    counts = results.load_table_column(path, "self_intersections", dtype=np.int64)
+    assert counts.dtype == np.int64 and counts.tolist() == [0, 7, 0, 12]
+    np.testing.assert_allclose(results.load_table_column(path, "t"), pd.read_csv(path, sep="\t")["t"])
+    with pytest.raises(MorphlibError, match="no column 'volume'"):
+        results.load_table_column(path, "volume")
+
+
 def test_comparison_searches_intersections_only_in_frames_the_metrics_count(tmp_path, monkeypatch):
     """With the metrics' per-frame counts, the exact self-intersection search runs only on the
     shown frames that have a pair, and the figure is the same as with the search on every frame."""

@@ -3,6 +3,8 @@
 import numpy as np
 import pytest
 
+from morphlib.errors import MorphlibError
+from morphlib.geometry import bounding_box_diagonal
 from morphlib.metrics import (DistortionMetrics, _aligned_sq_residuals, area_distortion,
                               arap_energy, conformal_distortion, edge_length_distortion,
                               frame_metrics, morph_metrics, nearest_distance,
@@ -252,6 +254,12 @@ def test_sequence_distance(pool):
     a, b = shapes[:3], shapes[2:]
     ab = sequence_distance(a, b, scale=1.0)
     assert ab > 0 and ab == pytest.approx(sequence_distance(b, a, scale=1.0))
+    # known first-half distances are used as given
+    near = nearest_distance(a, b, scale=1.0)
+    assert sequence_distance(a, b, scale=1.0, ab=near) == ab
+    assert sequence_distance(a, b, scale=1.0, ab=near + 1.0) == pytest.approx(ab + 0.5)
+    with pytest.raises(MorphlibError, match="nearest distances"):
+        sequence_distance(a, b, scale=1.0, ab=near[:2])
 
 
 # --------------------------------------------------------------------------- tables
@@ -285,6 +293,9 @@ def test_frame_and_morph_metrics(pool):
     # straight vertex paths between a cylinder and its fold shrink the middle frames
     assert summary["volume_change_excess_max_abs"] > 0
     assert summary["heldout_sequence_distance"] > 0
+    # the table's nearest distances are reused, the result is the direct measurement
+    assert summary["heldout_sequence_distance"] == pytest.approx(
+        sequence_distance(frames, shapes[:3], scale=bounding_box_diagonal(V)), rel=1e-12)
     vsym = table["volume_change_sym"].to_numpy()
     assert summary["volume_change_sym_max"] == pytest.approx(vsym.max())
     assert summary["volume_change_sym_excess_max"] == pytest.approx(

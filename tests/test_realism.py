@@ -113,19 +113,24 @@ def test_place_chain_removes_rigid_jitter_and_never_increases_the_energy(sequenc
         np.testing.assert_allclose(moved[k] @ R.T + t, placed[k], atol=1e-10)
 
 
-def test_place_chain_compiled_passes_match_the_numpy_passes(sequence, monkeypatch):
-    from morphlib import kernels
-
-    if not kernels.AVAILABLE:
-        pytest.skip("numba is not installed: only the numpy passes exist")
+def test_place_chain_ends_where_each_inner_shape_sits_best_on_its_neighbours_midpoint(sequence):
+    # the fixed point of the passes: Procrustes of every inner shape onto the midpoint of its
+    # placed neighbours, on the full point sets, leaves it where it is
     V, _ = sequence
     moved = jittered(V, 2)
-    compiled, e_compiled = place_chain(moved)
-    monkeypatch.setattr(kernels, "AVAILABLE", False)
-    numpy_placed, e_numpy = place_chain(moved)
-    assert len(e_compiled) == len(e_numpy)
-    np.testing.assert_allclose(e_compiled, e_numpy, rtol=1e-9)
-    np.testing.assert_allclose(compiled, numpy_placed, atol=1e-9)
+    placed, energies = place_chain(moved, sweeps=500, tol=1e-14)
+    scale = np.abs(V).max()
+    for k in range(1, len(V) - 1):
+        R, t = procrustes(moved[k], 0.5 * (placed[k - 1] + placed[k + 1]))
+        np.testing.assert_allclose(moved[k] @ R.T + t, placed[k], atol=1e-6 * scale)
+    # and the passes are those of one shape at a time: from the same start, the first pass moves
+    # the inner shapes in order, the second the odd ones and then the even ones
+    two, _ = place_chain(moved, sweeps=2, tol=0.0)
+    ref = moved.copy()
+    for k in [*range(1, len(V) - 1), *range(1, len(V) - 1, 2), *range(2, len(V) - 1, 2)]:
+        R, t = procrustes(moved[k], 0.5 * (ref[k - 1] + ref[k + 1]))
+        ref[k] = moved[k] @ R.T + t
+    np.testing.assert_allclose(two, ref, atol=1e-10 * scale)
 
 
 # ----------------------------------------------------------------------------- small local spaces

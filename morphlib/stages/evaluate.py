@@ -54,8 +54,6 @@ def plot_experiment(morphs, methods, experiments_json, experiment, figure, gifs,
 
     ``frame_tables`` (optional, in the order of ``methods``): the metrics' ``.frames.tsv`` of each
     morph, whose ``self_intersections`` counts spare the exact search in frames without any."""
-    import pandas as pd
-
     from morphlib.figures import column_indices, plot_method_comparison, plot_morph_strip, save_morph_gif
     from morphlib.metrics import self_intersecting_faces
     from morphlib.render import Camera
@@ -65,7 +63,7 @@ def plot_experiment(morphs, methods, experiments_json, experiment, figure, gifs,
     for k, (method, path) in enumerate(zip(methods, morphs)):
         frames, F = load_frames(path)
         rows[method] = frames
-        counts[method] = (pd.read_csv(frame_tables[k], sep="\t")["self_intersections"].to_numpy()
+        counts[method] = (results.load_table_column(frame_tables[k], "self_intersections", dtype=np.int64)
                           if frame_tables else np.ones(len(frames), dtype=np.int64))
     columns = column_indices(len(next(iter(rows.values()))), n_columns)
     for method, frames in rows.items():

@@ -3,7 +3,6 @@
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 
 from morphlib import results
 from morphlib.results import load_experiment, load_json
@@ -35,7 +34,7 @@ def render_viewer(morphs, methods, frame_tables, experiments_json, dataset, expe
     stacks, intersections, references, reference_times, times, F = {}, {}, None, None, None, None
     for method, path, table in zip(methods, morphs, frame_tables):
         frames, F = results.load_morph(path)
-        counts = pd.read_csv(table, sep="\t")["self_intersections"].to_numpy()
+        counts = results.load_table_column(table, "self_intersections", dtype=np.int64)
         stacks[method] = frames
         intersections[method] = intersection_masks(frames, F, counts=counts)
         with np.load(path, allow_pickle=False) as data:
