@@ -161,10 +161,12 @@ class DistortionMetrics:
         """
         if not hasattr(self, "_frames_inv"):
             self._frames_inv, self._frames_ok = _inverse_face_frames(self.V_ref, self.F, self.scale)
+            self._conformal_faces = np.flatnonzero(self._frames_ok)
+            self._conformal_w = self.a_ref[self._conformal_faces]
         c = _conformal_from_inverse(self._as_mesh(V), self.F, self._frames_inv, self._frames_ok,
                                     clamp)
-        w = self.a_ref[self._frames_ok]
-        return float(np.dot(w, c[self._frames_ok]) / w.sum()) if w.sum() > 0 else float("nan")
+        w = self._conformal_w
+        return float(np.dot(w, c.take(self._conformal_faces)) / w.sum()) if w.sum() > 0 else float("nan")
 
 
 def arap_energy(V, V_ref, F, clamp=0.0):
@@ -248,7 +250,7 @@ def _conformal_from_inverse(V, F, inv, ok, clamp):
 
     A = face_frames(V, F) @ inv
     tr = np.einsum("mij,mij->m", A, A)
-    det = np.linalg.det(A)
+    det = np.einsum("mi,mi->m", A[:, :, 0], np.cross(A[:, :, 1], A[:, :, 2]))  # columns' triple product
     out = np.full(len(F), float(clamp))
     pos = det > 0
     out[pos] = tr[pos] / np.cbrt(det[pos]) ** 2 - 3.0
@@ -391,19 +393,42 @@ def excess_beyond_ends(vals):
     return 0.0 if top <= ends else float(top - ends)
 
 
+class ShapePool:
+    """Shapes that frames are measured against by :func:`nearest_distance`, prepared once.
+
+    The pool's centred shapes, their squared norms and their vertex-major layout for the Kabsch
+    cross-covariances; pass it instead of the array when several stacks of frames are measured
+    against the same pool (the realism protocol's held-out poses).
+
+    Parameters
+    ----------
+    shapes : (P, n, 3) float64
+    """
+
+    def __init__(self, shapes):
+        self.shapes = _check_stack(shapes, "pool")
+        P, n, _ = self.shapes.shape
+        centred = self.shapes - self.shapes.mean(axis=1, keepdims=True)
+        self.norms = np.einsum("kia,kia->k", centred, centred)
+        self.flat = np.ascontiguousarray(np.transpose(centred, (1, 0, 2)).reshape(n, 3 * P))  # (n, 3P)
+
+    def __len__(self):
+        return len(self.shapes)
+
+
 def _aligned_sq_residuals(A, B, chunk=64):
-    """Kabsch residual ``min_R,t sum ||a - (R b + t)||^2`` for every pair: (len(A), len(B))."""
+    """Kabsch residual ``min_R,t sum ||a - (R b + t)||^2`` for every pair: (len(A), len(B)).
+    ``B`` may be a :class:`ShapePool`."""
+    pool = B if isinstance(B, ShapePool) else ShapePool(B)
     Ac = A - A.mean(axis=1, keepdims=True)
-    Bc = B - B.mean(axis=1, keepdims=True)
     K, n, _ = A.shape
     na = np.einsum("kia,kia->k", Ac, Ac)
-    nb = np.einsum("kia,kia->k", Bc, Bc)
+    nb = pool.norms
     Af = np.transpose(Ac, (0, 2, 1)).reshape(3 * K, n)
-    out = np.empty((K, len(B)))
-    for lo in range(0, len(B), chunk):
-        blk = Bc[lo:lo + chunk]
-        P = len(blk)
-        Bf = np.transpose(blk, (1, 0, 2)).reshape(n, 3 * P)
+    out = np.empty((K, len(pool)))
+    for lo in range(0, len(pool), chunk):
+        P = min(chunk, len(pool) - lo)
+        Bf = pool.flat[:, 3 * lo:3 * (lo + P)]
         H = (Af @ Bf).reshape(K, 3, P, 3).transpose(0, 2, 1, 3)  # H[k,p] = sum_i a_i b_i^T
         sigma = np.linalg.svd(H, compute_uv=False)
         d = np.sign(np.linalg.det(H))
@@ -418,8 +443,8 @@ def nearest_distance(frames, pool, align=True, scale=None, return_index=False):
     Parameters
     ----------
     frames : (K, n, 3) float64
-    pool : (P, n, 3) float64
-        Database or held-out shapes.
+    pool : (P, n, 3) float64 or ShapePool
+        Database or held-out shapes (a :class:`ShapePool` when measured against repeatedly).
     align : bool
         Align each pool shape rigidly onto each frame first (Kabsch, no scale, no reflection).
     scale : float, optional
@@ -437,7 +462,8 @@ def nearest_distance(frames, pool, align=True, scale=None, return_index=False):
     from morphlib.align import procrustes_batch
 
     frames = _check_stack(frames, "frames")
-    pool = _check_stack(pool, "pool")
+    prepared = pool if isinstance(pool, ShapePool) else None
+    pool = prepared.shapes if prepared is not None else _check_stack(pool, "pool")
     if frames.shape[1] != pool.shape[1]:
         raise MorphlibError(
             f"frames have {frames.shape[1]} vertices but the pool has {pool.shape[1]}")
@@ -445,7 +471,7 @@ def nearest_distance(frames, pool, align=True, scale=None, return_index=False):
         raise MorphlibError("empty pool of shapes")
     scale = _diag(frames[0]) if scale is None else float(scale)
     if align:
-        sq = _aligned_sq_residuals(frames, pool)
+        sq = _aligned_sq_residuals(frames, prepared if prepared is not None else pool)
     else:
         from morphlib.distance import pairwise_sq_distance
 

@@ -169,7 +169,8 @@ def shape_quality(frames, F):
 
 def frame_realism(frames, heldout, scale):
     """Distances of the in-between frames of ``frames (K, n, 3)`` to the nearest of
-    ``heldout (H, n, 3)``: ``(mean, worst)`` in units of ``scale``."""
+    ``heldout (H, n, 3)`` (or its :class:`morphlib.metrics.ShapePool`): ``(mean, worst)`` in
+    units of ``scale``."""
     from morphlib.metrics import nearest_distance
 
     d = nearest_distance(frames[1:-1], heldout, scale=scale)
@@ -200,6 +201,9 @@ def run_pairs(vertices, F, pairs, heldout, methods, n_frames=9, say=print, ratio
 
     from morphlib.geometry import bounding_box_diagonal
 
+    from morphlib.metrics import ShapePool
+
+    heldout = heldout if isinstance(heldout, ShapePool) else ShapePool(heldout)  # shared by every pair
     rows = []
     for a, b, kind in pairs:
         scale = bounding_box_diagonal(vertices[a])

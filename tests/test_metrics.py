@@ -5,7 +5,7 @@ import pytest
 
 from morphlib.errors import MorphlibError
 from morphlib.geometry import bounding_box_diagonal
-from morphlib.metrics import (DistortionMetrics, _aligned_sq_residuals, area_distortion,
+from morphlib.metrics import (DistortionMetrics, ShapePool, _aligned_sq_residuals, area_distortion,
                               arap_energy, conformal_distortion, edge_length_distortion,
                               frame_metrics, morph_metrics, nearest_distance,
                               normalised_roughness, self_intersecting_faces, self_intersections,
@@ -246,6 +246,14 @@ def test_nearest_distance_matches_explicit_definition(pool):
     for k, X in enumerate(frames):
         for p, Y in enumerate(others):
             assert sq[k, p] == pytest.approx(np.sum((X - rigid_align(Y, X)) ** 2), rel=1e-8)
+    # a pool prepared once gives the same answers, chunk by chunk and for every stack of frames
+    prepared = ShapePool(others)
+    np.testing.assert_array_equal(_aligned_sq_residuals(frames, prepared, chunk=2), sq)
+    for stack in (frames, shapes[::-1]):
+        d1, i1 = nearest_distance(stack, prepared, scale=scale, return_index=True)
+        d2, i2 = nearest_distance(stack, others, scale=scale, return_index=True)
+        np.testing.assert_array_equal(i1, i2)
+        np.testing.assert_array_equal(d1, d2)
 
 
 def test_sequence_distance(pool):

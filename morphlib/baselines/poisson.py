@@ -20,7 +20,7 @@ from scipy.spatial.transform import Rotation
 from morphlib.baselines._common import PairInterpolator
 from morphlib.errors import MorphlibError
 from morphlib.factorization import SparseCholesky
-from morphlib.geometry import face_areas
+from morphlib.geometry import _unique_pairs, face_areas
 from morphlib.gradients import face_frames, gradient_operator
 
 
@@ -64,16 +64,14 @@ def polar_decomposition(J):
         then has one negative eigenvalue).
     S : (m, 3, 3) float64
     """
-    U, sigma, Vt = np.linalg.svd(J)
-    d = np.sign(np.linalg.det(U @ Vt))
-    d[d == 0] = 1.0
-    U = U.copy()
-    U[:, :, 2] *= d[:, None]
-    sigma = sigma.copy()
-    sigma[:, 2] *= d
-    R = U @ Vt
-    S = np.einsum("mji,mj,mjk->mik", Vt, sigma, Vt)
-    return R, S
+    from morphlib.rotations import best_rotations
+
+    # R maximises tr(Rᵀ J) = tr(R Jᵀ): the best rotation of the covariance Jᵀ (the SVD's R = U Vᵀ,
+    # its smallest singular direction flipped when det J < 0), and S = Rᵀ J
+    J = np.asarray(J, dtype=np.float64)
+    R = best_rotations(np.transpose(J, (0, 2, 1)))
+    S = np.transpose(R, (0, 2, 1)) @ J
+    return R, 0.5 * (S + np.transpose(S, (0, 2, 1)))
 
 
 def face_adjacency(F):
@@ -86,8 +84,7 @@ def face_adjacency(F):
     half = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
     half.sort(axis=1)
     face = np.tile(np.arange(m), 3)
-    _, edge_id = np.unique(half, axis=0, return_inverse=True)
-    edge_id = edge_id.ravel()
+    edge_id = _unique_pairs(half)[1]
     order = np.argsort(edge_id, kind="stable")
     same = edge_id[order][1:] == edge_id[order][:-1]
     a, b = face[order][:-1][same], face[order][1:][same]
