@@ -149,8 +149,9 @@ def cayley_step(g, c, det):
     return q, n2
 
 
-#: the compiled kernels, built by :func:`_compile` on first use (so that importing this module,
-#: for the plain-Python helpers above or for :data:`AVAILABLE`, does not import numba)
+#: the compiled kernels, built by :func:`_compile_local_step` and :func:`_compile_spacetime` on the
+#: first use of one of them: importing this module (for the plain-Python helpers above or for
+#: :data:`AVAILABLE`) does not import numba
 COMPILED = ("covariances", "refine_rotations", "add_rotation_rhs", "spacetime_covariances", "spacetime_traces",
             "time_mix", "lbfgs_first_loop", "lbfgs_second_loop", "spacetime_vertex_rotations", "spacetime_gradient")
 

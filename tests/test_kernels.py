@@ -13,6 +13,21 @@ if not kernels.AVAILABLE:
     pytest.skip("numba is not installed", allow_module_level=True)
 
 
+def test_numba_is_imported_on_the_first_kernel_use_not_with_the_modules():
+    import subprocess
+    import sys
+
+    code = ("import sys\n"
+            "import morphlib.kernels, morphlib.rotations, morphlib.metrics, morphlib.render, morphlib.align\n"
+            "import morphlib.interpolate, morphlib.baselines.spacetime, morphlib.pipeline\n"
+            "assert 'numba' not in sys.modules, 'numba imported with the modules'\n"
+            "kernel = morphlib.kernels.covariances\n"
+            "assert 'numba' in sys.modules and hasattr(kernel, 'py_func')\n"
+            "assert morphlib.kernels.spacetime_gradient.py_func.__qualname__ == 'spacetime_gradient'\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+
+
 @pytest.fixture(scope="module")
 def setting():
     refs, F = synthetic.bent_cylinder_database(np.linspace(0, 1.5, 3), n_around=10, n_along=12)
