@@ -193,7 +193,7 @@ def place_chain(shapes, sweeps=200, tol=1e-9):
     energies = [energy()]
     parities = [k for k in (np.arange(1, K - 1, 2), np.arange(2, K - 1, 2)) if len(k)]
     for sweep in range(sweeps if K > 2 else 0):
-        for k in ([np.array([k]) for k in range(1, K - 1)] if sweep == 0 else parities):
+        for k in ([np.array([j]) for j in range(1, K - 1)] if sweep == 0 else parities):
             # covariance of shape k with its neighbours' midpoint: (C_{k-1}ᵀ R_{k-1}ᵀ + C_k R_{k+1}ᵀ) / 2
             H = 0.5 * (np.swapaxes(R[k - 1] @ C[k - 1], 1, 2) + C[k] @ np.swapaxes(R[k + 1], 1, 2))
             R[k] = kabsch_rotations(H)
