@@ -158,13 +158,6 @@ COMPILED = ("covariances", "refine_rotations", "add_rotation_rhs", "spacetime_co
 
 def __getattr__(name):
     if name in COMPILED and AVAILABLE:
-        try:
-            import numba  # noqa: F401
-        except ImportError as error:  # pragma: no cover - a broken numba installation
-            from morphlib.errors import MorphlibError
-
-            raise MorphlibError(f"numba is installed but cannot be imported ({error}); "
-                                "reinstall it or uninstall it to use the numpy path") from error
         _compile_local_step()
         _compile_spacetime()
         return globals()[name]
@@ -176,7 +169,13 @@ def __getattr__(name):
 # only when it is no closure.
 def _compile_local_step():
     global _jit, _inline, _mul3, _newton_system, _cayley_step, covariances, refine_rotations, add_rotation_rhs
-    import numba
+    try:
+        import numba
+    except ImportError as error:  # pragma: no cover - a broken numba installation
+        from morphlib.errors import MorphlibError
+
+        raise MorphlibError(f"numba is installed but cannot be imported ({error}); "
+                            "reinstall it or uninstall it to use the numpy path") from error
 
     _jit = numba.njit(cache=True, nogil=True, fastmath=False)
     _inline = numba.njit(inline="always", nogil=True, fastmath=False)
