@@ -5,7 +5,7 @@ import pytest
 
 from morphlib.errors import MorphlibError
 from morphlib.geometry import bounding_box_diagonal
-from morphlib.metrics import (DistortionMetrics, ShapePool, _aligned_sq_residuals, area_distortion,
+from morphlib.metrics import (DistortionMetrics, MorphMetrics, ShapePool, _aligned_sq_residuals, area_distortion,
                               arap_energy, conformal_distortion, edge_length_distortion,
                               frame_metrics, morph_metrics, nearest_distance,
                               normalised_roughness, self_intersecting_faces, self_intersections,
@@ -316,6 +316,32 @@ def test_frame_and_morph_metrics(pool):
     assert summary["roughness"] == pytest.approx(normalised_roughness(frames))
     plain = morph_metrics(frames, F, V)
     assert "db_distance_max" not in plain and plain["smoothness"] >= 0
+
+
+def test_prepared_metrics_of_several_morphs_equal_the_one_call_functions(pool, monkeypatch):
+    # two morphs of one source, measured by one MorphMetrics: the tables and summaries of the
+    # one-call functions, with each distinct shape's self-intersections counted once
+    import morphlib.metrics as metrics
+
+    shapes, F = pool
+    V, W = shapes[0], bend_cylinder(cylinder(n_around=8, n_along=10)[0], np.deg2rad(200))
+    straight = np.stack([(1 - t) * V + t * W for t in np.linspace(0, 1, 5)])
+    bent = straight.copy()
+    bent[1:-1] += 0.05 * np.sin(np.arange(1, 4))[:, None, None]
+    expected = [(frame_metrics(m, F, V, database=shapes, heldout=shapes[:3]),
+                 morph_metrics(m, F, V, database=shapes, heldout=shapes[:3])) for m in (straight, bent)]
+    counted = []
+    direct = metrics.self_intersections
+    monkeypatch.setattr(metrics, "self_intersections", lambda X, F, adjacent=False: counted.append(1) or direct(X, F, adjacent))
+    measure = MorphMetrics(F, V, database=shapes, heldout=shapes[:3])
+    for frames, (table, summary) in zip((straight, bent), expected):
+        got = measure.frame_table(frames)
+        assert got.equals(table)
+        assert measure.summary(frames, table=got) == summary
+    # source = first frames, target = last frames: 2 + 3 + 3 distinct shapes, not 2 x (5 + 1)
+    assert len(counted) == 8
+    with pytest.raises(MorphlibError, match="do not match source"):
+        measure.frame_table(straight[:, :5])
 
 
 def test_morph_metrics_new_keys_on_a_uniform_scaling():

@@ -17,33 +17,48 @@ def plausible_pool(database, experiment):
     return None
 
 
-def evaluate_morph(morph, aligned, upsampled, experiments_json, dataset, experiment, method, output, frame_table):
-    """Every metric of one morph (see :mod:`morphlib.metrics`), per morph (JSON) and per frame (TSV)."""
+def evaluate_morphs(morphs, methods, aligned, upsampled, experiments_json, dataset, experiment, outputs,
+                    frame_tables):
+    """Every metric (see :mod:`morphlib.metrics`) of the morphs of one experiment, one per method:
+    per morph (JSON, ``outputs``) and per frame (TSV, ``frame_tables``), in the order of
+    ``methods``. The source, the pools and the end shapes' self-intersections are prepared once
+    for all of them (:class:`morphlib.metrics.MorphMetrics`)."""
     from morphlib.database import load_database
-    from morphlib.metrics import frame_metrics, morph_metrics, sequence_distance
+    from morphlib.metrics import MorphMetrics, sequence_distance
 
+    if not len(morphs) == len(methods) == len(outputs) == len(frame_tables):
+        raise ValueError(f"{len(morphs)} morphs, {len(methods)} methods, {len(outputs)} metric files and "
+                         f"{len(frame_tables)} frame tables: one of each per method")
     e = load_experiment(experiments_json, experiment)
     database = load_database(aligned, validate=False)
-    frames, F = load_frames(morph)
     kept = results.load_kept(upsampled)
-    source = database.vertices[e.source]
-    pool = database.vertices[kept]
-    heldout = plausible_pool(database, e)
-    table = frame_metrics(frames, F, source, database=pool, heldout=heldout)
-    metrics = morph_metrics(frames, F, source, database=pool, heldout=heldout, table=table)
-    if e.truth:
-        truth = database.vertices[[e.source, *e.truth, e.target]]
-        metrics["fidelity_distance"] = sequence_distance(frames, truth)
-    interior = table.iloc[1:-1] if len(table) > 2 else table
-    if "heldout_distance" in table:
-        metrics["heldout_distance_interior_mean"] = float(interior["heldout_distance"].mean())
-        metrics["heldout_distance_interior_max"] = float(interior["heldout_distance"].max())
-    log(f"{experiment} / {method}: " + ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
-                                                 for k, v in metrics.items()))
-    results.save_json(output, {"dataset": dataset, "experiment": experiment, "protocol": e.protocol, "method": method,
-                       "source": e.source, "target": e.target, "variant": e.variant,
-                       "n_references": results.n_references(morph), **metrics})
-    results.save_table(frame_table, table)
+    measure = None
+    for morph, method, output, frame_table in zip(morphs, methods, outputs, frame_tables):
+        frames, F = load_frames(morph)
+        if measure is None:
+            measure = MorphMetrics(F, database.vertices[e.source], database=database.vertices[kept],
+                                   heldout=plausible_pool(database, e))
+        table = measure.frame_table(frames)
+        metrics = measure.summary(frames, table=table)
+        if e.truth:
+            truth = database.vertices[[e.source, *e.truth, e.target]]
+            metrics["fidelity_distance"] = sequence_distance(frames, truth)
+        interior = table.iloc[1:-1] if len(table) > 2 else table
+        if "heldout_distance" in table:
+            metrics["heldout_distance_interior_mean"] = float(interior["heldout_distance"].mean())
+            metrics["heldout_distance_interior_max"] = float(interior["heldout_distance"].max())
+        log(f"{experiment} / {method}: " + ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
+                                                     for k, v in metrics.items()))
+        results.save_json(output, {"dataset": dataset, "experiment": experiment, "protocol": e.protocol,
+                                   "method": method, "source": e.source, "target": e.target,
+                                   "variant": e.variant, "n_references": results.n_references(morph), **metrics})
+        results.save_table(frame_table, table)
+
+
+def evaluate_morph(morph, aligned, upsampled, experiments_json, dataset, experiment, method, output, frame_table):
+    """:func:`evaluate_morphs` of one morph."""
+    evaluate_morphs([morph], [method], aligned, upsampled, experiments_json, dataset, experiment, [output],
+                    [frame_table])
 
 
 def plot_experiment(morphs, methods, experiments_json, experiment, figure, gifs, strip, up="y", azimuth=30.0,

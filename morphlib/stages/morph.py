@@ -157,16 +157,28 @@ def interpolate_morph(path, faces_from, dataset, experiment, output, summary, n_
                                 "iterations_per_frame": result.iterations, "path_variant": variant})
 
 
-def morph_baseline(aligned, experiments_json, dataset, experiment, method, output, summary,
-                   n_frames=defaults.N_FRAMES):
-    """A geometric baseline (linear, Poisson, ARAP) for one experiment."""
+def morph_baselines(aligned, experiments_json, dataset, experiment, methods, outputs, summaries,
+                    n_frames=defaults.N_FRAMES):
+    """Geometric baselines (linear, Poisson, ARAP, ...) for one experiment, one morph per method
+    (``outputs`` and ``summaries`` in the order of ``methods``)."""
     from morphlib.database import load_database
 
+    if not len(methods) == len(outputs) == len(summaries):
+        raise ValueError(f"{len(methods)} methods, {len(outputs)} morph files and {len(summaries)} summaries: "
+                         "one of each per method")
     e = results.load_experiment(experiments_json, experiment)
     database = load_database(aligned, validate=False)
-    result = pipeline.baseline(method, database.vertices[e.source], database.vertices[e.target], database.faces,
-                               n_frames)
-    log(f"{experiment}: {method} morph of {len(result.frames)} frames in {result.timings['total_s']:.3f} s")
-    results.save_morph(output, result.frames, database.faces, result.times)
-    results.save_json(summary, {"dataset": dataset, "experiment": experiment, "method": method,
-                                "frames": int(len(result.frames)), **result.timings})
+    for method, output, summary in zip(methods, outputs, summaries):
+        result = pipeline.baseline(method, database.vertices[e.source], database.vertices[e.target],
+                                   database.faces, n_frames)
+        log(f"{experiment}: {method} morph of {len(result.frames)} frames in {result.timings['total_s']:.3f} s")
+        results.save_morph(output, result.frames, database.faces, result.times)
+        results.save_json(summary, {"dataset": dataset, "experiment": experiment, "method": method,
+                                    "frames": int(len(result.frames)), **result.timings})
+
+
+def morph_baseline(aligned, experiments_json, dataset, experiment, method, output, summary,
+                   n_frames=defaults.N_FRAMES):
+    """:func:`morph_baselines` of one method."""
+    morph_baselines(aligned, experiments_json, dataset, experiment, [method], [output], [summary],
+                    n_frames=n_frames)

@@ -3,6 +3,7 @@ import sys
 from pathlib import Path
 
 from morphlib.experiments import experiment_names, variant_names
+from morphlib.pipeline import METHODS
 
 
 def _resolve_datasets():
@@ -60,13 +61,19 @@ def _optional_methods():
 
 #: peer methods compared beside config evaluation.methods on the showcase experiments
 PEER_METHODS = _optional_methods()
+#: the methods compared on every experiment (rule evaluate_experiment measures them together)
+EVALUATED_METHODS = list(config["evaluation"]["methods"])
+#: every geometric or peer baseline a morph can be asked for
+ALL_BASELINES = [m for m in METHODS if m != "datadriven"]
+#: the baselines among them compared on every experiment (rule morph_baselines makes them together)
+BASELINE_METHODS = [m for m in EVALUATED_METHODS if m in ALL_BASELINES]
 
 
 wildcard_constraints:
     dataset="|".join(sorted(config["catalogue"])),
     variant=r"full|plausibility|realism|fidelity-\d+",
     experiment=r"[A-Za-z0-9_.]+(-\d+)?",
-    method="datadriven|arap|poisson|linear|spacetime|morphomatics-dcm|morphomatics-fcm",
+    method="|".join(METHODS),
     realism_method="|".join(config["realism"]["variants"] + config["realism"]["baselines"]) or "none",
     character="|".join(PROCEDURAL) if PROCEDURAL else "none",
 

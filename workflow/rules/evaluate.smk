@@ -1,23 +1,51 @@
 # Evaluation: metrics of every morph, comparison figures (Figures 4, 6-9), animations, Figures 2, 3, 5.
 
 
-rule evaluate_morph:
+# one job per experiment for the methods compared on every experiment: the source, the pools and
+# the end shapes' self-intersections are prepared once for all of its morphs
+rule evaluate_experiment:
     input:
-        morph="results/morph/{dataset}/{experiment}/{method}.npz",
+        morphs=expand("results/morph/{{dataset}}/{{experiment}}/{method}.npz", method=EVALUATED_METHODS),
         aligned="results/aligned/{dataset}.npz",
         upsampled=lambda wildcards: f"results/upsampled/{wildcards.dataset}/{experiment_variant(wildcards)}.npz",
         experiments="results/experiments/{dataset}.json",
     output:
-        metrics="results/metrics/{dataset}/{experiment}/{method}.json",
-        frames="results/metrics/{dataset}/{experiment}/{method}.frames.tsv",
+        metrics=expand("results/metrics/{{dataset}}/{{experiment}}/{method}.json", method=EVALUATED_METHODS),
+        frames=expand("results/metrics/{{dataset}}/{{experiment}}/{method}.frames.tsv", method=EVALUATED_METHODS),
+    params:
+        methods=EVALUATED_METHODS,
     log:
-        "logs/evaluate_morph/{dataset}/{experiment}/{method}.log",
+        "logs/evaluate_experiment/{dataset}/{experiment}.log",
     benchmark:
-        "benchmarks/evaluate_morph/{dataset}/{experiment}/{method}.tsv"
+        "benchmarks/evaluate_experiment/{dataset}/{experiment}.tsv"
     conda:
         "../envs/morphlib.yaml"
     script:
-        "../scripts/evaluate_morph.py"
+        "../scripts/evaluate_experiment.py"
+
+
+# the peer methods of the showcase experiments, one morph per job
+if PEER_METHODS:
+
+    rule evaluate_morph:
+        input:
+            morph="results/morph/{dataset}/{experiment}/{method}.npz",
+            aligned="results/aligned/{dataset}.npz",
+            upsampled=lambda wildcards: f"results/upsampled/{wildcards.dataset}/{experiment_variant(wildcards)}.npz",
+            experiments="results/experiments/{dataset}.json",
+        output:
+            metrics="results/metrics/{dataset}/{experiment}/{method}.json",
+            frames="results/metrics/{dataset}/{experiment}/{method}.frames.tsv",
+        wildcard_constraints:
+            method="|".join(PEER_METHODS),
+        log:
+            "logs/evaluate_morph/{dataset}/{experiment}/{method}.log",
+        benchmark:
+            "benchmarks/evaluate_morph/{dataset}/{experiment}/{method}.tsv"
+        conda:
+            "../envs/morphlib.yaml"
+        script:
+            "../scripts/evaluate_morph.py"
 
 
 rule plot_comparison:

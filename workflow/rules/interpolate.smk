@@ -22,6 +22,28 @@ rule interpolate_morph:
         "../scripts/interpolate_morph.py"
 
 
+# the baselines compared on every experiment, one job per experiment
+rule morph_baselines:
+    input:
+        aligned="results/aligned/{dataset}.npz",
+        experiments="results/experiments/{dataset}.json",
+    output:
+        morphs=expand("results/morph/{{dataset}}/{{experiment}}/{method}.npz", method=BASELINE_METHODS),
+        summaries=expand("results/morph/{{dataset}}/{{experiment}}/{method}.json", method=BASELINE_METHODS),
+    params:
+        frames=config["interpolation"]["frames"],
+        methods=BASELINE_METHODS,
+    log:
+        "logs/morph_baselines/{dataset}/{experiment}.log",
+    benchmark:
+        "benchmarks/morph_baselines/{dataset}/{experiment}.tsv"
+    conda:
+        "../envs/morphlib.yaml"
+    script:
+        "../scripts/morph_baselines.py"
+
+
+# any other baseline (space-time, the peer libraries), one morph per job
 rule morph_baseline:
     input:
         aligned="results/aligned/{dataset}.npz",
@@ -30,7 +52,7 @@ rule morph_baseline:
         morph="results/morph/{dataset}/{experiment}/{method}.npz",
         summary="results/morph/{dataset}/{experiment}/{method}.json",
     wildcard_constraints:
-        method="arap|poisson|linear|spacetime|morphomatics-dcm|morphomatics-fcm",
+        method="|".join(m for m in ALL_BASELINES if m not in BASELINE_METHODS),
     params:
         frames=config["interpolation"]["frames"],
     log:
