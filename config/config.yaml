@@ -33,6 +33,10 @@ rank_fit:
 upsample:
   max_size: 200           # defaults.UPSAMPLE_MAX_SIZE
   preference: null
+  # processes of one upsampling job (the same result for any number). With 1, the upsampling of
+  # the database variants runs beside the other jobs: the paper run took 16.6 min, against 18.9 min
+  # with every core in each job, on 2 cores. Raise it for a run of one database on many cores.
+  threads: 1
 
 # Path optimisation (Sec. 3.3). solver: "fast" (exact active-set QP on Gram matrices) or "cvxpy"
 # (the paper's CVX formulation, slow, kept as the reference).

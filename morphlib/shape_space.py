@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import kernels
 from .errors import MorphlibError
 
 
@@ -72,6 +73,53 @@ def squared_distances(vertices):
 AP_DAMPING, AP_MAX_ITER, AP_CONVERGENCE_ITER = 0.9, 1000, 100
 
 
+#: stacks of at least this many models are clustered by the compiled message passing
+#: (:func:`morphlib.kernels.affinity_propagation_messages`, the same decisions as scikit-learn's)
+AP_COMPILED_MIN = 500
+
+
+def _all_equal(S, preference):
+    """scikit-learn's degenerate case: one off-diagonal similarity and one preference."""
+    off = S[~np.eye(len(S), dtype=bool)]
+    return bool(np.all(off == off[0])) and np.ndim(preference) == 0
+
+
+def _compiled_affinity_propagation(S, preference, damping, max_iter, convergence_iter, random_state):
+    """scikit-learn's ``AffinityPropagation(affinity="precomputed").fit(S)`` with the message
+    passing compiled: the same noise, iterations and exemplar refinement, step by step.
+
+    Returns
+    -------
+    centres : (K,) int64
+    labels : (N,) int64
+    converged : bool
+    n_iter : int
+    """
+    N = len(S)
+    S = np.array(S, dtype=np.float64)
+    S.flat[:: N + 1] = preference
+    if not isinstance(random_state, np.random.RandomState):  # sklearn.utils.check_random_state
+        random_state = np.random.mtrand._rand if random_state is None else np.random.RandomState(random_state)
+    noise = random_state.standard_normal(size=(N, N))
+    S += (np.finfo(S.dtype).eps * S + np.finfo(S.dtype).tiny * 100) * noise
+    E = np.zeros(N, dtype=bool)
+    it, converged = kernels.affinity_propagation_messages(S, float(damping), int(max_iter), int(convergence_iter), E)
+    I = np.flatnonzero(E)
+    K = I.size
+    if K == 0:
+        return np.zeros(0, np.int64), np.full(N, -1, np.int64), False, it + 1
+    c = np.argmax(S[:, I], axis=1)
+    c[I] = np.arange(K)
+    for k in range(K):  # refine each exemplar within its cluster
+        ii = np.flatnonzero(c == k)
+        I[k] = ii[np.argmax(np.sum(S[ii[:, None], ii], axis=0))]
+    c = np.argmax(S[:, I], axis=1)
+    c[I] = np.arange(K)
+    labels = I[c]
+    centres = np.unique(labels)
+    return centres.astype(np.int64), np.searchsorted(centres, labels).astype(np.int64), bool(converged), it + 1
+
+
 def affinity_propagation(d, preference=None, damping=AP_DAMPING, max_iter=AP_MAX_ITER,
                          convergence_iter=AP_CONVERGENCE_ITER, random_state=0):
     """Affinity Propagation [FD07] on similarities ``-d``.
@@ -84,7 +132,9 @@ def affinity_propagation(d, preference=None, damping=AP_DAMPING, max_iter=AP_MAX
         Self-similarity; defaults to the median of the off-diagonal similarities (the default of
         Frey and Dueck, "default parameter settings" in Sec. 3.2).
     damping, max_iter, convergence_iter, random_state
-        Passed to :class:`sklearn.cluster.AffinityPropagation`.
+        As in :class:`sklearn.cluster.AffinityPropagation`, which clusters fewer than
+        :data:`AP_COMPILED_MIN` models (and any without numba); larger stacks take the compiled
+        message passing, step by step the same.
 
     Returns
     -------
@@ -95,9 +145,6 @@ def affinity_propagation(d, preference=None, damping=AP_DAMPING, max_iter=AP_MAX
     MorphlibError
         When Affinity Propagation does not converge.
     """
-    from sklearn.cluster import AffinityPropagation
-    from sklearn.exceptions import ConvergenceWarning
-
     d = np.asarray(d, dtype=np.float64)
     N = len(d)
     if d.ndim != 2 or d.shape != (N, N) or N == 0:
@@ -111,17 +158,26 @@ def affinity_propagation(d, preference=None, damping=AP_DAMPING, max_iter=AP_MAX
     if N == 1:
         return ShapeSpaces(np.zeros(1, np.int64), [np.zeros(1, np.int64)], np.zeros(1, np.int64),
                            float(preference), 0)
-    ap = AffinityPropagation(affinity="precomputed", preference=preference, damping=damping,
-                             max_iter=max_iter, convergence_iter=convergence_iter,
-                             random_state=random_state)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", ConvergenceWarning)
-        ap.fit(S)
-    if any(issubclass(w.category, ConvergenceWarning) for w in caught):
+    if N >= AP_COMPILED_MIN and kernels.AVAILABLE and not _all_equal(S, preference):
+        centres, raw, converged, n_iter = _compiled_affinity_propagation(S, preference, damping, max_iter,
+                                                                         convergence_iter, random_state)
+    else:
+        from sklearn.cluster import AffinityPropagation
+        from sklearn.exceptions import ConvergenceWarning
+
+        ap = AffinityPropagation(affinity="precomputed", preference=preference, damping=damping,
+                                 max_iter=max_iter, convergence_iter=convergence_iter,
+                                 random_state=random_state)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", ConvergenceWarning)
+            ap.fit(S)
+        converged = not any(issubclass(w.category, ConvergenceWarning) for w in caught)
+        raw = np.asarray(ap.labels_, dtype=np.int64)
+        centres = np.asarray(ap.cluster_centers_indices_, dtype=np.int64)
+        n_iter = int(ap.n_iter_)
+    if not converged:
         raise MorphlibError(f"affinity propagation did not converge in {max_iter} iterations "
                             f"(N={N}, damping={damping}); raise max_iter or damping")
-    raw = np.asarray(ap.labels_, dtype=np.int64)
-    centres = np.asarray(ap.cluster_centers_indices_, dtype=np.int64)
     if np.any(raw < 0) or len(centres) == 0:
         raise MorphlibError("affinity propagation found no clusters")
     # relabel clusters in order of their smallest member (deterministic, compact ids)
@@ -132,7 +188,7 @@ def affinity_propagation(d, preference=None, damping=AP_DAMPING, max_iter=AP_MAX
     labels = np.array([remap[lab] for lab in raw], dtype=np.int64)
     exemplars = np.array([centres[lab] for lab in ranked], dtype=np.int64)
     members = [np.flatnonzero(labels == k).astype(np.int64) for k in range(len(ranked))]
-    return ShapeSpaces(labels, members, exemplars, float(preference), int(ap.n_iter_))
+    return ShapeSpaces(labels, members, exemplars, float(preference), int(n_iter))
 
 
 def cluster_shapes(vertices, d=None, preference=None, random_state=0, **ap_kwargs):

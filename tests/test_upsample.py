@@ -69,6 +69,40 @@ def test_single_model_is_one_cluster():
     assert ss.n_clusters == 1 and ss.labels.tolist() == [0]
 
 
+@pytest.mark.parametrize("N, damping, quantile", [(40, 0.5, 50), (150, 0.9, 50), (240, 0.9, 10), (120, 0.7, 90)])
+def test_compiled_affinity_propagation_is_scikit_learns(N, damping, quantile, monkeypatch):
+    # the compiled message passing runs scikit-learn's iterations: the same exemplars, labels and
+    # iteration count, through affinity_propagation's compiled branch
+    from sklearn.cluster import AffinityPropagation
+
+    import morphlib.shape_space as shape_space
+    from morphlib import kernels
+
+    if not kernels.AVAILABLE:
+        pytest.skip("numba is not installed")
+    rng = np.random.default_rng(N)
+    P = 3.0 * rng.normal(size=(5, 4))[rng.integers(0, 5, N)] + rng.normal(size=(N, 4))
+    d = ((P[:, None] - P[None]) ** 2).sum(-1)
+    preference = float(np.percentile(-d[~np.eye(N, dtype=bool)], quantile))
+    ref = AffinityPropagation(affinity="precomputed", preference=preference, damping=damping, max_iter=1000,
+                              convergence_iter=50, random_state=3).fit(-d)
+    centres, labels, converged, n_iter = shape_space._compiled_affinity_propagation(
+        -d, preference, damping, 1000, 50, 3)
+    assert converged and n_iter == ref.n_iter_ < 1000
+    assert np.array_equal(centres, ref.cluster_centers_indices_) and np.array_equal(labels, ref.labels_)
+    monkeypatch.setattr(shape_space, "AP_COMPILED_MIN", 1)
+    compiled = affinity_propagation(d, preference=preference, damping=damping, convergence_iter=50, random_state=3)
+    monkeypatch.setattr(shape_space, "AP_COMPILED_MIN", N + 1)
+    plain = affinity_propagation(d, preference=preference, damping=damping, convergence_iter=50, random_state=3)
+    assert np.array_equal(compiled.labels, plain.labels) and np.array_equal(compiled.exemplars, plain.exemplars)
+    assert compiled.n_iter == plain.n_iter
+    # fewer iterations than the convergence window: the same error on both branches
+    for threshold in (1, N + 1):
+        monkeypatch.setattr(shape_space, "AP_COMPILED_MIN", threshold)
+        with pytest.raises(MorphlibError, match="did not converge"):
+            affinity_propagation(d, preference=preference, damping=damping, max_iter=40, convergence_iter=50)
+
+
 def test_upsampled_count_and_provenance(capsys):
     V, F = three_groups()
     up = upsample_database(V, F, interpolate=linear)

@@ -5,8 +5,8 @@
 # make slurm-check runs the default workflow this way on a one-node SLURM and compares the result.
 executor: slurm
 jobs: 20                    # jobs submitted at once; SLURM queues what the nodes cannot hold
-cores: 2                    # cores of all running jobs together, and workflow.cores (the threads of
-                            # upsample_database): the one node of make slurm-check; raise it on a cluster
+cores: 2                    # cores of all running jobs together: the one node of make slurm-check;
+                            # raise it on a cluster (and upsample.threads in the config for big databases)
 latency-wait: 60            # seconds to wait for outputs to appear on the shared filesystem
 printshellcmds: true
 rerun-incomplete: true

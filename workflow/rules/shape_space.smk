@@ -28,7 +28,7 @@ rule upsample_database:
     output:
         database="results/upsampled/{dataset}/{variant}.npz",
         summary="results/upsampled/{dataset}/{variant}.json",
-    threads: workflow.cores
+    threads: config["upsample"]["threads"]
     params:
         max_size=lambda wildcards: upsample_max_size(wildcards.dataset, wildcards.variant),
         preference=config["upsample"]["preference"],

@@ -36,6 +36,7 @@ properties:
     properties:
       max_size: {type: integer, minimum: 0}
       preference: {type: ["number", "null"]}
+      threads: {type: integer, minimum: 1, default: 1, description: processes of one upsampling job}
     required: [max_size]
     additionalProperties: false
   path:
