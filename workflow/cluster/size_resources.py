@@ -7,7 +7,8 @@ Reads every ``benchmarks/<rule>/**.tsv`` that Snakemake's ``benchmark:`` directi
 rewrites the profile's ``set-resources`` block (everything after the marker line) with
 
 - ``mem_mb``: ``MEM_HEADROOM`` × the largest ``max_rss`` plus ``JOBSTEP_MB`` for the Snakemake process
-  that runs the rule inside the SLURM job (not in the benchmark), rounded up to 100 MB;
+  that runs the rule inside the SLURM job (not in the benchmark), rounded up to 100 MB, at least
+  ``MIN_MEM_MB``;
 - ``runtime`` (minutes): ``TIME_HEADROOM`` × the longest ``s`` plus ``STARTUP_S`` for that process to
   parse the workflow, rounded up, at least ``MIN_RUNTIME``;
 - ``cpus_per_task``: the rule's ``threads:`` (``workflow/rules/*.smk``) when it is a number, else
@@ -35,6 +36,9 @@ TIME_HEADROOM = 2.0  # other jobs' load, slower cores
 JOBSTEP_MB = 300  # the in-job `snakemake --executor slurm-jobstep` process
 STARTUP_S = 60  # that process's start-up and workflow parsing
 MIN_RUNTIME = 5  # minutes
+# a job of under a second ends before the benchmark's first memory sample (max_rss of a few MB):
+# at least what the Python process of any rule takes, with the in-job process
+MIN_MEM_MB = 600
 
 
 def read_benchmarks(root: Path) -> dict[str, dict]:
@@ -71,7 +75,7 @@ def rule_threads(rules_dir: Path) -> dict[str, int | str]:
 
 
 def size(rec: dict, threads: int | str) -> dict[str, int]:
-    mem = math.ceil((MEM_HEADROOM * rec["max_rss"] + JOBSTEP_MB) / 100) * 100
+    mem = max(MIN_MEM_MB, math.ceil((MEM_HEADROOM * rec["max_rss"] + JOBSTEP_MB) / 100) * 100)
     runtime = max(MIN_RUNTIME, math.ceil((TIME_HEADROOM * rec["s"] + STARTUP_S) / 60))
     out = {"mem_mb": mem, "runtime": runtime}
     if isinstance(threads, int):
@@ -83,7 +87,7 @@ def render(bench: dict[str, dict], threads: dict[str, int], source: str) -> str:
     lines = [
         MARKER,
         f"# from {source}: per rule, the largest wall time (s) and max_rss (MB) of its jobs;",
-        f"# mem_mb = {MEM_HEADROOM:g} x max_rss + {JOBSTEP_MB} MB (in-job snakemake), runtime ="
+        f"# mem_mb = {MEM_HEADROOM:g} x max_rss + {JOBSTEP_MB} MB (in-job snakemake, >= {MIN_MEM_MB}), runtime ="
         f" {TIME_HEADROOM:g} x s + {STARTUP_S} s (>= {MIN_RUNTIME} min), cpus_per_task = threads"
         " (where threads is an expression, the plugin takes the job's threads).",
         "set-resources:",
