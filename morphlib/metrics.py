@@ -517,14 +517,8 @@ class MorphMetrics:
     Parameters
     ----------
     F : (m, 3) int64
-    source : (n, 3) float64
-        Reference shape of the distortion metrics and of the length unit (its bbox diagonal).
-    database : (N, n, 3) float64, optional
-        Plausibility pool: adds ``db_distance`` (nearest database shape, Eq. 1, aligned).
-    heldout : (H, n, 3) float64, optional
-        Ground-truth pool: adds ``heldout_distance`` (nearest held-out shape).
-    adjacent, align : bool
-        As in :func:`self_intersecting_faces` and :func:`nearest_distance`.
+    source, database, heldout, adjacent, align
+        As in :func:`frame_metrics`.
     """
 
     def __init__(self, F, source, database=None, heldout=None, adjacent=False, align=True):

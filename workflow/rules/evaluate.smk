@@ -24,28 +24,27 @@ rule evaluate_experiment:
         "../scripts/evaluate_experiment.py"
 
 
-# the peer methods of the showcase experiments, one morph per job
-if PEER_METHODS:
-
-    rule evaluate_morph:
-        input:
-            morph="results/morph/{dataset}/{experiment}/{method}.npz",
-            aligned="results/aligned/{dataset}.npz",
-            upsampled=lambda wildcards: f"results/upsampled/{wildcards.dataset}/{experiment_variant(wildcards)}.npz",
-            experiments="results/experiments/{dataset}.json",
-        output:
-            metrics="results/metrics/{dataset}/{experiment}/{method}.json",
-            frames="results/metrics/{dataset}/{experiment}/{method}.frames.tsv",
-        wildcard_constraints:
-            method="|".join(PEER_METHODS),
-        log:
-            "logs/evaluate_morph/{dataset}/{experiment}/{method}.log",
-        benchmark:
-            "benchmarks/evaluate_morph/{dataset}/{experiment}/{method}.tsv"
-        conda:
-            "../envs/morphlib.yaml"
-        script:
-            "../scripts/evaluate_morph.py"
+# any other method (the peer methods of the showcase experiments, or one asked for by its
+# file), one morph per job
+rule evaluate_morph:
+    input:
+        morph="results/morph/{dataset}/{experiment}/{method}.npz",
+        aligned="results/aligned/{dataset}.npz",
+        upsampled=lambda wildcards: f"results/upsampled/{wildcards.dataset}/{experiment_variant(wildcards)}.npz",
+        experiments="results/experiments/{dataset}.json",
+    output:
+        metrics="results/metrics/{dataset}/{experiment}/{method}.json",
+        frames="results/metrics/{dataset}/{experiment}/{method}.frames.tsv",
+    wildcard_constraints:
+        method="|".join(m for m in METHODS if m not in EVALUATED_METHODS),
+    log:
+        "logs/evaluate_morph/{dataset}/{experiment}/{method}.log",
+    benchmark:
+        "benchmarks/evaluate_morph/{dataset}/{experiment}/{method}.tsv"
+    conda:
+        "../envs/morphlib.yaml"
+    script:
+        "../scripts/evaluate_morph.py"
 
 
 rule plot_comparison:
