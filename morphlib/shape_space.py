@@ -78,10 +78,11 @@ AP_DAMPING, AP_MAX_ITER, AP_CONVERGENCE_ITER = 0.9, 1000, 100
 AP_COMPILED_MIN = 500
 
 
-def _all_equal(S, preference):
-    """scikit-learn's degenerate case: one off-diagonal similarity and one preference."""
+def _all_equal(S):
+    """scikit-learn's degenerate case (with the one scalar preference): every off-diagonal
+    similarity the same."""
     off = S[~np.eye(len(S), dtype=bool)]
-    return bool(np.all(off == off[0])) and np.ndim(preference) == 0
+    return bool(np.all(off == off[0]))
 
 
 def _compiled_affinity_propagation(S, preference, damping, max_iter, convergence_iter, random_state):
@@ -158,7 +159,7 @@ def affinity_propagation(d, preference=None, damping=AP_DAMPING, max_iter=AP_MAX
     if N == 1:
         return ShapeSpaces(np.zeros(1, np.int64), [np.zeros(1, np.int64)], np.zeros(1, np.int64),
                            float(preference), 0)
-    if N >= AP_COMPILED_MIN and kernels.AVAILABLE and not _all_equal(S, preference):
+    if N >= AP_COMPILED_MIN and kernels.AVAILABLE and not _all_equal(S):
         centres, raw, converged, n_iter = _compiled_affinity_propagation(S, preference, damping, max_iter,
                                                                          convergence_iter, random_state)
     else:

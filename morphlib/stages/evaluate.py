@@ -32,12 +32,10 @@ def evaluate_morphs(morphs, methods, aligned, upsampled, experiments_json, datas
     e = load_experiment(experiments_json, experiment)
     database = load_database(aligned, validate=False)
     kept = results.load_kept(upsampled)
-    measure = None
+    measure = MorphMetrics(database.faces, database.vertices[e.source], database=database.vertices[kept],
+                           heldout=plausible_pool(database, e))
     for morph, method, output, frame_table in zip(morphs, methods, outputs, frame_tables):
-        frames, F = load_frames(morph)
-        if measure is None:
-            measure = MorphMetrics(F, database.vertices[e.source], database=database.vertices[kept],
-                                   heldout=plausible_pool(database, e))
+        frames, _ = load_frames(morph)
         table = measure.frame_table(frames)
         metrics = measure.summary(frames, table=table)
         if e.truth:
