@@ -220,24 +220,51 @@ def face_normals(V, F):
     Degenerate faces get a zero normal.
     """
     V, F = as_mesh_arrays(V, F)
-    P = V[F]
-    N = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
-    norm = np.linalg.norm(N, axis=1, keepdims=True)
-    return np.divide(N, norm, out=np.zeros_like(N), where=norm > 0)
+    return _unit_rows(_face_cross_products(V, F))
 
 
 def vertex_normals(V, F):
     """Area-weighted unit vertex normals. Returns (n, 3); isolated vertices get zero."""
     V, F = as_mesh_arrays(V, F)
-    P = V[F]
-    N = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])  # 2 * area * unit normal
-    out = np.empty_like(V)
+    return _vertex_normals_from(_face_cross_products(V, F), F, len(V))
+
+
+def face_and_vertex_normals(V, F):
+    """:func:`face_normals`, :func:`vertex_normals` and the signed volume of :func:`mesh_volume`
+    from one cross product per face (a renderer needs all three of every frame).
+
+    Returns
+    -------
+    face_normals : (m, 3) float64
+    vertex_normals : (n, 3) float64
+    volume : float
+        ``sum_f v1 . ((v2 - v1) x (v3 - v1)) / 6``, the same volume as :func:`mesh_volume` (which
+        sums ``v1 . (v2 x v3) / 6``) up to round-off.
+    """
+    V, F = as_mesh_arrays(V, F)
+    N = _face_cross_products(V, F)
+    volume = float(np.einsum("ij,ij->i", V[F[:, 0]], N).sum() / 6.0)
+    return _unit_rows(N), _vertex_normals_from(N, F, len(V)), volume
+
+
+def _face_cross_products(V, F):
+    """``(v2 - v1) x (v3 - v1)`` per face (twice the area times the unit normal), (m, 3)."""
+    v0 = V[F[:, 0]]
+    return np.cross(V[F[:, 1]] - v0, V[F[:, 2]] - v0)
+
+
+def _unit_rows(N):
+    norm = np.linalg.norm(N, axis=1, keepdims=True)
+    return np.divide(N, norm, out=np.zeros_like(N), where=norm > 0)
+
+
+def _vertex_normals_from(N, F, n):
+    out = np.empty((n, 3))
     # the same additions in the same order as np.add.at over F[:, 0], F[:, 1], F[:, 2]
     corners = F.T.ravel()
     for c in range(3):
-        out[:, c] = np.bincount(corners, weights=np.tile(N[:, c], 3), minlength=len(V))
-    norm = np.linalg.norm(out, axis=1, keepdims=True)
-    return np.divide(out, norm, out=np.zeros_like(out), where=norm > 0)
+        out[:, c] = np.bincount(corners, weights=np.tile(N[:, c], 3), minlength=n)
+    return _unit_rows(out)
 
 
 def mesh_volume(V, F):

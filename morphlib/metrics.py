@@ -85,11 +85,22 @@ class DistortionMetrics:
     """
 
     def __init__(self, V_ref, F, clamp=0.0):
-        from morphlib.geometry import edge_weights, face_areas, mesh_volume
+        from morphlib.geometry import face_areas, mesh_volume
 
         self.V_ref, self.F = as_mesh_arrays(V_ref, F)
         self.scale = _diag(self.V_ref)
-        self.E, w = edge_weights(self.V_ref, self.F, clamp=clamp)
+        self.clamp = clamp
+        self.a_ref = face_areas(self.V_ref, self.F)
+        self.vol_ref = mesh_volume(self.V_ref - self.V_ref.mean(0), self.F)
+        self._face_areas, self._mesh_volume = face_areas, mesh_volume
+
+    def _prepare_edges(self):
+        """The edges, their cotangent weights and rest vectors (on the first edge metric)."""
+        from morphlib.geometry import edge_weights
+
+        if hasattr(self, "E"):
+            return
+        self.E, w = edge_weights(self.V_ref, self.F, clamp=self.clamp)
         # Directed edges i -> j and j -> i, each weighted by w_ij (Eq. 8 rigidity term).
         self._i = np.concatenate([self.E[:, 0], self.E[:, 1]])
         self._j = np.concatenate([self.E[:, 1], self.E[:, 0]])
@@ -97,9 +108,6 @@ class DistortionMetrics:
         self._wsum = float(np.abs(self._w).sum())
         self._e_ref = self.V_ref[self._i] - self.V_ref[self._j]
         self.l_ref = np.linalg.norm(self.V_ref[self.E[:, 0]] - self.V_ref[self.E[:, 1]], axis=1)
-        self.a_ref = face_areas(self.V_ref, self.F)
-        self.vol_ref = mesh_volume(self.V_ref - self.V_ref.mean(0), self.F)
-        self._face_areas, self._mesh_volume = face_areas, mesh_volume
 
     def _as_mesh(self, V):
         V = np.asarray(V, dtype=np.float64)
@@ -116,6 +124,7 @@ class DistortionMetrics:
         from morphlib.rotations import best_rotations
 
         V = self._as_mesh(V)
+        self._prepare_edges()
         e_def = V[self._i] - V[self._j]
         C = (self._w[:, None, None] * self._e_ref[:, :, None] * e_def[:, None, :]).reshape(-1, 9)
         # per-vertex sums in edge order: the additions of np.add.at, at a tenth of its cost
@@ -129,6 +138,7 @@ class DistortionMetrics:
     def edge_length_distortion(self, V):
         """Mean over edges of ``|l / l_ref - 1|`` (edges of zero rest length skipped). Float."""
         V = self._as_mesh(V)
+        self._prepare_edges()
         l = np.linalg.norm(V[self.E[:, 0]] - V[self.E[:, 1]], axis=1)
         ok = self.l_ref > 0
         return float(np.mean(np.abs(l[ok] / self.l_ref[ok] - 1.0))) if ok.any() else 0.0
@@ -160,12 +170,13 @@ class DistortionMetrics:
 
         Faces of (near) zero rest area are left out (nan if every face is).
         """
-        if not hasattr(self, "_frames_inv"):
-            self._frames_inv, self._frames_ok = _inverse_face_frames(self.V_ref, self.F, self.scale)
-            self._conformal_faces = np.flatnonzero(self._frames_ok)
+        if not hasattr(self, "_rest_grams"):
+            self._rest_grams, self._rest_normals, ok = _rest_edge_grams(self.V_ref, self.F, self.scale)
+            self._conformal_ok = ok
+            self._conformal_faces = np.flatnonzero(ok)
             self._conformal_w = self.a_ref[self._conformal_faces]
-        c = _conformal_from_inverse(self._as_mesh(V), self.F, self._frames_inv, self._frames_ok,
-                                    clamp)
+        c = _conformal_from_grams(self._as_mesh(V), self.F, self._rest_grams, self._rest_normals,
+                                  self._conformal_ok, clamp)
         w = self._conformal_w
         return float(np.dot(w, c.take(self._conformal_faces)) / w.sum()) if w.sum() > 0 else float("nan")
 
@@ -233,28 +244,34 @@ def volume_change_symmetric(V, V_ref, F):
                                    bounding_box_diagonal(V_ref))
 
 
-def _inverse_face_frames(V_ref, F, scale, rtol=1e-12):
-    """Inverses of the SP04 rest frames, (m, 3, 3) (zero where degenerate), and the (m,) mask of
-    faces with ``|n| > rtol * scale**2``."""
-    from morphlib.gradients import face_frames
-
-    Fr = face_frames(V_ref, F)
-    n = np.linalg.norm(np.cross(Fr[:, :, 0], Fr[:, :, 1]), axis=1)
-    ok = n > rtol * scale**2
-    inv = np.zeros_like(Fr)
-    inv[ok] = np.linalg.inv(Fr[ok])
-    return inv, ok
+def _rest_edge_grams(V_ref, F, scale, rtol=1e-12):
+    """Per face of the rest shape: the Gram entries ``(h11, h12, h22)`` of its edges
+    ``e1 = v2 - v1``, ``e2 = v3 - v1`` as an (m, 3) array, the normal length ``|e1 x e2|`` (m,),
+    and the (m,) mask of faces with ``|n| > rtol * scale**2``."""
+    e1, e2, n = _edges_and_normal_length(V_ref, F)
+    grams = np.stack([np.einsum("ij,ij->i", e1, e1), np.einsum("ij,ij->i", e1, e2),
+                      np.einsum("ij,ij->i", e2, e2)], axis=1)
+    return grams, n, n > rtol * scale**2
 
 
-def _conformal_from_inverse(V, F, inv, ok, clamp):
-    from morphlib.gradients import face_frames
+def _edges_and_normal_length(V, F):
+    v0 = V[F[:, 0]]
+    e1, e2 = V[F[:, 1]] - v0, V[F[:, 2]] - v0
+    return e1, e2, np.linalg.norm(np.cross(e1, e2), axis=1)
 
-    A = face_frames(V, F) @ inv
-    tr = np.einsum("mij,mij->m", A, A)
-    det = np.einsum("mi,mi->m", A[:, :, 0], np.cross(A[:, :, 1], A[:, :, 2]))  # columns' triple product
+
+def _conformal_from_grams(V, F, grams, n_ref, ok, clamp):
+    # With L the in-plane map of a face (see conformal_distortion), tr(A^T A) / det(A)^(2/3) - 3
+    # = |L|_F^2 / det L - 2, and with the rest Gram H, the deformed Gram G and the normal lengths
+    # |n|, |n'|: |L|_F^2 = tr(G H^-1) = (g11 h22 - 2 g12 h12 + g22 h11) / |n|^2 and
+    # det L = |n'| / |n|.
+    e1, e2, n = _edges_and_normal_length(V, F)
+    cross_trace = (np.einsum("ij,ij->i", e1, e1) * grams[:, 2]
+                   - 2.0 * np.einsum("ij,ij->i", e1, e2) * grams[:, 1]
+                   + np.einsum("ij,ij->i", e2, e2) * grams[:, 0])
     out = np.full(len(F), float(clamp))
-    pos = det > 0
-    out[pos] = tr[pos] / np.cbrt(det[pos]) ** 2 - 3.0
+    pos = (n > 0) & ok
+    out[pos] = cross_trace[pos] / (n_ref[pos] * n[pos]) - 2.0
     out = np.clip(out, 0.0, clamp)
     out[~ok] = np.nan
     return out
@@ -305,8 +322,8 @@ def conformal_distortion(V, V_ref, F, clamp=10.0):
     V = np.asarray(V, dtype=np.float64)
     if V.shape != V_ref.shape:
         raise MorphlibError(f"shape {V.shape} differs from reference shape {V_ref.shape}")
-    inv, ok = _inverse_face_frames(V_ref, F, bounding_box_diagonal(V_ref))
-    return _conformal_from_inverse(V, F, inv, ok, clamp)
+    grams, n_ref, ok = _rest_edge_grams(V_ref, F, bounding_box_diagonal(V_ref))
+    return _conformal_from_grams(V, F, grams, n_ref, ok, clamp)
 
 
 # --------------------------------------------------------------------------- trajectories

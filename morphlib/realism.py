@@ -140,9 +140,9 @@ def protocol_methods(vertices, F, spaces, variants=("paper", "discrete", "neighb
     from morphlib import pipeline
 
     methods = {}
+    shared = _PairBaselines(vertices, F, baselines, n_frames)
     for name in baselines:
-        methods[name] = (lambda m: lambda a, b: (pipeline.baseline(m, vertices[a], vertices[b], F, n_frames).frames,
-                                                 0))(name)
+        methods[name] = (lambda m: lambda a, b: shared(m, a, b))(name)
     for variant in variants:
         options, interp = pipeline.variant_options(variant, path_options, interpolation)
 
@@ -153,6 +153,26 @@ def protocol_methods(vertices, F, spaces, variants=("paper", "discrete", "neighb
 
         methods[variant] = run
     return methods
+
+
+class _PairBaselines:
+    """The geometric baselines of one pair at a time (:func:`morphlib.pipeline.baselines`, which
+    solves Poisson's frames once for Poisson, ARAP and space-time), computed on the first method
+    asked for: ``(frames, 0, seconds)``, ``seconds`` each method's own time."""
+
+    def __init__(self, vertices, F, names, n_frames):
+        self.vertices, self.F, self.names, self.n_frames = vertices, F, list(names), n_frames
+        self._pair, self._results = None, None
+
+    def __call__(self, name, a, b):
+        from morphlib import pipeline
+
+        if self._pair != (a, b):
+            self._results = pipeline.baselines(self.names, self.vertices[a], self.vertices[b], self.F,
+                                               self.n_frames)
+            self._pair = (a, b)
+        result = self._results[name]
+        return result.frames, 0, result.timings["total_s"]
 
 
 def shape_quality(frames, F):
@@ -188,7 +208,9 @@ def run_pairs(vertices, F, pairs, heldout, methods, n_frames=9, say=print, ratio
     pairs : list of (int, int, str)
     heldout : (H, n, 3) float64
     methods : dict of str -> callable
-        ``method(source_index, target_index) -> (frames (K, n, 3), n_references)``.
+        ``method(source_index, target_index) -> (frames (K, n, 3), n_references)``, or
+        ``(frames, n_references, seconds)`` when the call's wall time is not the method's own
+        (several methods solved together).
 
     Returns
     -------
@@ -209,8 +231,8 @@ def run_pairs(vertices, F, pairs, heldout, methods, n_frames=9, say=print, ratio
         scale = bounding_box_diagonal(vertices[a])
         for name, method in methods.items():
             start = time.perf_counter()
-            frames, n_refs = method(a, b)
-            seconds = time.perf_counter() - start
+            frames, n_refs, *own = method(a, b)
+            seconds = own[0] if own else time.perf_counter() - start
             mean, worst = frame_realism(frames, heldout, scale)
             rows.append({"source": a, "target": b, "distance_class": kind, "method": name, "mean": mean,
                          "worst": worst, "n_references": int(n_refs), "seconds": seconds,

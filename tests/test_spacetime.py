@@ -293,3 +293,30 @@ def test_compiled_kernels_match_the_numpy_operators(bend):
     Qa = a._q_operator(Tb, c)(Xa)
     Qb = b._q_operator(Tb, c)(Xb)
     np.testing.assert_allclose(Qa.transpose(2, 1, 0), Qb, atol=1e-12 * np.abs(Qb).max())
+
+
+# --------------------------------------------------------------------------- shared Poisson start
+def test_baselines_of_one_pair_share_the_poisson_frames(bend, monkeypatch):
+    from morphlib import pipeline
+    from morphlib.baselines._common import MemoizedFrames
+
+    V, W, F = bend
+    methods = ["linear", "poisson", "arap", "spacetime"]
+    alone = {m: pipeline.baseline(m, V, W, F, n_frames=6).frames for m in methods}
+    calls = []
+    frame = PoissonInterpolator.frame
+    monkeypatch.setattr(PoissonInterpolator, "frame", lambda self, t: calls.append(t) or frame(self, t))
+    together = pipeline.baselines(methods, V, W, F, n_frames=6)
+    assert list(together) == methods
+    for m in methods:  # the same frames, bit for bit, as each method run alone
+        np.testing.assert_array_equal(together[m].frames, alone[m])
+        assert together[m].timings["total_s"] >= together[m].timings["setup_s"] > 0
+    assert sorted(calls) == list(np.linspace(0.0, 1.0, 6))  # each Poisson frame solved once
+    # ARAP and space-time are charged the Poisson frames they start from
+    assert together["arap"].timings["total_s"] > together["poisson"].timings["total_s"]
+    # a start interpolator of another pair is refused
+    other = MemoizedFrames(PoissonInterpolator(V, V + 0.1, F, align=False))
+    with pytest.raises(MorphlibError, match="another pair"):
+        ARAPInterpolator(V, W, F, align=False, start=other)
+    with pytest.raises(MorphlibError, match="another pair"):
+        SpacetimeInterpolator(V, W, F, align=False, start=other)

@@ -71,3 +71,64 @@ class PairInterpolator:
         if len(ts) == 0:
             return np.empty((0,) + self.source.shape)
         return np.stack([self.frame(float(t)) for t in ts])
+
+
+class MemoizedFrames:
+    """An interpolator whose frames are computed once per time and then reused.
+
+    Several baselines that start from the same rotation-aware frames (ARAP and space-time start
+    from Poisson's) share one of these, so the start frames of a pair are solved once.
+
+    Parameters
+    ----------
+    interpolator : PairInterpolator
+        Its ``source``, ``target`` and ``F`` are exposed unchanged.
+
+    Attributes
+    ----------
+    seconds : float
+        Time spent computing frames so far (the shared cost a user of the frames depends on).
+    """
+
+    def __init__(self, interpolator):
+        self.interpolator = interpolator
+        self.source, self.target, self.F = interpolator.source, interpolator.target, interpolator.F
+        self.seconds = 0.0
+        self._frames = {}
+
+    def frame(self, t):
+        """Frame at time ``t``: (n, 3) float64 (a copy of the stored one)."""
+        import time
+
+        t = float(t)
+        if t not in self._frames:
+            start = time.perf_counter()
+            self._frames[t] = np.asarray(self.interpolator.frame(t), dtype=np.float64)
+            self.seconds += time.perf_counter() - start
+        return self._frames[t].copy()
+
+    def frames(self, ts):
+        """Frames at the times ``ts`` (T,): (T, n, 3) float64."""
+        return PairInterpolator.frames(self, ts)
+
+
+def start_interpolator(start, source, target, F):
+    """The start-frame interpolator of ARAP and space-time: a new
+    :class:`~morphlib.baselines.poisson.PoissonInterpolator` for ``start="poisson"``, None for
+    ``"linear"``, or ``start`` itself when it is an interpolator of the same pair (its ``.frame``
+    gives the start frames). Raises MorphlibError for anything else."""
+    if isinstance(start, str):
+        if start == "linear":
+            return None
+        if start == "poisson":
+            from morphlib.baselines.poisson import PoissonInterpolator
+
+            return PoissonInterpolator(source, target, F, align=False)
+        raise MorphlibError(f"unknown start {start!r} (use 'poisson', 'linear' or an interpolator)")
+    if not (hasattr(start, "frame") and hasattr(start, "frames")):
+        raise MorphlibError(f"start must be 'poisson', 'linear' or an interpolator, not {type(start).__name__}")
+    same = (np.shape(start.source) == source.shape and np.array_equal(start.source, source)
+            and np.array_equal(start.target, target) and np.array_equal(start.F, F))
+    if not same:
+        raise MorphlibError("the start interpolator interpolates another pair (source, target or faces differ)")
+    return start

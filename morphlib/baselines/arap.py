@@ -6,8 +6,7 @@ paper without a database): the purely geometric baseline in the spirit of [HAWG0
 
 import numpy as np
 
-from morphlib.baselines._common import PairInterpolator
-from morphlib.errors import MorphlibError
+from morphlib.baselines._common import PairInterpolator, start_interpolator
 
 
 class ARAPInterpolator(PairInterpolator):
@@ -17,11 +16,13 @@ class ARAPInterpolator(PairInterpolator):
     ----------
     source, target, F, align
         As :class:`~morphlib.baselines._common.PairInterpolator`.
-    start : {"poisson", "linear"}
+    start : {"poisson", "linear"} or interpolator
         Initial positions of every frame's iterations: the rotation-aware
         :class:`~morphlib.baselines.poisson.PoissonInterpolator` frame at the same time (default;
-        it does not shrink under large rotations) or the linear blend of source and target (as
-        :func:`morphlib.interpolate.arap_interpolate_pair`).
+        it does not shrink under large rotations), the linear blend of source and target (as
+        :func:`morphlib.interpolate.arap_interpolate_pair`), or the frames of a given interpolator
+        of the same (aligned) pair, e.g. a shared
+        :class:`~morphlib.baselines._common.MemoizedFrames` of Poisson's.
     **options
         Passed to :class:`morphlib.interpolate.ReferenceGuidedInterpolator` (``gamma``,
         ``iterations``, ``weights``, ...). As in :func:`morphlib.interpolate.arap_interpolate_pair`
@@ -33,14 +34,8 @@ class ARAPInterpolator(PairInterpolator):
         from morphlib.interpolate import ReferenceGuidedInterpolator  # lazy: optional dependency
 
         super().__init__(source, target, F, align)
-        if start not in ("linear", "poisson"):
-            raise MorphlibError(f"unknown start {start!r} (use 'linear' or 'poisson')")
-        self.start = start
-        self._poisson = None
-        if start == "poisson":
-            from morphlib.baselines.poisson import PoissonInterpolator
-
-            self._poisson = PoissonInterpolator(self.source, self.target, self.F, align=False)
+        self._poisson = start_interpolator(start, self.source, self.target, self.F)
+        self.start = start if isinstance(start, str) else "given"
         options.setdefault("weights", "linear")
         self._solver = ReferenceGuidedInterpolator(
             np.stack([self.source, self.target]), self.F, times=np.array([0.0, 1.0]), **options)

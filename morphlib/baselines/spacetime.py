@@ -67,7 +67,7 @@ import scipy.sparse as sp
 
 from morphlib import kernels
 from morphlib.arap import ARAP_WEIGHT_CLAMP, ARAPSystem
-from morphlib.baselines._common import PairInterpolator
+from morphlib.baselines._common import PairInterpolator, start_interpolator
 from morphlib.errors import MorphlibError
 from morphlib.fit import relative_closeness_scale
 from morphlib.rotations import ROTATION_TOL, best_rotations_stacked, refine_rotations_stacked
@@ -96,9 +96,11 @@ class SpacetimeInterpolator(PairInterpolator):
         than ``tol`` times its value.
     max_iterations : int
         At most this many local/global iterations per joint solve.
-    start : {"poisson", "linear"}
+    start : {"poisson", "linear"} or interpolator
         Initial frames: :class:`~morphlib.baselines.poisson.PoissonInterpolator` frames
-        (rotation-aware, default) or linear vertex interpolation.
+        (rotation-aware, default), linear vertex interpolation, or the frames of a given
+        interpolator of the same aligned pair (e.g. a shared
+        :class:`~morphlib.baselines._common.MemoizedFrames` of Poisson's).
     cg_iterations : int
         At most this many preconditioned CG steps per global step of a local/global iteration
         (2: the cheapest to convergence of the Anderson solver on a 10k-vertex morph).
@@ -155,8 +157,7 @@ class SpacetimeInterpolator(PairInterpolator):
                  anderson=5, clamp=ARAP_WEIGHT_CLAMP, backend="auto", compiled=None,
                  accelerate="lbfgs", memory=8):
         super().__init__(source, target, F, align)
-        if start not in ("poisson", "linear"):
-            raise MorphlibError(f"unknown start {start!r} (use 'poisson' or 'linear')")
+        poisson = start_interpolator(start, self.source, self.target, self.F)
         if not mu > 0:
             raise MorphlibError(f"spacetime motion weight mu must be positive, got {mu}")
         if accelerate not in ("lbfgs", "anderson"):
@@ -166,7 +167,7 @@ class SpacetimeInterpolator(PairInterpolator):
         self.cg_iterations, self.cg_tol = int(cg_iterations), float(cg_tol)
         self.anderson = int(anderson)
         self.accelerate, self.memory = accelerate, int(memory)
-        self.start = start
+        self.start = start if isinstance(start, str) else "given"
         self.n = len(self.source)
         self.closeness = self.mu * relative_closeness_scale(self.source, self.F)
         self.system = ARAPSystem(self.source, self.F, self.closeness, clamp=clamp, backend=backend)
@@ -180,11 +181,7 @@ class SpacetimeInterpolator(PairInterpolator):
             self._W = (sp.diags(self.system.L.diagonal()) - self.system.L).tocsr()  # weight matrix
             self._ends = abs(self.system.D).T.tocsr()  # (n, e): adds an edge quantity to both ends
         self._origin = self.source.mean(axis=0)
-        self._poisson = None
-        if start == "poisson":
-            from morphlib.baselines.poisson import PoissonInterpolator
-
-            self._poisson = PoissonInterpolator(self.source, self.target, self.F, align=False)
+        self._poisson = poisson
         self.energies, self.iterations, self.cg_steps, self.accepted = [], 0, 0, 0
         self._last = None  # (grid, frames) of the latest joint solve
         self._grid = None

@@ -168,9 +168,10 @@ def morph_baselines(aligned, experiments_json, dataset, experiment, methods, out
                          "one of each per method")
     e = results.load_experiment(experiments_json, experiment)
     database = load_database(aligned, validate=False)
+    morphs = pipeline.baselines(methods, database.vertices[e.source], database.vertices[e.target], database.faces,
+                                n_frames)
     for method, output, summary in zip(methods, outputs, summaries):
-        result = pipeline.baseline(method, database.vertices[e.source], database.vertices[e.target],
-                                   database.faces, n_frames)
+        result = morphs[method]
         log(f"{experiment}: {method} morph of {len(result.frames)} frames in {result.timings['total_s']:.3f} s")
         results.save_morph(output, result.frames, database.faces, result.times)
         results.save_json(summary, {"dataset": dataset, "experiment": experiment, "method": method,

@@ -10,24 +10,38 @@ def evaluate_realism(aligned, experiments_json, spaces, dataset, method, output,
                      interpolation=None, path_options=None):
     """One method (a path variant or a geometric baseline) on every pair of the dataset's
     protocol: rows of :func:`morphlib.realism.run_pairs` without the ratios."""
+    evaluate_realism_methods(aligned, experiments_json, spaces, dataset, [method], [output], n_frames,
+                             interpolation, path_options)
+
+
+def evaluate_realism_methods(aligned, experiments_json, spaces, dataset, methods, outputs, n_frames=9,
+                             interpolation=None, path_options=None):
+    """:func:`evaluate_realism` of several methods in one pass over the pairs, one table per
+    method (``outputs`` in the order of ``methods``): the pools are prepared once, and the
+    geometric baselines of a pair share their Poisson frames (:func:`morphlib.pipeline.baselines`)."""
     from morphlib.database import load_database
 
+    if len(methods) != len(outputs):
+        raise ValueError(f"{len(methods)} methods and {len(outputs)} tables: one of each per method")
     database = load_database(aligned, validate=False)
     setup = results.load_realism(experiments_json)
     heldout = (np.asarray(database.extras["heldout_vertices"], dtype=np.float64) if setup["heldout"] is None
                else database.vertices[setup["heldout"]])
-    variants = [method] if method in pipeline.PATH_VARIANTS else []
+    variants = [m for m in methods if m in pipeline.PATH_VARIANTS]
     space_dbs = {}
     if variants:
-        space_dbs[method] = pipeline.variant_space_db(results.load_spaces(spaces).space_db, method)
-        log(f"{method}: {space_dbs[method].n_models} models in {len(space_dbs[method].exemplars)} spaces")
-    methods = realism.protocol_methods(database.vertices, database.faces, space_dbs, variants,
-                                       [] if variants else [method], n_frames, interpolation,
-                                       pipeline.split_path_config(path_options)[1])
+        space_db = results.load_spaces(spaces).space_db
+        for variant in variants:
+            space_dbs[variant] = pipeline.variant_space_db(space_db, variant)
+            log(f"{variant}: {space_dbs[variant].n_models} models in {len(space_dbs[variant].exemplars)} spaces")
+    protocol = realism.protocol_methods(database.vertices, database.faces, space_dbs, variants,
+                                        [m for m in methods if m not in variants], n_frames, interpolation,
+                                        pipeline.split_path_config(path_options)[1])
     table = realism.run_pairs(database.vertices, database.faces, [tuple(p) for p in setup["pairs"]], heldout,
-                              methods, n_frames=n_frames, say=log, ratios=False)
+                              {m: protocol[m] for m in methods}, n_frames=n_frames, say=log, ratios=False)
     table.insert(0, "dataset", dataset)
-    results.save_table(output, table, sep=",")
+    for method, output in zip(methods, outputs):
+        results.save_table(output, table[table["method"] == method].reset_index(drop=True), sep=",")
 
 
 def summarise_realism(tables, dataset, output, summary):

@@ -2,6 +2,31 @@
 # variant and geometric baseline, many pairs per dataset (morphlib.realism).
 
 
+# one job per dataset for the geometric baselines: each pair's Poisson frames are solved once,
+# for Poisson and as the start of ARAP and space-time
+if REALISM_BASELINES:
+
+    rule evaluate_realism_baselines:
+        input:
+            aligned="results/aligned/{dataset}.npz",
+            experiments="results/experiments/{dataset}.json",
+        output:
+            expand("results/realism/{{dataset}}/{method}.csv", method=REALISM_BASELINES),
+        priority: 10
+        params:
+            methods=REALISM_BASELINES,
+            frames=config["realism"]["frames"],
+        log:
+            "logs/evaluate_realism_baselines/{dataset}.log",
+        benchmark:
+            "benchmarks/evaluate_realism_baselines/{dataset}.tsv"
+        conda:
+            "../envs/morphlib.yaml"
+        script:
+            "../scripts/evaluate_realism_baselines.py"
+
+
+# every path variant (and any peer baseline), one job each
 rule evaluate_realism:
     input:
         aligned="results/aligned/{dataset}.npz",
@@ -9,6 +34,9 @@ rule evaluate_realism:
         spaces=lambda wildcards: f"results/shape_spaces/{wildcards.dataset}/{realism_variant(wildcards.dataset)}.npz",
     output:
         "results/realism/{dataset}/{realism_method}.csv",
+    wildcard_constraints:
+        realism_method="|".join(m for m in config["realism"]["variants"] + config["realism"]["baselines"]
+                                if m not in REALISM_BASELINES) or "none",
     # the longest jobs of a run (minutes each on the real sequences): started as soon as their
     # inputs exist, so that they do not set the end of the run
     priority: 10
