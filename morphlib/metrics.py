@@ -56,14 +56,43 @@ def self_intersecting_faces(V, F, adjacent=False):
     mask = np.zeros(len(F), dtype=bool)
     if len(F) < 2:
         return 0, mask
-    _, pairs, _ = igl.predicates.find_self_intersections(V, F, False)
-    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    faces = None if adjacent else _intersection_candidates(V, F)
+    if faces is None:
+        _, pairs, _ = igl.predicates.find_self_intersections(V, F, False)
+        pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    elif len(faces) < 2:
+        return 0, mask
+    else:  # the exact search among the faces a floating-point filter could not clear
+        _, pairs, _ = igl.predicates.find_self_intersections(V, np.ascontiguousarray(F[faces]), False)
+        pairs = faces[np.asarray(pairs, dtype=np.int64).reshape(-1, 2)]
     if not adjacent and len(pairs):
         A, B = F[pairs[:, 0]], F[pairs[:, 1]]
         shares = (A[:, :, None] == B[:, None, :]).any(axis=(1, 2))
         pairs = pairs[~shares]
     mask[pairs.ravel()] = True
     return int(len(pairs)), mask
+
+
+#: relative margin of the floating-point plane tests of :func:`_intersection_candidates` (their
+#: round-off is below 1e-15 of the same bound)
+INTERSECTION_FILTER_RTOL = 1e-10
+
+
+def _intersection_candidates(V, F):
+    """Faces (ascending int64) of every pair sharing no vertex that the compiled filter
+    :func:`morphlib.kernels.intersection_candidates` cannot prove apart; every intersecting
+    pair sharing no vertex has both faces among them. None where the filter does not apply
+    (no numba, non-finite coordinates, or very uneven face sizes)."""
+    from morphlib import kernels
+
+    if not kernels.AVAILABLE or not np.isfinite(V).all():
+        return None
+    marked = np.zeros(len(F), dtype=bool)
+    # about the centroid, so that the tests' round-off scales with the mesh, not its position
+    centred = np.ascontiguousarray(V - V.mean(axis=0))
+    if kernels.intersection_candidates(centred, F, INTERSECTION_FILTER_RTOL, marked) < 0:
+        return None
+    return np.flatnonzero(marked)
 
 
 def self_intersections(V, F, adjacent=False):
@@ -108,6 +137,12 @@ class DistortionMetrics:
         self._wsum = float(np.abs(self._w).sum())
         self._e_ref = self.V_ref[self._i] - self.V_ref[self._j]
         self.l_ref = np.linalg.norm(self.V_ref[self.E[:, 0]] - self.V_ref[self.E[:, 1]], axis=1)
+        from morphlib import kernels
+
+        self._ring = None
+        if kernels.AVAILABLE:  # the directed one-rings of the compiled energy
+            indptr, indices, weights = kernels.one_ring_csr(self.E, w, len(self.V_ref))
+            self._ring = (indptr, indices, weights, kernels.weighted_rest_edges(indptr, indices, weights, self.V_ref))
 
     def _as_mesh(self, V):
         V = np.asarray(V, dtype=np.float64)
@@ -125,6 +160,9 @@ class DistortionMetrics:
 
         V = self._as_mesh(V)
         self._prepare_edges()
+        if self._ring is not None:
+            E = self._compiled_arap_energy(V)
+            return max(E, 0.0) / (self.scale**2 * max(self._wsum, 1e-300))
         e_def = V[self._i] - V[self._j]
         C = (self._w[:, None, None] * self._e_ref[:, :, None] * e_def[:, None, :]).reshape(-1, 9)
         # per-vertex sums in edge order: the additions of np.add.at, at a tenth of its cost
@@ -134,6 +172,19 @@ class DistortionMetrics:
         r = e_def - np.einsum("kab,kb->ka", R[self._i], self._e_ref)
         E = float(np.dot(self._w, np.einsum("ka,ka->k", r, r)))
         return max(E, 0.0) / (self.scale**2 * max(self._wsum, 1e-300))
+
+    def _compiled_arap_energy(self, V):
+        """The unnormalised energy of :meth:`arap_energy` by the compiled one-ring kernels (the
+        same covariances, rotations and residuals, summed per vertex)."""
+        from morphlib import kernels
+        from morphlib.rotations import best_rotations_stacked
+
+        indptr, indices, weights, wE = self._ring
+        X = np.ascontiguousarray(V)
+        P = np.empty((3, len(X), 3))
+        kernels.covariances(indptr, indices, wE, X, P)
+        R = np.ascontiguousarray(best_rotations_stacked(P))
+        return float(kernels.arap_residual(indptr, indices, weights, self.V_ref, X, R))
 
     def edge_length_distortion(self, V):
         """Mean over edges of ``|l / l_ref - 1|`` (edges of zero rest length skipped). Float."""

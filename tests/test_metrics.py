@@ -52,6 +52,61 @@ def test_closed_meshes_have_none_and_folded_cylinder_has_some():
     assert count > 0 and 0 < mask.sum() < len(F)
 
 
+def _libigl_pairs(V, F):
+    """Every intersecting face pair sharing no vertex, by libigl alone (the reference)."""
+    import igl.predicates
+
+    _, pairs, _ = igl.predicates.find_self_intersections(V, F, False)
+    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    shares = (F[pairs[:, 0]][:, :, None] == F[pairs[:, 1]][:, None, :]).any(axis=(1, 2))
+    return pairs[~shares]
+
+
+def _hard_cases():
+    rng = np.random.default_rng(3)
+    # a soup of triangles of very different sizes in a box: many crossings, no shared vertices
+    centres = rng.uniform(0, 1, (300, 1, 3))
+    soup = (centres + rng.normal(0, 1, (300, 3, 3)) * rng.uniform(0.01, 0.2, (300, 1, 1))).reshape(-1, 3)
+    yield soup, np.arange(900, dtype=np.int64).reshape(-1, 3)
+    # two interpenetrating spheres as one mesh
+    V, F = icosphere(3)
+    yield np.concatenate([V, V + [0.7, 0.2, 0.1]]), np.concatenate([F, F + len(V)])
+    # a sphere with vertices pushed through the far side, far from the origin
+    W = V.copy()
+    W[rng.choice(len(V), 40, replace=False)] *= -0.5
+    yield W + [1e6, -2e6, 5e5], F
+    # coplanar overlap and touching without a shared vertex: a flat grid over a copy of itself
+    # shifted in its plane, and a triangle whose vertex lies on a face
+    g = np.stack(np.meshgrid(np.arange(6.0), np.arange(6.0), indexing="ij"), -1).reshape(-1, 2)
+    grid = np.c_[g, np.zeros(len(g))]
+    quads = np.array([[i * 6 + j, i * 6 + j + 1, (i + 1) * 6 + j] for i in range(5) for j in range(5)]
+                     + [[i * 6 + j + 1, (i + 1) * 6 + j + 1, (i + 1) * 6 + j] for i in range(5) for j in range(5)])
+    touch = np.array([[2.2, 2.3, 0.0], [2.2, 2.3, 1.0], [3.0, 2.0, 1.0]])
+    yield (np.concatenate([grid, grid + [0.37, 0.21, 0.0], touch]),
+           np.concatenate([quads, quads + 36, [[72, 73, 74]]]))
+
+
+def test_filtered_search_finds_exactly_libigls_pairs():
+    from morphlib import kernels
+
+    if not kernels.AVAILABLE:
+        pytest.skip("numba not installed: the filter is not used")
+    for V, F in _hard_cases():
+        expected = _libigl_pairs(V, F)
+        count, mask = self_intersecting_faces(V, F)
+        assert count == len(expected) > 0
+        assert np.array_equal(np.flatnonzero(mask), np.unique(expected))
+        # the filter leaves every face of an intersecting pair to the exact search, and clears
+        # most of the others
+        marked = np.zeros(len(F), dtype=bool)
+        assert kernels.intersection_candidates(np.ascontiguousarray(V - V.mean(0)), F, 1e-10, marked) > 0
+        assert marked[np.unique(expected)].all()
+    # a smooth closed mesh: nothing left for the exact search
+    V, F = icosphere(3)
+    marked = np.zeros(len(F), dtype=bool)
+    assert kernels.intersection_candidates(V, F, 1e-10, marked) > 0 and not marked.any()
+
+
 # --------------------------------------------------------------------------- distortion
 def test_unit_cube_volume_and_scaling():
     V, F = unit_cube()
@@ -75,6 +130,20 @@ def test_rigid_motion_has_zero_distortion():
     assert D.edge_length_distortion(W) < 1e-12
     assert D.area_distortion(W) < 1e-12
     assert abs(D.volume_change(W)) < 1e-12
+
+
+def test_compiled_arap_energy_is_the_numpy_one():
+    from morphlib import kernels
+
+    if not kernels.AVAILABLE:
+        pytest.skip("numba not installed")
+    V, F = cylinder(n_around=10, n_along=12)
+    compiled, plain = DistortionMetrics(V, F), DistortionMetrics(V, F)
+    plain._prepare_edges()
+    plain._ring = None  # the vectorised numpy path
+    for W in (bend_cylinder(V, 1.2) * [1.0, 1.3, 1.0], V * [1.0, 1.1, 1.0], bend_cylinder(V, 2.5)):
+        assert compiled.arap_energy(W) == pytest.approx(plain.arap_energy(W), rel=1e-12)
+    assert compiled._ring is not None
 
 
 def test_arap_energy_positive_and_scale_invariant():
