@@ -338,7 +338,7 @@ def _compile_clustering():
 def _compile_intersections():
     global _plane_side, _cut_interval, _meet_interval, intersection_candidates
     _import_numba()
-    _plane_side, _cut_interval, _meet_interval = _inline(plane_side), _inline(cut_interval), _inline(meet_interval)
+    _plane_side, _cut_interval, _meet_interval = _jit(plane_side), _jit(cut_interval), _jit(meet_interval)
 
     @_jit
     def intersection_candidates(V, F, rtol, out):  # pragma: no cover - compiled
@@ -369,21 +369,22 @@ def _compile_intersections():
                 glo[c] = min(glo[c], lo[f, c])
                 ghi[c] = max(ghi[c], hi[f, c])
                 extent += hi[f, c] - lo[f, c]
-        diag = np.sqrt(((ghi - glo) ** 2).sum())
+        diag = np.sqrt((ghi[0] - glo[0]) ** 2 + (ghi[1] - glo[1]) ** 2 + (ghi[2] - glo[2]) ** 2)
         reach = 0.0
         for v in range(V.shape[0]):
             reach = max(reach, np.sqrt(V[v, 0] ** 2 + V[v, 1] ** 2 + V[v, 2] ** 2))
         h = max(2.5 * extent / (3.0 * max(m, 1)), diag / 128.0, 1e-300)
-        d0 = int((ghi[0] - glo[0]) / h) + 1
-        d1 = int((ghi[1] - glo[1]) / h) + 1
-        d2 = int((ghi[2] - glo[2]) / h) + 1
+        dims = np.empty(3, np.int64)
+        for c in range(3):
+            dims[c] = int((ghi[c] - glo[c]) / h) + 1
+        d0, d1, d2 = dims[0], dims[1], dims[2]
         box = np.empty((m, 6), np.int64)  # cell ranges, low x y z then high x y z
         total = 0
         for f in range(m):
             span = 1
             for c in range(3):
                 box[f, c] = int((lo[f, c] - glo[c]) / h)
-                box[f, 3 + c] = min(int((hi[f, c] - glo[c]) / h), (d0, d1, d2)[c] - 1)
+                box[f, 3 + c] = min(int((hi[f, c] - glo[c]) / h), dims[c] - 1)
                 span *= box[f, 3 + c] - box[f, c] + 1
             total += span
         if total > 64 * m + 1024:

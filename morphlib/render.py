@@ -431,7 +431,12 @@ def render_mesh(V, F, camera=None, size=(320, 320), color=DEFAULT_COLOR, backgro
             for b in range(ss):
                 total += blocks[:, a, :, b]
         image = total / (ss * ss)
-        covered = covered.reshape(H, ss, W, ss).any(axis=(1, 3))
+        blocks = covered.reshape(H, ss, W, ss)
+        any_covered = np.zeros((H, W), dtype=bool)
+        for a in range(ss):
+            for b in range(ss):
+                any_covered |= blocks[:, a, :, b]
+        covered = any_covered
     out = np.clip(np.rint(image * 255.0), 0, 255).astype(np.uint8)
     return (out, covered) if return_mask else out
 
