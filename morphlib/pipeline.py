@@ -263,7 +263,7 @@ def describe_references(path, provenance=None):
 
 # ---------------------------------------------------------------------------------- offline steps
 def upsample(vertices, F, max_size=defaults.UPSAMPLE_MAX_SIZE, preference=None, seed=defaults.SEED,
-             interpolation=None, show_progress=True, workers=1):
+             interpolation=None, show_progress=True, workers=1, prior=None):
     """Sec. 3.2 step 1: :func:`morphlib.upsample.upsample_database` with ARAP pair interpolation.
 
     Parameters
@@ -280,6 +280,8 @@ def upsample(vertices, F, max_size=defaults.UPSAMPLE_MAX_SIZE, preference=None, 
     workers : int
         Processes interpolating the pairs (one factorisation per cluster; the result does not
         depend on ``workers``).
+    prior : morphlib.upsample.PriorUpsampling, optional
+        An earlier upsampling with the same ``interpolation`` whose shared clusters are copied.
 
     Returns
     -------
@@ -288,7 +290,8 @@ def upsample(vertices, F, max_size=defaults.UPSAMPLE_MAX_SIZE, preference=None, 
     from morphlib.upsample import upsample_database
 
     return upsample_database(vertices, F, max_size=max_size, preference=preference, random_state=seed,
-                             show_progress=show_progress, workers=workers, **pair_interpolation(interpolation))
+                             show_progress=show_progress, workers=workers, prior=prior,
+                             **pair_interpolation(interpolation))
 
 
 def cluster(upsampled, preference=None, seed=defaults.SEED, upsample_s=0.0):

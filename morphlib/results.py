@@ -167,11 +167,37 @@ class Upsampled:
         return self.upsample_labels if (self.upsample_labels >= 0).any() else None
 
 
-def save_upsampled(path, upsampled, faces, kept):
-    """``upsampled``: a :class:`~morphlib.upsample.UpsampleResult`."""
+def save_upsampled(path, upsampled, faces, kept, settings=None):
+    """``upsampled``: a :class:`~morphlib.upsample.UpsampleResult`; ``settings`` (JSON-ready): what
+    its pair models depend on besides the models, so that a later upsampling can reuse them
+    (:func:`load_prior_upsampling`)."""
     labels = upsampled.labels if upsampled.labels is not None else np.full(len(kept), -1)
+    exemplars = upsampled.clusters.exemplars if upsampled.clusters is not None else np.zeros(0, dtype=np.int64)
     return save_npz(path, vertices=upsampled.vertices, faces=faces, provenance=upsampled.provenance, kept=kept,
-                    upsample_labels=labels)
+                    upsample_labels=labels, upsample_exemplars=np.asarray(exemplars, dtype=np.int64),
+                    upsample_settings=np.array(json.dumps(settings, sort_keys=True, default=json_default)))
+
+
+def load_prior_upsampling(path, kept, settings):
+    """The upsampling ``path`` (:func:`save_upsampled`) as a
+    :class:`~morphlib.upsample.PriorUpsampling` for a database of the full database's models
+    ``kept``, or None when it was made with other ``settings``, was not upsampled, or lacks some
+    of the models."""
+    from morphlib.upsample import PriorUpsampling
+
+    with np.load(path, allow_pickle=False) as data:
+        if "upsample_exemplars" not in data.files or "upsample_settings" not in data.files:
+            return None
+        same = json.loads(str(data["upsample_settings"][()])) == json.loads(
+            json.dumps(settings, sort_keys=True, default=json_default))
+        exemplars = data["upsample_exemplars"]
+        if not same or len(exemplars) == 0:
+            return None
+        prior_kept = data["kept"]
+        index = np.searchsorted(prior_kept, kept)
+        index = np.where((index < len(prior_kept)) & (prior_kept[np.minimum(index, len(prior_kept) - 1)] == kept),
+                         index, -1)
+        return PriorUpsampling(data["vertices"], data["provenance"], data["upsample_labels"], exemplars, index)
 
 
 def load_upsampled(path):

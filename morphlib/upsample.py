@@ -59,8 +59,57 @@ def original_provenance(N):
     return np.stack([np.arange(N), np.full(N, -1)], axis=1).astype(np.int64)
 
 
+@dataclass
+class PriorUpsampling:
+    """An earlier upsampling of a database that holds this one's models (e.g. the full database of
+    a variant that leaves a few models out), made with the same interpolation settings: the
+    clusters it shares with this database are not interpolated again (:func:`upsample_database`).
+
+    Attributes
+    ----------
+    vertices : (M, n, 3) float64
+        Its models (originals first, as :class:`UpsampleResult`).
+    provenance : (M, 2) int64
+    labels : (N0,) int64
+        Its upsampling cluster of each original model.
+    exemplars : (k,) int64
+        Each cluster's exemplar (an index of its originals).
+    index : (N,) int64
+        Where each model of this database is among its originals.
+    """
+
+    vertices: np.ndarray
+    provenance: np.ndarray
+    labels: np.ndarray
+    exemplars: np.ndarray
+    index: np.ndarray
+
+    def shared_pairs(self, clusters):
+        """The rows of ``vertices`` holding the pair models of every cluster of ``clusters`` (a
+        :class:`ShapeSpaces` of this database) that it made too: same members, same exemplar (so
+        the same interpolator and the same tiles). Returns dict cluster -> (P_c,) int64 rows, each
+        cluster's pairs in :func:`itertools.combinations` order."""
+        index = np.asarray(self.index, dtype=np.int64)
+        prior_members = {}
+        for k, exemplar in enumerate(np.asarray(self.exemplars, dtype=np.int64)):
+            members = np.flatnonzero(self.labels == self.labels[exemplar])
+            prior_members[tuple(members.tolist())] = int(exemplar)
+        rows = {(int(i), int(j)): r for r, (i, j) in enumerate(np.asarray(self.provenance).tolist()) if j >= 0}
+        shared = {}
+        for c, members in enumerate(clusters.members):
+            mapped = index[members]
+            key = tuple(mapped.tolist())
+            if (mapped < 0).any() or prior_members.get(key) != int(index[clusters.exemplars[c]]):
+                continue
+            pairs = [rows.get((int(a), int(b))) for a, b in combinations(key, 2)]
+            if all(r is not None for r in pairs):
+                shared[c] = np.array(pairs, dtype=np.int64)
+        return shared
+
+
 def upsample_database(vertices, F, max_size=defaults.UPSAMPLE_MAX_SIZE, interpolate=None, t=0.5, d=None,
-                      preference=None, random_state=0, show_progress=True, workers=1, **interp_kwargs):
+                      preference=None, random_state=0, show_progress=True, workers=1, prior=None,
+                      **interp_kwargs):
     """Cluster a small database and add one interpolated model per intra-cluster pair.
 
     Parameters
@@ -86,6 +135,11 @@ def upsample_database(vertices, F, max_size=defaults.UPSAMPLE_MAX_SIZE, interpol
         Print progress of the interpolation loop to stderr.
     workers : int
         Processes sharing the default interpolation (results do not depend on it).
+    prior : PriorUpsampling, optional
+        An earlier upsampling with the same ``t`` and interpolation options of a database holding
+        these models: the pair models of the clusters it shares are copied from it, not
+        interpolated again (the same numbers: a cluster's pairs depend only on its members and
+        exemplar). Used with the default interpolation only.
 
     Returns
     -------
@@ -103,8 +157,12 @@ def upsample_database(vertices, F, max_size=defaults.UPSAMPLE_MAX_SIZE, interpol
     clusters = cluster_shapes(vertices, d=d, preference=preference, random_state=random_state)
     pairs = [pair for members in clusters.members for pair in combinations(members.tolist(), 2)]
     if interpolate is None:
+        reused = {}
+        if prior is not None:
+            for c, rows in prior.shared_pairs(clusters).items():
+                reused[c] = np.asarray(prior.vertices[rows], dtype=np.float64)
         new = interpolate_cluster_pairs(vertices, F, clusters, t, workers=workers, show_progress=show_progress,
-                                        **interp_kwargs)
+                                        reused=reused, **interp_kwargs)
     else:
         new = np.empty((len(pairs),) + vertices.shape[1:], dtype=np.float64)
         iterator = progress(pairs, desc="upsample: interpolating pairs") if show_progress else pairs
@@ -140,7 +198,8 @@ def pair_tiles(size, tile=PAIR_TILE):
     return tiles
 
 
-def interpolate_cluster_pairs(vertices, F, clusters, t=0.5, workers=1, show_progress=True, **interp_kwargs):
+def interpolate_cluster_pairs(vertices, F, clusters, t=0.5, workers=1, show_progress=True, reused=None,
+                              **interp_kwargs):
     """One ARAP-interpolated model for every pair of models inside each cluster (Sec. 3.2).
 
     Each cluster gets one :class:`morphlib.interpolate.PairInterpolator` (one factorisation, with
@@ -154,6 +213,9 @@ def interpolate_cluster_pairs(vertices, F, clusters, t=0.5, workers=1, show_prog
     clusters : ShapeSpaces
     t : float
     workers : int
+    reused : dict of int -> (C(N_k, 2), n, 3) float64, optional
+        Pair models of some clusters, already made (:class:`PriorUpsampling`): copied, not
+        interpolated.
     **interp_kwargs
         Options of the pair interpolation (``gamma``, ``iterations``, ...).
 
@@ -163,9 +225,14 @@ def interpolate_cluster_pairs(vertices, F, clusters, t=0.5, workers=1, show_prog
         One model per pair, clusters in order and each cluster's pairs in
         :func:`itertools.combinations` order; P = sum_k C(N_k, 2).
     """
-    tasks, offset = [], 0
+    reused = reused or {}
+    tasks, offset, copies = [], 0, []
     for c, members in enumerate(clusters.members):
         size = len(members)
+        if c in reused:
+            copies.append((offset, reused[c]))
+            offset += size * (size - 1) // 2
+            continue
         for tile in pair_tiles(size):
             i, j = tile[:, 0], tile[:, 1]
             # position of pair (i, j) in combinations(range(size), 2)
@@ -174,6 +241,12 @@ def interpolate_cluster_pairs(vertices, F, clusters, t=0.5, workers=1, show_prog
         offset += size * (size - 1) // 2
     n_pairs = offset
     out = np.empty((n_pairs,) + vertices.shape[1:], dtype=np.float64)
+    for start, block in copies:
+        if block.shape[1:] != vertices.shape[1:]:
+            raise MorphlibError(f"reused pair models have shape {block.shape[1:]}, expected {vertices.shape[1:]}")
+        out[start:start + len(block)] = block
+    if not tasks:
+        return out
     state = (vertices, F, clusters, float(t), interp_kwargs)
     workers = max(1, min(int(workers), len(tasks)))
     if workers == 1:
@@ -232,4 +305,4 @@ def _interpolate_block(task):
     return np.stack([interp.pair(i, j, t) for i, j in block])
 
 
-__all__ = ["UpsampleResult", "upsample_database", "interpolate_cluster_pairs", "ShapeSpaces"]
+__all__ = ["UpsampleResult", "PriorUpsampling", "upsample_database", "interpolate_cluster_pairs", "ShapeSpaces"]

@@ -183,3 +183,37 @@ def test_dead_worker_is_an_error_not_a_hang(monkeypatch):
     V, F = bent_cylinder_database()
     with pytest.raises(MorphlibError, match="worker process died"):
         upsample_database(V, F, show_progress=False, workers=2)
+
+
+def test_prior_upsampling_gives_the_same_models_and_skips_shared_clusters(tmp_path, monkeypatch):
+    from morphlib import results, upsample
+    from morphlib.upsample import PriorUpsampling
+
+    V, F = bent_cylinder_database(angles=[0.0, 0.05, 0.1, 1.2, 1.25, 1.3, 2.4, 2.45], n_around=6, n_along=8)
+    full = upsample_database(V, F, show_progress=False)
+    settings = {"t": 0.5}
+    results.save_upsampled(tmp_path / "full.npz", full, F, np.arange(len(V)), settings)
+    kept = np.array([0, 1, 2, 3, 4, 5, 7])  # one model left out: its cluster changes, the others not
+    alone = upsample_database(V[kept], F, show_progress=False)
+    prior = results.load_prior_upsampling(tmp_path / "full.npz", kept, settings)
+    shared = prior.shared_pairs(alone.clusters)
+    assert 0 < len(shared) < alone.clusters.n_clusters
+    interpolated = []
+    block = upsample._interpolate_block
+    monkeypatch.setattr(upsample, "_interpolate_block", lambda task: interpolated.append(task[0]) or block(task))
+    again = upsample_database(V[kept], F, show_progress=False, prior=prior)
+    # bit for bit what the upsampling alone gives, with only the clusters not shared interpolated
+    assert np.array_equal(again.vertices, alone.vertices) and np.array_equal(again.provenance, alone.provenance)
+    assert set(interpolated) == set(range(alone.clusters.n_clusters)) - set(shared)
+    # other settings, or a prior that is not upsampled, are not reused
+    assert results.load_prior_upsampling(tmp_path / "full.npz", kept, {"t": 0.25}) is None
+    results.save_upsampled(tmp_path / "none.npz", upsample_database(V, F, max_size=2, show_progress=False), F,
+                           np.arange(len(V)), settings)
+    assert results.load_prior_upsampling(tmp_path / "none.npz", kept, settings) is None
+    # the same members with another exemplar (another interpolator) are not shared either
+    exemplars = prior.exemplars.copy()
+    for k, e in enumerate(exemplars):
+        members = np.flatnonzero(prior.labels == prior.labels[e])
+        exemplars[k] = members[members != e][0] if len(members) > 1 else e
+    other = PriorUpsampling(prior.vertices, prior.provenance, prior.labels, exemplars, prior.index)
+    assert not set(other.shared_pairs(alone.clusters)) & {c for c in shared if len(alone.clusters.members[c]) > 1}

@@ -9,6 +9,7 @@ import time
 import numpy as np
 
 from morphlib import defaults, pipeline, results
+from morphlib.errors import MorphlibError
 from morphlib.stages.common import log
 
 
@@ -52,18 +53,32 @@ def variant_database(aligned, experiments_json, variant):
 
 def upsample_database(aligned, experiments_json, dataset, variant, output, summary,
                       max_size=defaults.UPSAMPLE_MAX_SIZE, preference=None, seed=defaults.SEED, interpolation=None,
-                      workers=1):
-    """Sec. 3.2 step 1 on one database variant (pairs interpolated by ``workers`` processes)."""
+                      workers=1, prior=None):
+    """Sec. 3.2 step 1 on one database variant (pairs interpolated by ``workers`` processes).
+    ``prior``: the upsampled full database (same settings), whose clusters shared with this
+    variant are copied instead of interpolated again."""
     database, kept = variant_database(aligned, experiments_json, variant)
+    settings = {"pair_interpolation": pipeline.pair_interpolation(interpolation), "t": 0.5}
     start = time.perf_counter()
+    previous = None
+    if prior:
+        previous = results.load_prior_upsampling(prior, kept, settings)
+        if previous is not None and (previous.index < 0).any():
+            previous = None
+        if previous is not None and not np.array_equal(previous.vertices[previous.index], database.vertices):
+            raise MorphlibError(f"{prior}: its models differ from those of variant {variant} (stale file?)")
     result = pipeline.upsample(database.vertices, database.faces, max_size=max_size, preference=preference,
-                               seed=seed, interpolation=interpolation, workers=workers)
+                               seed=seed, interpolation=interpolation, workers=workers, prior=previous)
     seconds = time.perf_counter() - start
+    if previous is not None and result.clusters is not None:
+        shared = previous.shared_pairs(result.clusters)
+        log(f"variant {variant}: {sum(map(len, shared.values()))} of {len(result.vertices) - len(kept)} pair models "
+            f"({len(shared)} of {result.clusters.n_clusters} clusters) copied from {prior}")
     labels = result.labels if result.labels is not None else np.full(len(kept), -1)
     sizes = np.bincount(labels[labels >= 0]) if (labels >= 0).any() else np.array([], dtype=np.int64)
     log(f"variant {variant}: {len(kept)} models -> {len(result.vertices)} after upsampling "
         f"({len(sizes)} clusters, {seconds:.1f} s)")
-    results.save_upsampled(output, result, database.faces, kept)
+    results.save_upsampled(output, result, database.faces, kept, settings)
     results.save_json(summary, {"dataset": dataset, "variant": variant, "vertices": database.n_vertices,
                                 "models": int(len(kept)),
                                 "models_after_interp": int(len(result.vertices)), "upsampled": bool(result.upsampled),

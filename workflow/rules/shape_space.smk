@@ -21,10 +21,14 @@ rule resolve_experiments:
         "../scripts/resolve_experiments.py"
 
 
+# a fidelity variant (the full database less a few frames) copies the pair models of the clusters
+# it shares with the full database's upsampling instead of interpolating them again
 rule upsample_database:
     input:
         aligned="results/aligned/{dataset}.npz",
         experiments="results/experiments/{dataset}.json",
+        prior=lambda wildcards: (f"results/upsampled/{wildcards.dataset}/full.npz"
+                                 if wildcards.variant.startswith("fidelity-") else []),
     output:
         database="results/upsampled/{dataset}/{variant}.npz",
         summary="results/upsampled/{dataset}/{variant}.json",
