@@ -125,6 +125,7 @@ class DistortionMetrics:
 
     def _prepare_edges(self):
         """The edges, their cotangent weights and rest vectors (on the first edge metric)."""
+        from morphlib import kernels
         from morphlib.geometry import edge_weights
 
         if hasattr(self, "E"):
@@ -137,8 +138,6 @@ class DistortionMetrics:
         self._wsum = float(np.abs(self._w).sum())
         self._e_ref = self.V_ref[self._i] - self.V_ref[self._j]
         self.l_ref = np.linalg.norm(self.V_ref[self.E[:, 0]] - self.V_ref[self.E[:, 1]], axis=1)
-        from morphlib import kernels
-
         self._ring = None
         if kernels.AVAILABLE:  # the directed one-rings of the compiled energy
             indptr, indices, weights = kernels.one_ring_csr(self.E, w, len(self.V_ref))
