@@ -73,7 +73,7 @@ class PairInterpolator:
         return np.stack([self.frame(float(t)) for t in ts])
 
 
-class MemoizedFrames:
+class MemoizedFrames(PairInterpolator):
     """An interpolator whose frames are computed once per time and then reused.
 
     Several baselines that start from the same rotation-aware frames (ARAP and space-time start
@@ -90,7 +90,7 @@ class MemoizedFrames:
         Time spent computing frames so far (the shared cost a user of the frames depends on).
     """
 
-    def __init__(self, interpolator):
+    def __init__(self, interpolator):  # the pair is the interpolator's, already checked
         self.interpolator = interpolator
         self.source, self.target, self.F = interpolator.source, interpolator.target, interpolator.F
         self.seconds = 0.0
@@ -106,10 +106,6 @@ class MemoizedFrames:
             self._frames[t] = np.asarray(self.interpolator.frame(t), dtype=np.float64)
             self.seconds += time.perf_counter() - start
         return self._frames[t].copy()
-
-    def frames(self, ts):
-        """Frames at the times ``ts`` (T,): (T, n, 3) float64."""
-        return PairInterpolator.frames(self, ts)
 
 
 def start_interpolator(start, source, target, F):
