@@ -219,7 +219,7 @@ def cut_interval(p0, p1, p2, d, D0, D1, D2):
     return min(t1, t2), max(t1, t2), max(q0, q1, q2) - min(q0, q1, q2)
 
 
-_cut_interval = cut_interval  # compiled (inlined) by _compile_intersections
+_cut_interval = cut_interval  # the plain function; _compile_intersections binds the compiled one
 
 
 #: the compiled kernels, built by :func:`_compile_local_step` and :func:`_compile_spacetime` on the

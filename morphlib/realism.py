@@ -10,6 +10,7 @@ worst frame are kept, and each method is compared with the best geometric baseli
 
 import time
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 
@@ -142,7 +143,7 @@ def protocol_methods(vertices, F, spaces, variants=("paper", "discrete", "neighb
     methods = {}
     shared = _PairBaselines(vertices, F, baselines, n_frames)
     for name in baselines:
-        methods[name] = (lambda m: lambda a, b: shared(m, a, b))(name)
+        methods[name] = partial(shared, name)
     for variant in variants:
         options, interp = pipeline.variant_options(variant, path_options, interpolation)
 
