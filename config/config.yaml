@@ -64,12 +64,13 @@ interpolation:
 # The visible plausibility protocol (rule evaluate_realism, report realism.md) on every dataset whose
 # `protocols` list realism: even sequence frames form the database, odd ones are held out
 # (procedural: its own held-out set); `pairs_per_class` pairs at each of short, medium and long
-# distance; every path variant beside the geometric baselines.
+# distance; every path variant beside the geometric baselines and, on sequences, the captured
+# motion itself (`captured`: how rough and how volume-true real motion is at the same frame times).
 realism:
   pairs_per_class: 7
   frames: 9
   variants: [paper, discrete, neighbourhood, chain]
-  baselines: [linear, poisson, arap, spacetime]
+  baselines: [linear, poisson, arap, spacetime, captured]
 
 # Evaluation: methods compared on every experiment, and the two protocols on sequence data.
 evaluation:

@@ -22,6 +22,10 @@ DISTANCE_CLASSES = {"short": 0.1, "medium": 0.25, "long": 0.5}
 #: geometric baselines a method is compared with
 GEOMETRIC = ("linear", "poisson", "arap", "spacetime")
 
+#: the captured motion itself between the ends of a pair (sequence datasets): a reference for the
+#: roughness and volume a real motion has at the protocol's frame spacing, never a competitor
+CAPTURED = "captured"
+
 
 @dataclass
 class SequenceSplit:
@@ -121,12 +125,53 @@ def protocol(database, spec, dbar, per_class=7):
     split = split_sequence(first, last)
     exclude = np.setdiff1d(np.arange(database.n_models), split.database)
     return {"variant": "realism", "exclude": exclude.tolist(), "heldout": split.heldout.tolist(),
-            "pairs": [list(p) for p in sequence_pairs(first, last, per_class)]}
+            "sequence": [int(first), int(last)], "pairs": [list(p) for p in sequence_pairs(first, last, per_class)]}
+
+
+def captured_frames(vertices, sequence, a, b, n_frames):
+    """The captured motion from frame ``a`` to frame ``b`` at the times of an ``n_frames`` morph.
+
+    Frame ``k`` is the sequence at time ``a + k (b - a) / (n_frames - 1)``: the Catmull-Rom
+    (cubic Hermite) curve through the captured frames, held-out ones included, with central-
+    difference tangents (one-sided at the ends of ``sequence``). It passes through every captured
+    frame, is C¹ in time (no kinks of its own at the captured frames) and reproduces a motion of
+    constant velocity exactly.
+
+    Parameters
+    ----------
+    vertices : (N, n, 3) float64
+        The aligned full database; frames ``sequence[0]..sequence[1]`` are one motion in order.
+    sequence : (int, int)
+    a, b : int
+        ``sequence[0] <= a < b <= sequence[1]``.
+    n_frames : int
+
+    Returns
+    -------
+    (n_frames, n, 3) float64
+        ``[0]`` is ``vertices[a]`` and ``[-1]`` is ``vertices[b]``, exactly.
+    """
+    first, last = int(sequence[0]), int(sequence[1])
+    if not first <= a < b <= last:
+        raise MorphlibError(f"frames {a}..{b} are not inside the sequence {first}..{last}")
+    times = np.linspace(a, b, int(n_frames))
+    lower = np.minimum(np.floor(times).astype(np.int64), b - 1)
+    u = (times - lower)[:, None, None]
+    p0, p1 = vertices[np.maximum(lower - 1, first)], vertices[lower]
+    p2, p3 = vertices[lower + 1], vertices[np.minimum(lower + 2, last)]
+    # tangents (p2 - p0) / (t2 - t0), one-sided where the sequence ends
+    m1 = (p2 - p0) / (lower + 1 - np.maximum(lower - 1, first))[:, None, None]
+    m2 = (p3 - p1) / (np.minimum(lower + 2, last) - lower)[:, None, None]
+    frames = ((2 * u**3 - 3 * u**2 + 1) * p1 + (u**3 - 2 * u**2 + u) * m1
+              + (3 * u**2 - 2 * u**3) * p2 + (u**3 - u**2) * m2)
+    frames[0], frames[-1] = vertices[a], vertices[b]
+    return frames
 
 
 def protocol_methods(vertices, F, spaces, variants=("paper", "discrete", "neighbourhood", "chain"),
-                     baselines=GEOMETRIC, n_frames=9, interpolation=None, path_options=None):
-    """The methods of :func:`run_pairs`: geometric baselines and the data-driven path variants.
+                     baselines=GEOMETRIC, n_frames=9, interpolation=None, path_options=None, sequence=None):
+    """The methods of :func:`run_pairs`: geometric baselines, the data-driven path variants and,
+    when ``baselines`` names :data:`CAPTURED` and ``sequence`` is given, the captured motion.
 
     Parameters
     ----------
@@ -137,13 +182,19 @@ def protocol_methods(vertices, F, spaces, variants=("paper", "discrete", "neighb
     interpolation, path_options : dict, optional
         Shared by all variants (a variant's own ``time_spacing`` and ``local_spaces`` apply unless
         given here).
+    sequence : (int, int), optional
+        First and last frame of the motion (the protocol's ``sequence``): :func:`captured_frames`.
     """
     from morphlib import pipeline
 
     methods = {}
-    shared = _PairBaselines(vertices, F, baselines, n_frames)
-    for name in baselines:
+    geometric = [name for name in baselines if name != CAPTURED]
+    shared = _PairBaselines(vertices, F, geometric, n_frames)
+    for name in geometric:
         methods[name] = partial(shared, name)
+    if CAPTURED in baselines and sequence is not None:
+        # the captured frames strictly between the ends count as its references
+        methods[CAPTURED] = lambda a, b: (captured_frames(vertices, sequence, a, b, n_frames), b - a - 1)
     for variant in variants:
         options, interp = pipeline.variant_options(variant, path_options, interpolation)
 
@@ -242,6 +293,15 @@ def run_pairs(vertices, F, pairs, heldout, methods, n_frames=9, say=print, ratio
                                                     for r in rows[-len(methods):]))
     table = pd.DataFrame(rows)
     return add_ratios(table) if ratios else table
+
+
+def read_tables(paths):
+    """The protocol tables (CSV files of :func:`run_pairs` rows) as one DataFrame; tables without
+    rows (the captured motion of a dataset that is not a sequence) add nothing."""
+    import pandas as pd
+
+    tables = [pd.read_csv(p) for p in paths]
+    return pd.concat([t for t in tables if len(t)] or tables[:1], ignore_index=True)
 
 
 def add_ratios(table):

@@ -231,3 +231,64 @@ def test_protocol_on_a_bending_sequence_data_driven_beats_linear(sequence):
     ours = table[table["method"] == "discrete"]
     assert (ours["mean_ratio"] < 1.0).all() and (ours["n_references"] > 0).all()
     assert {"roughness", "volume_change", "conformal"} <= set(table.columns)
+
+
+# ---------------------------------------------------------------------------- captured motion
+def test_captured_frames_pass_through_the_captured_frames_and_reproduce_a_quadratic_motion():
+    rng = np.random.default_rng(3)
+    A, D, E = rng.normal(size=(3, 20, 3))
+    t = np.arange(11.0)[:, None, None]
+    quadratic = A + t * D + t**2 * E
+    frames = realism.captured_frames(quadratic, (0, 10), 2, 6, 9)
+    times = np.linspace(2, 6, 9)[:, None, None]
+    # central-difference tangents are exact for a quadratic, so the cubic Hermite reproduces it
+    np.testing.assert_allclose(frames, A + times * D + times**2 * E, rtol=0, atol=1e-12)
+    assert np.array_equal(frames[0], quadratic[2]) and np.array_equal(frames[-1], quadratic[6])
+    # a constant-velocity motion, up to the ends of the sequence (one-sided tangents)
+    straight = realism.captured_frames(A + t * D, (0, 10), 0, 10, 21)
+    np.testing.assert_allclose(straight, A + np.linspace(0, 10, 21)[:, None, None] * D, rtol=0, atol=1e-12)
+
+
+def test_captured_frames_at_whole_times_are_the_captured_poses_and_stay_inside_the_sequence(sequence):
+    V, _ = sequence
+    frames = realism.captured_frames(V, (0, 12), 4, 10, 7)      # times 4, 5, ..., 10
+    np.testing.assert_allclose(frames, V[4:11], rtol=0, atol=1e-13)
+    with pytest.raises(realism.MorphlibError, match="not inside the sequence 0..12"):
+        realism.captured_frames(V, (0, 12), 8, 14, 5)
+
+
+def test_protocol_runs_the_captured_motion_as_a_reference_not_a_baseline(sequence):
+    V, F = sequence
+    split = realism.split_sequence(0, 12)
+    methods = realism.protocol_methods(V, F, {}, [], ["linear", realism.CAPTURED], n_frames=7, sequence=(0, 12))
+    table = realism.run_pairs(V, F, [(0, 12, "long"), (2, 8, "short")], V[split.heldout], methods, n_frames=7,
+                              say=lambda *_: None)
+    captured = table[table["method"] == realism.CAPTURED]
+    # a captured frame at an odd time is a held-out pose: distance 0 at (0, 12)'s every other frame
+    assert captured["mean"].iloc[0] < 0.5 * table[table["method"] == "linear"]["mean"].iloc[0]
+    assert list(captured["n_references"]) == [11, 5]
+    # the ratios are to the geometric methods only: linear stays at 1 although captured is closer
+    np.testing.assert_allclose(table[table["method"] == "linear"]["mean_ratio"], 1.0)
+    # without a sequence (a procedural held-out set) there is no captured motion
+    assert realism.CAPTURED not in realism.protocol_methods(V, F, {}, [], ["linear", realism.CAPTURED])
+
+
+def test_realism_report_sets_the_targets_beside_the_captured_motion(tmp_path):
+    import pandas as pd
+
+    from morphlib.stages.report import realism_tables
+
+    rows = []
+    for source, target in ((0, 8), (2, 10)):
+        for method, mean, rough, volume in (("linear", 2.0, 0.01, 0.002), ("poisson", 1.5, 0.1, 0.001),
+                                            ("chain", 0.6, 0.5, 0.003), ("captured", 0.1, 1.0, 0.004)):
+            rows.append({"dataset": "seq", "source": source, "target": target, "distance_class": "short",
+                         "method": method, "mean": mean, "worst": mean, "n_references": 1, "seconds": 0.0,
+                         "roughness": rough, "volume_change": volume, "conformal": 0.0})
+    path = tmp_path / "seq.csv"
+    realism.add_ratios(pd.DataFrame(rows)).to_csv(path, index=False)
+    md, lines = realism_tables([str(path)], "chain")
+    checks = md.split("## Targets")[1]
+    assert "| seq | roughness_ratio_rot |  | 5 |  | 10 |" in checks
+    assert "| seq | volume_ratio | <= 1.5 | 3 | **missed** | 4 |" in checks
+    assert "captured motion itself has 10x the roughness" in lines[0] and "`chain`: 5x" in lines[0]

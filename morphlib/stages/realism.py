@@ -36,9 +36,12 @@ def evaluate_realism_methods(aligned, experiments_json, spaces, dataset, methods
             log(f"{variant}: {space_dbs[variant].n_models} models in {len(space_dbs[variant].exemplars)} spaces")
     protocol = realism.protocol_methods(database.vertices, database.faces, space_dbs, variants,
                                         [m for m in methods if m not in variants], n_frames, interpolation,
-                                        pipeline.split_path_config(path_options)[1])
+                                        pipeline.split_path_config(path_options)[1], setup.get("sequence"))
+    if realism.CAPTURED in methods and realism.CAPTURED not in protocol:
+        log(f"{dataset}: no captured motion (the held-out poses are not a sequence): its table has no rows")
     table = realism.run_pairs(database.vertices, database.faces, [tuple(p) for p in setup["pairs"]], heldout,
-                              {m: protocol[m] for m in methods}, n_frames=n_frames, say=log, ratios=False)
+                              {m: protocol[m] for m in methods if m in protocol}, n_frames=n_frames, say=log,
+                              ratios=False)
     table.insert(0, "dataset", dataset)
     for method, output in zip(methods, outputs):
         results.save_table(output, table[table["method"] == method].reset_index(drop=True), sep=",")
@@ -47,9 +50,7 @@ def evaluate_realism_methods(aligned, experiments_json, spaces, dataset, methods
 def summarise_realism(tables, dataset, output, summary):
     """The protocol table of one dataset: every method's rows with the ratios to the best
     geometric method of each pair, and the medians."""
-    import pandas as pd
-
-    table = realism.add_ratios(pd.concat([pd.read_csv(t) for t in tables], ignore_index=True))
+    table = realism.add_ratios(realism.read_tables(tables))
     medians = realism.summarise(table)
     log(medians.to_string(index=False))
     results.save_table(output, table, sep=",")
@@ -59,9 +60,7 @@ def summarise_realism(tables, dataset, output, summary):
 
 def plot_realism(tables, figure):
     """Box plots of the per-pair ratios to the best geometric baseline, per method and dataset."""
-    import pandas as pd
-
     from morphlib.figures import plot_realism_boxes
 
-    plot_realism_boxes(pd.concat([pd.read_csv(t) for t in tables], ignore_index=True), figure)
+    plot_realism_boxes(realism.read_tables(tables), figure)
     log(f"wrote {figure}")

@@ -142,9 +142,9 @@ def realism_tables(tables, default_variant):
     default_variant : str
         The configured path variant, judged against the targets.
     """
-    from morphlib.realism import GEOMETRIC
+    from morphlib.realism import CAPTURED, GEOMETRIC, read_tables
 
-    table = pd.concat([pd.read_csv(t) for t in tables], ignore_index=True)
+    table = read_tables(tables)
     pair = ["dataset", "source", "target"]
     geometric = table[table["method"].isin(GEOMETRIC)]
     best_rough = geometric.groupby(pair)["roughness"].min().rename("best_roughness").reset_index()
@@ -160,29 +160,43 @@ def realism_tables(tables, default_variant):
     grid = cells.pivot(index="method", columns="dataset", values="cell").reindex(
         list(dict.fromkeys(table["method"])))
     grid = grid.reset_index()
+
+    def volume_ratio(row, poisson):
+        # volume change beyond the ends against Poisson's (0 / 0 counts as equal)
+        p_volume = poisson.iloc[0]["volume_change"] if not poisson.empty else np.nan
+        return (1.0 if row["volume_change"] <= 1e-12 and p_volume <= 1e-12 else
+                row["volume_change"] / p_volume if p_volume > 0 else np.inf)
+
+    def measures(row, poisson):
+        return {"mean_ratio": row["mean_ratio"], "worst_ratio": row["worst_ratio"],
+                "roughness_ratio": row["roughness_ratio"], "roughness_ratio_rot": row["roughness_ratio_rot"],
+                "volume_ratio": volume_ratio(row, poisson)}
+
     lines, checks = [], []
     for dataset, part in medians.groupby("dataset", sort=False):
         row = part[part["method"] == default_variant]
         poisson = part[part["method"] == "poisson"]
         if row.empty:
             continue
-        row = row.iloc[0]
-        # volume change beyond the ends against Poisson's (0 / 0 counts as equal)
-        p_volume = poisson.iloc[0]["volume_change"] if not poisson.empty else np.nan
-        volume_ratio = (1.0 if row["volume_change"] <= 1e-12 and p_volume <= 1e-12 else
-                        row["volume_change"] / p_volume if p_volume > 0 else np.inf)
-        measured = {"mean_ratio": row["mean_ratio"], "worst_ratio": row["worst_ratio"],
-                    "roughness_ratio": row["roughness_ratio"], "volume_ratio": volume_ratio}
+        measured = measures(row.iloc[0], poisson)
+        captured = part[part["method"] == CAPTURED]
+        motion = measures(captured.iloc[0], poisson) if not captured.empty else {}
         for key, target in REALISM_TARGETS.items():
             value = measured[key]
             verdict = "n/a" if not np.isfinite(value) else ("met" if value <= target else "**missed**")
             checks.append({"dataset": dataset, "measure": key, "target": f"<= {target}", "measured": value,
-                           "verdict": verdict})
+                           "verdict": verdict, CAPTURED: motion.get(key, np.nan)})
+        if motion:
+            checks.append({"dataset": dataset, "measure": "roughness_ratio_rot", "target": "", "measured":
+                           measured["roughness_ratio_rot"], "verdict": "", CAPTURED: motion["roughness_ratio_rot"]})
         missed = [c["measure"] for c in checks if c["dataset"] == dataset and c["verdict"] == "**missed**"]
         lines.append(f"- `{dataset}`: the default path variant (`{default_variant}`) is at a median "
-                     f"{row['mean_ratio']:.3f} (mean frame) and {row['worst_ratio']:.3f} (worst frame) of the best "
-                     "geometric method's distance to held-out real poses; "
-                     + (f"targets missed: {', '.join(missed)}." if missed else "every target met."))
+                     f"{row.iloc[0]['mean_ratio']:.3f} (mean frame) and {row.iloc[0]['worst_ratio']:.3f} (worst "
+                     "frame) of the best geometric method's distance to held-out real poses; "
+                     + (f"targets missed: {', '.join(missed)}." if missed else "every target met.")
+                     + (f" The captured motion itself has {motion['roughness_ratio_rot']:.3g}x the roughness of "
+                        f"the smoothest rotation-aware method (`{default_variant}`: "
+                        f"{measured['roughness_ratio_rot']:.3g}x)." if motion else ""))
     md = ("# Realism: the visible plausibility protocol\n\nEven frames of each sequence form the database, odd "
           "frames are held out (the procedural database keeps its own held-out set). Per pair, the distance of the "
           "in-between frames to the nearest held-out real pose is divided by that of the best geometric method "
@@ -192,7 +206,14 @@ def realism_tables(tables, default_variant):
           "smoothest geometric method's of the pair. That is nearly always linear interpolation, whose frames move "
           "at constant velocity along a straight line and so have a roughness near 0 by construction; "
           "`roughness_ratio_rot` compares with the smoothest rotation-aware method (Poisson, ARAP, space-time) "
-          "instead. `volume_change`, `conformal`: worst excess beyond the end shapes.\n\n" + to_markdown(medians) + f"\n## Targets of the default variant (`{default_variant}`)\n\n"
+          "instead. `volume_change`, `conformal`: worst excess beyond the end shapes. `captured` (sequence "
+          "datasets) is the recorded motion between the ends of each pair, at the same times as the morphs' frames "
+          "(a C¹ cubic through the captured frames, held-out ones included): not a method but the yardstick of "
+          "how rough real motion is at this frame spacing and how much its volume varies. Its distance ratios "
+          "are low because its frames at odd times are held-out poses.\n\n" + to_markdown(medians)
+          + f"\n## Targets of the default variant (`{default_variant}`)\n\n`captured`: the same measure "
+          "for the captured motion (`roughness_ratio_rot`: against the smoothest rotation-aware method; no "
+          "target).\n\n"
           + to_markdown(pd.DataFrame(checks)) + "\n![](figures/realism.png)\n")
     return md, lines
 

@@ -27,7 +27,8 @@ def main(argv=None):
     parser.add_argument("--frames", type=int, default=9)
     parser.add_argument("--per-class", type=int, default=7)
     parser.add_argument("--variants", default="paper,discrete,neighbourhood")
-    parser.add_argument("--baselines", default="linear,poisson,arap,spacetime")
+    parser.add_argument("--baselines", default="linear,poisson,arap,spacetime,captured",
+                        help="captured: the recorded motion itself, on sequences")
     parser.add_argument("--interpolation", default="{}", help="JSON options of the interpolator (all variants)")
     parser.add_argument("--suffix", default="", help="appended to the variant names in the table")
     parser.add_argument("--scalable", nargs="?", const="only", choices=("only", "both"), default=None,
@@ -82,7 +83,7 @@ def main(argv=None):
                 f"({time.perf_counter() - start:.1f} s: upsampling {space_db.upsample_s:.1f} s, "
                 f"clusters {space_db.cluster_s:.1f} s)")
         own = realism.protocol_methods(aligned, database.faces, spaces, variants, baselines if not methods else (),
-                                       args.frames, json.loads(args.interpolation))
+                                       args.frames, json.loads(args.interpolation), sequence=setup.get("sequence"))
         tag = "_scalable" if kind == "scalable" and args.scalable == "both" else ""
         methods.update({name + (tag + args.suffix if name in variants else ""): m for name, m in own.items()})
     table = realism.run_pairs(aligned, database.faces, [tuple(p) for p in setup["pairs"]], heldout, methods,

@@ -4,7 +4,7 @@ from pathlib import Path
 
 from morphlib.experiments import experiment_names, variant_names
 from morphlib.pipeline import METHODS
-from morphlib.realism import GEOMETRIC
+from morphlib.realism import CAPTURED, GEOMETRIC
 
 
 def _resolve_datasets():
@@ -68,8 +68,9 @@ EVALUATED_METHODS = list(config["evaluation"]["methods"])
 ALL_BASELINES = [m for m in METHODS if m != "datadriven"]
 #: the baselines among them compared on every experiment (rule morph_baselines makes them together)
 BASELINE_METHODS = [m for m in EVALUATED_METHODS if m in ALL_BASELINES]
-#: the realism protocol's geometric baselines (rule evaluate_realism_baselines runs them together)
-REALISM_BASELINES = [m for m in config["realism"]["baselines"] if m in GEOMETRIC]
+#: the realism protocol's geometric baselines and the captured motion (rule
+#: evaluate_realism_baselines runs them together)
+REALISM_BASELINES = [m for m in config["realism"]["baselines"] if m in GEOMETRIC + (CAPTURED,)]
 
 
 wildcard_constraints:

@@ -121,8 +121,9 @@ properties:
         items: {type: string, enum: [paper, discrete, neighbourhood, chain]}
         uniqueItems: true
       baselines:
+        description: methods beside the path variants; `captured` is the recorded motion itself (sequence datasets), a yardstick rather than a competitor
         type: array
-        items: {type: string, enum: [linear, poisson, arap, spacetime, morphomatics-dcm, morphomatics-fcm]}
+        items: {type: string, enum: [linear, poisson, arap, spacetime, captured, morphomatics-dcm, morphomatics-fcm]}
         minItems: 1
         uniqueItems: true
       optional_baselines:
