@@ -292,3 +292,15 @@ def test_realism_report_sets_the_targets_beside_the_captured_motion(tmp_path):
     assert "| seq | roughness_ratio_rot |  | 5 |  | 10 |" in checks
     assert "| seq | volume_ratio | <= 1.5 | 3 | **missed** | 4 |" in checks
     assert "captured motion itself has 10x the roughness" in lines[0] and "`chain`: 5x" in lines[0]
+
+
+def test_tables_without_rows_add_nothing(tmp_path):
+    import pandas as pd
+
+    header = "dataset,source,target,distance_class,method,mean,worst\n"
+    (tmp_path / "linear.csv").write_text(header + "d,0,4,short,linear,1.0,2.0\n")
+    (tmp_path / "captured.csv").write_text(header)
+    table = realism.read_tables([tmp_path / "linear.csv", tmp_path / "captured.csv"])
+    assert list(table["method"]) == ["linear"] and table["mean"].dtype == np.float64
+    assert realism.read_tables([tmp_path / "captured.csv"]).empty
+    assert isinstance(table, pd.DataFrame)
