@@ -405,6 +405,7 @@ def plot_realism_boxes(table, path, dpi=100):
     """Box plots of the visible plausibility protocol: per dataset (one column each; rows: mean and
     worst in-between frame), the per-pair ratio of every method's distance to the nearest held-out
     real pose over the best geometric baseline's. Below the dashed line at 1: closer to real poses.
+    The captured motion (:data:`morphlib.realism.CAPTURED`), where a dataset has it, is drawn in grey.
 
     Parameters
     ----------
@@ -412,16 +413,24 @@ def plot_realism_boxes(table, path, dpi=100):
         Rows of :func:`morphlib.realism.run_pairs` with a ``dataset`` column.
     path : str
     """
+    from morphlib.realism import CAPTURED
+
     datasets = list(dict.fromkeys(table["dataset"]))
     methods = list(dict.fromkeys(table["method"]))
     fig = _new_figure(1.5 + 0.5 * len(methods) * len(datasets), 6.6, dpi)
     for col, dataset in enumerate(datasets):
         part = table[table["dataset"] == dataset]
         pairs = len(part[["source", "target"]].drop_duplicates())
+        shown = [m for m in methods if (part["method"] == m).any()]
         for row, (key, label) in enumerate((("mean_ratio", "mean frame"), ("worst_ratio", "worst frame"))):
             ax = fig.add_subplot(2, len(datasets), row * len(datasets) + col + 1)
-            ax.boxplot([part.loc[part["method"] == m, key].dropna().to_numpy() for m in methods])
-            ax.set_xticks(range(1, len(methods) + 1), methods, rotation=60, ha="right", fontsize=8)
+            boxes = ax.boxplot([part.loc[part["method"] == m, key].dropna().to_numpy() for m in shown],
+                               patch_artist=True)
+            for method, box in zip(shown, boxes["boxes"]):
+                # the captured motion is the yardstick, not a competitor
+                box.set(facecolor="0.85" if method == CAPTURED else "white")
+            ax.set_xticks(range(1, len(shown) + 1), [f"{m} (real)" if m == CAPTURED else m for m in shown],
+                          rotation=60, ha="right", fontsize=8)
             ax.axhline(1.0, color="0.5", lw=0.8, ls="--")
             ax.set_title(f"{dataset} ({pairs} pairs): {label}", fontsize=9)
             if col == 0:
