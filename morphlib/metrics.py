@@ -400,12 +400,33 @@ def trajectory_smoothness(frames, scale=None):
     return float(np.linalg.norm(acc, axis=2).mean() / scale)
 
 
+def align_consecutive(frames):
+    """Each frame moved rigidly (Kabsch, no scale, no reflection) onto the previous *aligned*
+    frame: ``Y_0 = X_0``, ``Y_k = R_k X_k + t_k`` (:func:`morphlib.align.procrustes`).
+
+    Parameters
+    ----------
+    frames : (K, n, 3) float64
+
+    Returns
+    -------
+    (K, n, 3) float64
+    """
+    from morphlib.align import procrustes
+
+    Y = np.empty_like(frames)
+    Y[0] = frames[0]
+    for k in range(1, len(frames)):
+        R, t = procrustes(frames[k], Y[k - 1])
+        Y[k] = frames[k] @ R.T + t
+    return Y
+
+
 def normalised_roughness(frames, rtol=1e-9):
     """Roughness of a morph after removing rigid motion, per unit path length.
 
-    Each frame is first moved rigidly (Kabsch, no scale, no reflection) onto the previous
-    *aligned* frame, ``Y_0 = X_0``, ``Y_k = R_k X_k + t_k`` (:func:`morphlib.align.procrustes`),
-    so that whole-body rotation and translation do not count. Then
+    Each frame is first moved rigidly onto the previous *aligned* frame
+    (:func:`align_consecutive`), so that whole-body rotation and translation do not count. Then
 
         roughness = sum_k ||Y_{k+1} - 2 Y_k + Y_{k-1}|| / sum_k ||Y_{k+1} - Y_k||
 
@@ -433,17 +454,11 @@ def normalised_roughness(frames, rtol=1e-9):
     float
         ``>= 0``; 0 for fewer than 3 frames.
     """
-    from morphlib.align import procrustes
-
     frames = _check_stack(frames, "frames")
     K = len(frames)
     if K < 3:
         return 0.0
-    Y = np.empty_like(frames)
-    Y[0] = frames[0]
-    for k in range(1, K):
-        R, t = procrustes(frames[k], Y[k - 1])
-        Y[k] = frames[k] @ R.T + t
+    Y = align_consecutive(frames)
     length = np.linalg.norm(np.diff(Y, axis=0).reshape(K - 1, -1), axis=1).sum()
     acc = np.linalg.norm((Y[2:] - 2.0 * Y[1:-1] + Y[:-2]).reshape(K - 2, -1), axis=1).sum()
     size = np.linalg.norm(Y[0] - Y[0].mean(axis=0))

@@ -5,7 +5,7 @@
 
 For every pair of the visible plausibility protocol (:mod:`morphlib.realism`) the frames of a path
 variant (default ``chain``) are aligned one onto the previous, as the roughness metric does
-(:func:`morphlib.metrics.normalised_roughness`), and smoothed with a weight ``lam``::
+(:func:`morphlib.metrics.align_consecutive`), and smoothed with a weight ``lam``::
 
     min_Y  sum_k ||Y_k - X_k||^2 + lam * sum_k ||Y_{k+1} - 2 Y_k + Y_{k-1}||^2,   ends fixed
 
@@ -56,11 +56,11 @@ def main(argv=None):
     import pandas as pd
 
     from morphlib import pipeline, realism, results
-    from morphlib.align import align_database, procrustes
+    from morphlib.align import align_database
     from morphlib.database import load_database
     from morphlib.distance import distance_matrix
     from morphlib.geometry import bounding_box_diagonal
-    from morphlib.metrics import ShapePool, normalised_roughness
+    from morphlib.metrics import ShapePool, align_consecutive, normalised_roughness
 
     def say(message):
         print(message, file=sys.stderr, flush=True)
@@ -89,10 +89,7 @@ def main(argv=None):
         if (a, b) not in best.index:
             raise SystemExit(f"{args.tables}: no geometric rows for the pair {a}->{b}")
         frames, n_refs = methods[args.variant](a, b)
-        Y = frames.copy()
-        for k in range(1, len(Y)):
-            R, t = procrustes(Y[k], Y[k - 1])
-            Y[k] = Y[k] @ R.T + t
+        Y = align_consecutive(frames)
         scale = bounding_box_diagonal(V[a])
         for lam in (float(w) for w in args.weights.split(",")):
             Z = smooth_in_time(Y, lam)
