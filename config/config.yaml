@@ -69,8 +69,17 @@ interpolation:
 realism:
   pairs_per_class: 7
   frames: 9
-  variants: [paper, discrete, neighbourhood, chain]
+  variants: [paper, discrete, neighbourhood, chain, follow]
   baselines: [linear, poisson, arap, spacetime, captured]
+  # the protocols that see motion (rule evaluate_protocol, report protocols.md): sparse (every 4th
+  # frame in the database), gap (the real motion between the ends and 2 frames around it removed:
+  # the morph against the real frames and their timing), cross (the database is another recording
+  # of the character: the catalogue entry's realism.cross; the procedural database: the pair's whole
+  # action held out). The paper run (config/paper.yaml) takes 21 pairs and every variant.
+  protocols: [sparse, gap, cross]
+  protocol_pairs: 8
+  protocol_per_class: 3
+  protocol_variants: [follow, chain]
 
 # Evaluation: methods compared on every experiment, and the two protocols on sequence data.
 evaluation:
@@ -144,7 +153,7 @@ catalogue:
       - {name: gallop_06_12, source: 6, target: 12}
       - {name: gallop_15_23, source: 15, target: 23}
     protocols: [plausibility, fidelity, realism]
-    realism: {sequence: [1, 24]}   # one gallop cycle
+    realism: {sequence: [1, 24], cross: sumner_horse_poses}   # one gallop cycle; the cross protocol: another recording
   vlasic_samba:
     path: vlasic_samba/vlasic_samba.npz
     up: "y"

@@ -25,3 +25,10 @@ path:
 #   --config 'realism={optional_baselines: [morphomatics-dcm, morphomatics-fcm]}'
 evaluation:
   optional_methods: [morphomatics-dcm, morphomatics-fcm]
+
+# The motion-aware realism protocols with 21 pairs each and the variants without upsampling (the
+# paper variant's upsampling would run once per pair of the gap and cross protocols).
+realism:
+  protocol_pairs: 21
+  protocol_per_class: 7
+  protocol_variants: [follow, chain, discrete, neighbourhood]

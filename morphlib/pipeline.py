@@ -76,6 +76,18 @@ class ShapeSpaceDatabase:
         return len(self.vertices)
 
     @property
+    def spacing(self):
+        """The database's resolution (:func:`morphlib.follow.database_spacing`) of the models."""
+        if getattr(self, "_spacing", None) is None:
+            from morphlib.follow import database_spacing
+
+            K = self.finder.K
+            d = np.diag(K)
+            dbar = np.sqrt(np.maximum(d[:, None] + d[None, :] - 2.0 * K, 0.0) / self.finder.n)
+            self._spacing = database_spacing(dbar)
+        return self._spacing
+
+    @property
     def finder(self):
         """The :class:`~morphlib.path.ReferencePathFinder` of these spaces (Gram matrix computed once),
         or the :class:`~morphlib.path.SparseReferencePathFinder` on ``graph`` when it is set."""
@@ -238,11 +250,17 @@ class TransferredReferences:
         N̂_S, the references transferred onto the input, N̂_T (aligned onto N̂_S).
     transfer_from : list of str
         Per intermediate reference, "source" or "target": the end it was transferred from.
+    times : (R,) float64 or None
+        The references' times, when the path variant sets them (:class:`PlannedPath`).
+    interpolation : dict
+        Interpolation options of the plan (:class:`PlannedPath`).
     """
 
     path: object = field(repr=False)
     transferred: np.ndarray = field(repr=False)
     transfer_from: list = field(default_factory=list)
+    times: object = None
+    interpolation: dict = field(default_factory=dict)
 
 
 def describe_references(path, provenance=None):
@@ -357,6 +375,11 @@ PATH_VARIANTS = {
     # default 0.615 -> 0.566, samba 0.322 -> 0.218, pjump 0.291 -> 0.204, horse 0.646 unchanged)
     "chain": {"spaces": "originals", "local_spaces": False, "edge_power": 2.0, "rigid": False, "place": True,
               "interpolation": {**REALISM_INTERPOLATION, "time_spacing": "uniform"}},
+    # the geometric ARAP morph's route, its frames pulled to the real poses next to it, in its
+    # order and at its times (morphlib.follow): no detour, no reversed cycle, the geometric morph
+    # where no pose lies near it
+    "follow": {"spaces": "originals", "local_spaces": False, "follow": {"radius": 1.0, "trust": 2.3},
+               "rigid": False, "place": False, "interpolation": {**REALISM_INTERPOLATION, "time_spacing": "uniform"}},
 }
 
 
@@ -637,8 +660,14 @@ def rigid_references(path, space_db, F, lam=defaults.FIT_LAMBDA):
     return refs
 
 
-def interpolate(references, F, n_frames=defaults.N_FRAMES, interpolation=None, path=None, show_progress=False):
+def interpolate(references, F, n_frames=defaults.N_FRAMES, interpolation=None, path=None, show_progress=False,
+                times=None):
     """Sec. 3.4: frames guided by ``references (R, n, 3)`` (source first, target last).
+
+    ``times (R,)``: the references' times (default: the interpolation's ``time_spacing``). With
+    ``interpolation["start"] == "geometric"`` every frame starts from the geometric ARAP morph
+    between the ends (:class:`morphlib.baselines.arap.ARAPInterpolator`) at its time; with no
+    intermediate reference the frames are that morph's.
 
     Returns
     -------
@@ -651,18 +680,37 @@ def interpolate(references, F, n_frames=defaults.N_FRAMES, interpolation=None, p
 
     check_frames(n_frames)
     start = time.perf_counter()
-    interpolator = ReferenceGuidedInterpolator(references, F, **(interpolation or {}))
-    times = np.linspace(0.0, 1.0, int(n_frames))
-    steps = progress(times, desc="interpolating frames") if show_progress else times
-    frames = np.stack([interpolator.frame(t) for t in steps])
-    timings = {"factor_s": float(interpolator.factor_s), "iteration_s": interpolator.mean_iteration_s,
+    options = dict(interpolation or {})
+    geometric = None
+    if options.get("start") == "geometric":
+        from morphlib.baselines.arap import ARAPInterpolator
+
+        del options["start"]
+        geometric = ARAPInterpolator(references[0], references[-1], F, align=False)
+    frame_times = np.linspace(0.0, 1.0, int(n_frames))
+    steps = progress(frame_times, desc="interpolating frames") if show_progress else frame_times
+    interpolator = None
+    if geometric is not None and len(references) == 2:
+        frames = geometric.frames(frame_times)
+        reference_times = np.array([0.0, 1.0])
+    else:
+        if times is not None:
+            options["times"] = np.asarray(times, dtype=np.float64)
+        interpolator = ReferenceGuidedInterpolator(references, F, **options)
+        frames = np.stack([interpolator.frame(t, start=None if geometric is None else geometric.frame(t))
+                           for t in steps])
+        reference_times = np.asarray(interpolator.times, dtype=np.float64)
+    if geometric is not None:  # the ends exactly as given
+        frames[0], frames[-1] = references[0], references[-1]
+    timings = {"factor_s": float(interpolator.factor_s) if interpolator else 0.0,
+               "iteration_s": interpolator.mean_iteration_s if interpolator else 0.0,
                "interpolation_s": time.perf_counter() - start}
     if path is not None:
         timings = {"path_s": float(path.time_s), **timings}
-    return MorphResult(frames=frames, times=times, method="datadriven", references=np.asarray(references),
-                       reference_times=np.asarray(interpolator.times, dtype=np.float64), path=path,
-                       displacement=[list(record.displacement) for record in interpolator.history],
-                       timings=timings, iterations=interpolator.iterations_used)
+    return MorphResult(frames=frames, times=frame_times, method="datadriven", references=np.asarray(references),
+                       reference_times=reference_times, path=path,
+                       displacement=[list(r.displacement) for r in interpolator.history] if interpolator else [],
+                       timings=timings, iterations=interpolator.iterations_used if interpolator else [])
 
 
 def baseline(method, source, target, F, n_frames=defaults.N_FRAMES):
@@ -727,15 +775,79 @@ def baselines(methods, source, target, F, n_frames=defaults.N_FRAMES):
     return out
 
 
+@dataclass
+class PlannedPath:
+    """The references of a path variant between two shapes (:func:`plan_path`).
+
+    Attributes
+    ----------
+    path : morphlib.path.PathResult
+    references : (R, n, 3) float64
+        Source first and target last.
+    times : (R,) float64 or None
+        Their times, when the variant sets them (None: the interpolation's ``time_spacing``).
+    interpolation : dict
+        Interpolation options the plan sets over the variant's (``start="geometric"``: every frame
+        starts from the geometric ARAP morph between the ends).
+    followed : bool
+        The references follow the geometric morph (``follow`` variant, route not covered by data).
+    """
+
+    path: object
+    references: np.ndarray
+    times: object = None
+    interpolation: dict = field(default_factory=dict)
+    followed: bool = False
+
+
+def plan_path(space_db, source, target, F, variant=defaults.PATH_VARIANT, path_options=None,
+              n_frames=defaults.N_FRAMES):
+    """Sec. 3.3 as the path variant does it: :func:`find_path` and :func:`variant_references`, or,
+    for ``follow``, the ``chain`` path when its first and last steps are within ``trust`` times
+    the database's own spacing (:attr:`ShapeSpaceDatabase.spacing`: the data covers the route
+    from the ends), else the references along the geometric morph
+    (:func:`morphlib.follow.follow_references`, sampled at the ``n_frames`` frame times).
+
+    Returns
+    -------
+    PlannedPath
+    """
+    spec = variant_spec(variant)
+    options, _ = variant_options(variant, path_options)
+    if "follow" not in spec:
+        path = find_path(space_db, source, target, **options)
+        return PlannedPath(path, variant_references(path, space_db, F, variant))
+    from morphlib.follow import follow_references
+    from morphlib.path import PathResult
+
+    follow = {**spec["follow"], **options.pop("follow", {})}
+    options.pop("local_spaces", None)
+    chain_options, _ = variant_options("chain", options)
+    path = find_path(space_db, source, target, **chain_options)
+    steps = np.sqrt(((path.references[1:] - path.references[:-1]) ** 2).sum(-1).mean(-1))
+    spacing = space_db.spacing
+    if max(steps[0], steps[-1]) <= follow["trust"] * spacing:
+        return PlannedPath(path, variant_references(path, space_db, F, "chain"))
+    start = time.perf_counter()
+    followed = follow_references(space_db.vertices, source, target, F, samples=max(int(n_frames), 3),
+                                 radius=float(follow["radius"]), spacing=spacing)
+    members = followed.members
+    path = PathResult(references=followed.references, clusters=np.asarray(space_db.labels)[members],
+                      members=[np.array([m]) for m in members], weights=[np.ones(1) for _ in members],
+                      lengths=np.zeros(1), paths=[tuple(members.tolist())], iterations=0, converged=True,
+                      time_s=path.time_s + time.perf_counter() - start, solver="follow", local_spaces=False)
+    return PlannedPath(path, followed.references, followed.times, {"start": "geometric"}, followed=True)
+
+
 def guided_morph(space_db, source, target, F, n_frames=defaults.N_FRAMES, variant=defaults.PATH_VARIANT,
                  path_options=None, interpolation=None, show_progress=False):
-    """The data-driven morph of a path variant: :func:`find_path` in the variant's spaces,
-    :func:`variant_references`, :func:`interpolate`. ``space_db`` holds the variant's spaces
-    (:func:`variant_spaces` or :func:`variant_space_db`). Returns a MorphResult."""
-    options, interp = variant_options(variant, path_options, interpolation)
-    path = find_path(space_db, source, target, **options)
-    refs = variant_references(path, space_db, F, variant)
-    return interpolate(refs, F, n_frames, interp, path=path, show_progress=show_progress)
+    """The data-driven morph of a path variant: :func:`plan_path` in the variant's spaces, then
+    :func:`interpolate`. ``space_db`` holds the variant's spaces (:func:`variant_spaces` or
+    :func:`variant_space_db`). Returns a MorphResult."""
+    plan = plan_path(space_db, source, target, F, variant, path_options, n_frames)
+    interp = {**variant_options(variant, None, interpolation)[1], **plan.interpolation}
+    return interpolate(plan.references, F, n_frames, interp, path=plan.path, show_progress=show_progress,
+                       times=plan.times)
 
 
 def morph_pair(method, space_db, source, target, F, n_frames=defaults.N_FRAMES, path_options=None,
@@ -938,7 +1050,7 @@ def fit_inputs(remeshed, database_vertices, F, lam=defaults.FIT_LAMBDA):
 
 
 def transfer_references(space_db, remeshed, fitted, F, path_options=None, transfer_method=defaults.TRANSFER_METHOD,
-                        variant=defaults.PATH_VARIANT):
+                        variant=defaults.PATH_VARIANT, n_frames=defaults.N_FRAMES):
     """The path between the Eq. 8 fits Ŝ_S, Ŝ_T (Sec. 3.3), each reference transferred [SP04] from
     the closer end onto the input.
 
@@ -959,9 +1071,8 @@ def transfer_references(space_db, remeshed, fitted, F, path_options=None, transf
     N_s, N_t = remeshed
     S_s, S_t = fitted
     S_t, N_t = rigid_align(S_t, S_s), rigid_align(N_t, N_s)
-    options, _ = variant_options(variant, path_options)
-    path = find_path(space_db, S_s, S_t, **options)
-    inner = variant_references(path, space_db, F, variant)[1:-1]
+    plan = plan_path(space_db, S_s, S_t, F, variant, path_options, n_frames)
+    path, inner = plan.path, plan.references[1:-1]
     sides, transferred = [], [N_s]
     if len(inner):
         closer = pairwise_sq_distance(inner, np.stack([S_s, S_t]))
@@ -972,17 +1083,19 @@ def transfer_references(space_db, remeshed, fitted, F, path_options=None, transf
             sides.append(side)
             transferred.append(transfer[side].transfer(ref))
     transferred.append(N_t)
-    return TransferredReferences(path, np.stack(transferred), sides)
+    return TransferredReferences(path, np.stack(transferred), sides, plan.times, plan.interpolation)
 
 
 def morph_transferred(method, references, F, n_frames=defaults.N_FRAMES, interpolation=None, path=None,
-                      show_progress=False, variant=defaults.PATH_VARIANT):
+                      show_progress=False, variant=defaults.PATH_VARIANT, times=None, plan_interpolation=None):
     """Frames of an input outside the database: guided by its transferred ``references (R, n, 3)``
-    with the variant's interpolation, or a baseline between its ends. Returns a MorphResult."""
+    (at ``times``, with the plan's options ``plan_interpolation`` over the variant's
+    interpolation: :class:`TransferredReferences`), or a baseline between its ends. Returns a
+    MorphResult."""
     check_method(method)
     if method == "datadriven":
-        interp = variant_options(variant, interpolation=interpolation)[1]
-        return interpolate(references, F, n_frames, interp, path=path, show_progress=show_progress)
+        interp = {**variant_options(variant, interpolation=interpolation)[1], **(plan_interpolation or {})}
+        return interpolate(references, F, n_frames, interp, path=path, show_progress=show_progress, times=times)
     return baseline(method, references[0], references[-1], F, n_frames)
 
 
@@ -1143,8 +1256,9 @@ def morph_foreign(database, source, target, landmarks=None, target_landmarks=Non
                                       seed=seed, interpolation=interpolation, show_progress=show_progress)
         ends_V = np.stack([ends["source"], ends["target"]])
         fits = fit_inputs(ends_V, aligned[keep], F, lam=lam)
-        refs = transfer_references(space_db, ends_V, fits.fitted, F, path_options, transfer_method, variant)
+        refs = transfer_references(space_db, ends_V, fits.fitted, F, path_options, transfer_method, variant, n_frames)
         result = morph_transferred(method, refs.transferred, F, n_frames, interpolation, path=refs.path,
+                                   times=refs.times, plan_interpolation=refs.interpolation,
                                    show_progress=show_progress, variant=variant)
         kept = np.flatnonzero(keep)
         summary.update(closest_models=[database.names[kept[i]].item() for i in fits.closest],

@@ -363,16 +363,26 @@ def _npz_arrays(path, mmap):
 
 
 # ------------------------------------------------------------------------------ path, morph
-def save_path(path, references, lengths, discrete_references, source, target):
+def save_path(path, references, lengths, discrete_references, source, target, reference_times=None,
+              geometric_start=False):
     """The references (R, n, 3) the interpolation uses, the path length per iteration, and the
-    references without local spaces (Figure 3)."""
+    references without local spaces (Figure 3); optionally the references' own times (R,) and
+    whether the frames start from the geometric morph (:class:`morphlib.pipeline.PlannedPath`)."""
+    extra = {} if reference_times is None else {"reference_times": np.asarray(reference_times, dtype=np.float64)}
+    if geometric_start:
+        extra["geometric_start"] = np.bool_(True)
     return save_npz(path, references=references, discrete_references=discrete_references,
-                    lengths=lengths, source=np.int64(source), target=np.int64(target))
+                    lengths=lengths, source=np.int64(source), target=np.int64(target), **extra)
 
 
 def load_path(path):
-    """dict of :data:`PATH_KEYS`."""
-    return load_npz(path, PATH_KEYS)
+    """dict of :data:`PATH_KEYS`, with ``reference_times`` (None when the path sets none) and
+    ``geometric_start`` (bool)."""
+    data = load_npz(path, PATH_KEYS)
+    with np.load(path, allow_pickle=False) as stored:
+        data["reference_times"] = stored["reference_times"] if "reference_times" in stored.files else None
+        data["geometric_start"] = bool(stored["geometric_start"]) if "geometric_start" in stored.files else False
+    return data
 
 
 def save_morph(path, frames, faces, times, references=None, reference_times=None):
@@ -422,9 +432,18 @@ def load_fitted(path):
 
 def save_transferred(path, refs, faces):
     """``refs``: a :class:`~morphlib.pipeline.TransferredReferences`."""
-    return save_npz(path, database_references=refs.path.references, transferred=refs.transferred, faces=faces)
+    extra = {} if refs.times is None else {"reference_times": np.asarray(refs.times, dtype=np.float64)}
+    if refs.interpolation.get("start") == "geometric":
+        extra["geometric_start"] = np.bool_(True)
+    return save_npz(path, database_references=refs.path.references, transferred=refs.transferred, faces=faces,
+                    **extra)
 
 
 def load_transferred(path):
-    """dict of :data:`TRANSFERRED_KEYS`."""
-    return load_npz(path, TRANSFERRED_KEYS)
+    """dict of :data:`TRANSFERRED_KEYS`, with ``reference_times`` (or None) and ``interpolation``
+    (the plan's options, :class:`morphlib.pipeline.PlannedPath`)."""
+    data = load_npz(path, TRANSFERRED_KEYS)
+    with np.load(path, allow_pickle=False) as stored:
+        data["reference_times"] = stored["reference_times"] if "reference_times" in stored.files else None
+        data["interpolation"] = {"start": "geometric"} if "geometric_start" in stored.files else {}
+    return data

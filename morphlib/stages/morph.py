@@ -112,7 +112,8 @@ def build_shape_spaces(database_npz, aligned, upsampled, dataset, variant, outpu
                                 "seconds": space_db.cluster_s})
 
 
-def find_path(aligned, spaces, experiments_json, dataset, experiment, output, summary, path_options=None):
+def find_path(aligned, spaces, experiments_json, dataset, experiment, output, summary, path_options=None,
+              n_frames=defaults.N_FRAMES):
     """Sec. 3.3 for one experiment, with and without local shape spaces (Figure 3)."""
     from morphlib.database import load_database
 
@@ -123,8 +124,8 @@ def find_path(aligned, spaces, experiments_json, dataset, experiment, output, su
     source, target = database.vertices[e.source], database.vertices[e.target]
     variant, options = pipeline.split_path_config(path_options)
     space_db = pipeline.variant_space_db(paper_spaces, variant)
-    result = pipeline.find_path(space_db, source, target, **pipeline.variant_options(variant, options)[0])
-    references = pipeline.variant_references(result, space_db, database.faces, variant)
+    plan = pipeline.plan_path(space_db, source, target, database.faces, variant, options, n_frames)
+    result, references = plan.path, plan.references
     # Figure 3: the references of the paper's upsampled database without local spaces
     discrete = pipeline.find_path(paper_spaces, source, target, local_spaces=False,
                                   **{k: v for k, v in options.items() if k != "max_iterations"})
@@ -138,10 +139,11 @@ def find_path(aligned, spaces, experiments_json, dataset, experiment, output, su
             entry["database_models"] = sorted({int(kept[p]) for prov in entry["provenance"] for p in prov if p >= 0})
         return refs
 
-    results.save_path(output, references, result.lengths, discrete.references, e.source, e.target)
+    results.save_path(output, references, result.lengths, discrete.references, e.source, e.target,
+                      reference_times=plan.times, geometric_start=plan.interpolation.get("start") == "geometric")
     results.save_json(summary, {
         "dataset": dataset, "experiment": experiment, "source": e.source, "target": e.target, "variant": e.variant,
-        "path_variant": variant,
+        "path_variant": variant, "follows_geometric_morph": plan.followed,
         "n_references": result.n_references, "references": describe(result, space_db),
         "path_length_per_iteration": result.lengths.tolist(), "iterations": result.iterations,
         "converged": bool(result.converged), "finding_path_s": result.time_s, "solver": result.solver,
@@ -154,10 +156,14 @@ def interpolate_morph(path, faces_from, dataset, experiment, output, summary, n_
                       interpolation=None, variant=defaults.PATH_VARIANT):
     """Sec. 3.4: reference-guided ARAP interpolation along the found path (with the path
     variant's interpolation options, overridden by ``interpolation``)."""
-    references = results.load_path(path)["references"]
+    stored = results.load_path(path)
+    references = stored["references"]
     F = results.load_faces(faces_from)
     start = time.perf_counter()
-    result = pipeline.interpolate(references, F, n_frames, pipeline.variant_options(variant, None, interpolation)[1])
+    interp = pipeline.variant_options(variant, None, interpolation)[1]
+    if stored["geometric_start"]:
+        interp["start"] = "geometric"
+    result = pipeline.interpolate(references, F, n_frames, interp, times=stored["reference_times"])
     total_s = time.perf_counter() - start
     log(f"{len(result.frames)} frames from {len(references)} references: factorisation "
         f"{result.timings['factor_s']:.3f} s, {result.timings['iteration_s']:.3f} s per iteration")

@@ -64,3 +64,36 @@ def plot_realism(tables, figure):
 
     plot_realism_boxes(realism.read_tables(tables), figure)
     log(f"wrote {figure}")
+
+
+def evaluate_protocol(aligned, dataset, spec, protocol, output, variants, baselines, other=None, n_frames=9,
+                      count=21, per_class=7, interpolation=None, path_options=None):
+    """One motion-aware protocol (``sparse``, ``gap``, ``cross``: :class:`morphlib.realism.ProtocolRunner`)
+    of a dataset, every path variant and geometric baseline: rows without the ratios."""
+    runner = realism.ProtocolRunner.from_files(dataset, aligned, spec, other=other, n_frames=n_frames,
+                                               per_class=per_class, count=count, say=log,
+                                               interpolation=interpolation,
+                                               path_options=pipeline.split_path_config(path_options)[1])
+    table = runner.run(protocol, list(variants), [b for b in baselines if b in realism.GEOMETRIC])
+    log(f"{dataset} {protocol}: {len(table)} rows")
+    results.save_table(output, table, sep=",")
+
+
+def summarise_protocols(dense_tables, protocol_tables, output, markdown, default_variant):
+    """The table of every path variant x every protocol (medians of the ratios to the best
+    geometric method), with the baselines' rows: ``results/realism/protocols.csv`` and the
+    report's ``protocols.md``."""
+    import pandas as pd
+
+    parts = []
+    for path in dense_tables:  # the dense protocol's tables of rule summarise_realism
+        table = pd.read_csv(path)
+        table = table[table["method"] != realism.CAPTURED].drop(columns=["mean_ratio", "worst_ratio"],
+                                                                 errors="ignore")
+        parts.append(table.assign(protocol="dense", reversed=False))
+    parts += [t for t in (pd.read_csv(p) for p in protocol_tables) if len(t)]
+    table = realism.add_protocol_ratios(pd.concat(parts, ignore_index=True))
+    summary = realism.summarise_protocols(table)
+    results.save_table(output, summary, sep=",")
+    results.save_text(markdown, realism.protocols_markdown(summary, default_variant))
+    log(summary.to_string(index=False))

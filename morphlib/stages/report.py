@@ -226,7 +226,8 @@ def viewer_link(path, outdir):
 
 
 def make_report(outdir, datasets, upsampled, paths, morphs, metric_files, figures, figure_root="results/figures",
-                transfer=(), transfer_metrics=(), realism=(), default_variant=None, viewers=(), glbs=()):
+                transfer=(), transfer_metrics=(), realism=(), default_variant=None, viewers=(), glbs=(),
+                protocols=None):
     """Write ``table1.csv/md``, ``metrics.csv/md``, ``transfer.md``, ``index.md`` and copies of the
     figures.
 
@@ -312,6 +313,9 @@ def make_report(outdir, datasets, upsampled, paths, morphs, metric_files, figure
              "- [Metrics per experiment and method](metrics.md) ([csv](metrics.csv))"]
     if realism_md:
         lines.append("- [Realism: in-between frames against held-out real poses, every path variant](realism.md)")
+    if protocols:  # written by rule summarise_protocols into this folder
+        lines.append("- [Realism of the motion: every path variant on the dense, sparse, gap and cross "
+                     f"protocols]({Path(protocols).name})")
     if transfer_md:
         lines.append("- [Inputs outside the database: remeshing and deformation transfer](transfer.md)")
     lines += ["",

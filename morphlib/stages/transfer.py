@@ -115,7 +115,8 @@ def morph_foreign(references, name, method, output, summary, n_frames=defaults.N
     data = results.load_transferred(references)
     transferred, F = data["transferred"], data["faces"]
     start = time.perf_counter()
-    result = pipeline.morph_transferred(method, transferred, F, n_frames, interpolation, variant=variant)
+    result = pipeline.morph_transferred(method, transferred, F, n_frames, interpolation, variant=variant,
+                                        times=data["reference_times"], plan_interpolation=data["interpolation"])
     seconds = time.perf_counter() - start
     metrics = morph_metrics(result.frames, F, transferred[0])
     log(f"{method}: {len(result.frames)} frames in {seconds:.2f} s; worst excess self-intersections "

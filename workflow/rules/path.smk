@@ -11,6 +11,7 @@ rule find_path:
         summary="results/path/{dataset}/{experiment}.json",
     params:
         path_options=config["path"],
+        frames=config["interpolation"]["frames"],
     log:
         "logs/find_path/{dataset}/{experiment}.log",
     benchmark:

@@ -86,3 +86,76 @@ rule plot_realism:
         "../envs/morphlib.yaml"
     script:
         "../scripts/plot_realism.py"
+
+
+# ----------------------------------------------------------------- the protocols that see motion
+def cross_recording(dataset):
+    """The file of the other recording of a dataset's character (its catalogue entry's
+    realism.cross), or None."""
+    other = (spec(dataset).get("realism") or {}).get("cross")
+    return dataset_file(other) if other else None
+
+
+def protocols_of(dataset):
+    """The motion-aware protocols a realism dataset runs: sparse and gap always, cross on a
+    database of actions (procedural) or with another recording available."""
+    out = []
+    for protocol in config["realism"].get("protocols", []):
+        if protocol == "cross" and "procedural" not in spec(dataset) and cross_recording(dataset) is None:
+            continue
+        out.append(protocol)
+    return out
+
+
+PROTOCOL_TABLES = [f"results/realism/{d}/protocol_{p}.csv" for d in REALISM_DATASETS for p in protocols_of(d)]
+
+
+wildcard_constraints:
+    protocol="sparse|gap|cross",
+
+
+rule evaluate_protocol:
+    input:
+        aligned="results/aligned/{dataset}.npz",
+        other=lambda wildcards: [cross_recording(wildcards.dataset)]
+        if wildcards.protocol == "cross" and cross_recording(wildcards.dataset)
+        else [],
+    output:
+        "results/realism/{dataset}/protocol_{protocol}.csv",
+    priority: 10
+    params:
+        spec=lambda wildcards: spec(wildcards.dataset),
+        variants=config["realism"].get("protocol_variants", []),
+        baselines=config["realism"]["baselines"],
+        frames=config["realism"]["frames"],
+        pairs=config["realism"].get("protocol_pairs", 21),
+        per_class=config["realism"].get("protocol_per_class", 7),
+        interpolation=interpolation_params(),
+        path_options=config["path"],
+    log:
+        "logs/evaluate_protocol/{dataset}/{protocol}.log",
+    benchmark:
+        "benchmarks/evaluate_protocol/{dataset}/{protocol}.tsv"
+    conda:
+        "../envs/morphlib.yaml"
+    script:
+        "../scripts/evaluate_protocol.py"
+
+
+rule summarise_protocols:
+    input:
+        dense=expand("results/realism/{dataset}.csv", dataset=REALISM_DATASETS),
+        protocols=PROTOCOL_TABLES,
+    output:
+        table=report("results/realism/protocols.csv", caption="../report/protocols.rst", category="Realism"),
+        markdown="results/report/protocols.md",
+    params:
+        default_variant=config["path"]["variant"],
+    log:
+        "logs/summarise_protocols/all.log",
+    benchmark:
+        "benchmarks/summarise_protocols/all.tsv"
+    conda:
+        "../envs/morphlib.yaml"
+    script:
+        "../scripts/summarise_protocols.py"

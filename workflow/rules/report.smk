@@ -14,6 +14,7 @@ rule make_report:
         glbs=glb_files(),
         transfer=[f for name in TRANSFER for f in transfer_files(name)],
         realism=expand("results/realism/{dataset}.csv", dataset=REALISM_DATASETS),
+        protocols=["results/report/protocols.md"] if PROTOCOL_TABLES else [],
         transfer_metrics=[
             f"results/transfer/{name}/{method}.json" for name in TRANSFER for method in config["transfer"]["methods"]
         ],

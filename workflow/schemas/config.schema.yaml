@@ -42,7 +42,7 @@ properties:
   path:
     type: object
     properties:
-      variant: {type: string, enum: [paper, discrete, neighbourhood, chain]}
+      variant: {type: string, enum: [paper, discrete, neighbourhood, chain, follow]}
       solver: {type: string, enum: [fast, cvxpy]}
       max_iterations: {type: integer, minimum: 1}
       tol: {type: number, minimum: 0}
@@ -118,7 +118,19 @@ properties:
       frames: {type: integer, minimum: 3}
       variants:
         type: array
-        items: {type: string, enum: [paper, discrete, neighbourhood, chain]}
+        items: {type: string, enum: [paper, discrete, neighbourhood, chain, follow]}
+        uniqueItems: true
+      protocols:
+        description: the motion-aware protocols beside the dense one (rule evaluate_protocol)
+        type: array
+        items: {type: string, enum: [sparse, gap, cross]}
+        uniqueItems: true
+      protocol_pairs: {type: integer, minimum: 1, description: pairs of the gap and cross protocols}
+      protocol_per_class: {type: integer, minimum: 1, description: sparse pairs per distance class}
+      protocol_variants:
+        description: path variants of the motion-aware protocols
+        type: array
+        items: {type: string, enum: [paper, discrete, neighbourhood, chain, follow]}
         uniqueItems: true
       baselines:
         description: methods beside the path variants; `captured` is the recorded motion itself (sequence datasets), a yardstick rather than a competitor
@@ -189,6 +201,7 @@ properties:
               items: {type: integer, minimum: 0}
               minItems: 2
               maxItems: 2
+            cross: {type: string, description: another recording of the character (catalogue name), the database of the cross protocol}
           additionalProperties: false
       oneOf:
         - required: [path]

@@ -4,4 +4,5 @@ from morphlib.stages.morph import find_path
 with logged(snakemake):
     find_path(snakemake.input.aligned, snakemake.input.spaces,
               snakemake.input.experiments, snakemake.wildcards.dataset, snakemake.wildcards.experiment,
-              snakemake.output.path, snakemake.output.summary, path_options=snakemake.params.path_options)
+              snakemake.output.path, snakemake.output.summary, path_options=snakemake.params.path_options,
+              n_frames=snakemake.params.frames)

@@ -8,4 +8,5 @@ with logged(snakemake):
                 snakemake.input.paths, snakemake.input.morphs, snakemake.input.metrics, snakemake.input.figures,
                 transfer=snakemake.input.transfer, transfer_metrics=snakemake.input.transfer_metrics,
                 realism=snakemake.input.realism, default_variant=snakemake.params.default_variant,
-                viewers=snakemake.input.viewers, glbs=snakemake.input.glbs)
+                viewers=snakemake.input.viewers, glbs=snakemake.input.glbs,
+                protocols=snakemake.input.protocols[0] if snakemake.input.protocols else None)

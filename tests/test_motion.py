@@ -1,0 +1,206 @@
+"""Motion: the protocols that see motion (sparse, gap, cross), their measures, and the ``follow``
+path variant (references along the geometric morph, the real poses next to it)."""
+
+import numpy as np
+import pytest
+
+from morphlib import pipeline, realism, synthetic
+from morphlib.baselines.arap import ARAPInterpolator
+from morphlib.database import MeshDatabase
+from morphlib.follow import database_spacing, follow_references
+
+
+@pytest.fixture(scope="module")
+def bending():
+    """A cylinder bending in its plane: 41 frames of one motion."""
+    V, F = synthetic.bent_cylinder_database(angles=np.linspace(0.0, 2.0, 41))
+    return V, F
+
+
+def rotation_about(axis, angle):
+    from scipy.spatial.transform import Rotation
+
+    axis = np.asarray(axis, dtype=np.float64)
+    return Rotation.from_rotvec(angle * axis / np.linalg.norm(axis)).as_matrix()
+
+
+def sequence_database(V, F):
+    return MeshDatabase(V, F, np.array([f"f{i}" for i in range(len(V))]), {}, None)
+
+
+# ------------------------------------------------------------------------------------ set-ups
+def test_motion_pairs_are_distinct_deterministic_and_inside_their_sequence():
+    seqs = [np.arange(0, 30), np.arange(40, 52)]
+    pairs = realism.motion_pairs(seqs, (4, 6, 8), 20)
+    assert pairs == realism.motion_pairs(seqs, (4, 6, 8), 20)
+    assert len({(a, b) for a, b, _, _ in pairs}) == len(pairs) == 20
+    for a, b, s, i in pairs:
+        seq = seqs[s]
+        assert seq[i] == a and b in seq and b - a in (4, 6, 8)
+    assert {s for _, _, s, _ in pairs} == {0, 1}
+
+
+def test_gap_protocol_removes_the_real_motion_and_two_frames_around_it(bending):
+    V, F = bending
+    db = sequence_database(V, F)
+    setup = realism.motion_protocol(db, {"sequence": [0, 40]}, "gap", count=12, dbar=None)
+    assert len(setup["pairs"]) == 12 and not setup["external"]
+    for (a, b, cls), keep, truth in zip(setup["pairs"], setup["keep"], setup["truth"]):
+        keep = np.asarray(keep)
+        assert cls == f"g{b - a}" and 8 <= b - a <= 24
+        assert truth == list(range(a, b + 1))
+        assert np.all(keep % 2 == 0)
+        assert not np.any((keep >= a - 2) & (keep <= b + 2))
+        outside = [f for f in range(0, 41, 2) if f < a - 2 or f > b + 2]
+        assert keep.tolist() == outside
+
+
+def test_cross_protocol_searches_the_other_recording_only(bending):
+    V, F = bending
+    db = sequence_database(V, F)
+    other = V[::5] + 0.0
+    setup = realism.motion_protocol(db, {"sequence": [0, 40]}, "cross", count=5, other=other)
+    assert setup["external"]
+    assert all(keep == list(range(len(other))) for keep in setup["keep"])
+    with pytest.raises(realism.MorphlibError, match="another recording"):
+        realism.motion_protocol(db, {"sequence": [0, 40]}, "cross", count=5)
+
+
+def test_sparse_protocol_keeps_every_fourth_frame_and_holds_out_the_rest(bending):
+    V, F = bending
+    db = sequence_database(V, F)
+    from morphlib.distance import distance_matrix
+
+    setup = realism.sparse_protocol(db, {"sequence": [0, 40]}, distance_matrix(V), per_class=2)
+    kept = np.setdiff1d(np.arange(41), setup["exclude"])
+    assert kept.tolist() == list(range(0, 41, 4))
+    assert sorted(setup["heldout"]) == [f for f in range(41) if f % 4]
+    assert all(a in kept and b in kept for a, b, _ in setup["pairs"])
+
+
+def test_other_recording_is_brought_to_this_scale_and_frame(bending):
+    V, _ = bending
+    R = rotation_about(np.array([0.3, 1.0, 0.2]), 1.1)
+    other = 2.5 * V[::4] @ R.T + np.array([3.0, -1.0, 7.0])
+    moved = realism.other_recording(V, V[0], other)
+    # the scale and placement undone: the models as this recording's, each aligned onto model 0
+    from morphlib.align import align_to
+
+    np.testing.assert_allclose(moved, align_to(V[::4], V[0]), atol=1e-9)
+
+
+# ------------------------------------------------------------------------------------ measures
+def test_motion_measures_are_zero_for_the_real_motion_and_see_a_detour(bending):
+    V, F = bending
+    truth = V[10:19]  # nine real frames
+    scale = 1.0
+    same = realism.motion_measures(truth, truth, truth, scale)
+    assert same["set"] == pytest.approx(0.0, abs=1e-12) and same["timed"] == pytest.approx(0.0, abs=1e-12)
+    # the same poses played backwards and forwards again: each frame is a real pose, but the
+    # time-matched distance sees the motion is wrong
+    wrong = np.concatenate([truth[:1], truth[1:8][::-1], truth[-1:]])
+    measured = realism.motion_measures(wrong, truth, truth, scale)
+    assert measured["set"] < 1e-12 < measured["timed"]
+    # an out-of-plane detour is far from the real frames
+    detour, _ = synthetic.bent_cylinder_database(angles=np.linspace(0.5, 0.9, 9),
+                                                 twist=0.6 * np.sin(np.linspace(0, np.pi, 9)))
+    assert realism.motion_measures(detour, truth, truth, scale)["set"] > 10 * measured["set"] + 1e-3
+
+
+def test_reversed_references():
+    assert realism.reversed_references([9, 7, 5, 3])
+    assert not realism.reversed_references([3, 5, 7])
+    assert not realism.reversed_references([4])
+    assert realism.reversed_references([8, 2, 6, 1])
+    assert not realism.reversed_references([5, 5])
+
+
+def test_timed_distance_ignores_a_rigid_motion_of_each_frame(bending):
+    V, _ = bending
+    frames = V[:5].copy()
+    for k in range(5):
+        frames[k] = frames[k] @ rotation_about(np.array([0.0, 0.0, 1.0]), 0.3 * k).T + k
+    assert realism.timed_distance(frames, V[:5], 1.0) == pytest.approx(0.0, abs=1e-9)
+
+
+# ------------------------------------------------------------------------------------ follow
+def test_database_spacing_is_the_median_nearest_distance_without_copies():
+    dbar = np.array([[0, 1, 4, 0], [1, 0, 2, 1], [4, 2, 0, 4], [0, 1, 4, 0]], dtype=float)
+    # model 3 repeats model 0 (distance 0): nearest distances 1, 1, 2, 1
+    assert database_spacing(dbar) == 1.0
+
+
+def test_follow_takes_the_poses_on_the_route_in_order_and_at_their_times(bending):
+    V, F = bending
+    S, T = V[0], V[16]
+    times = np.linspace(0.0, 1.0, 9)
+    G = ARAPInterpolator(S, T, F, align=False).frames(times)
+    # the database: the geometric frames themselves, shuffled and each moved rigidly, plus far poses
+    far, _ = synthetic.bent_cylinder_database(angles=np.full(4, 0.3), twist=np.linspace(1.0, 1.6, 4))
+    inner = [G[k] @ rotation_about(np.array([1.0, 0.2, 0.0]), 0.2 * k).T + k for k in range(1, 8)]
+    database = np.concatenate([np.stack(inner)[::-1], far])
+    followed = follow_references(database, S, T, F, samples=9, radius=0.5, spacing=1.0)
+    np.testing.assert_array_equal(followed.members, np.arange(6, -1, -1))
+    np.testing.assert_allclose(followed.times, times)
+    np.testing.assert_allclose(followed.references[1:-1], G[1:-1], atol=1e-9)
+
+
+def test_follow_without_poses_near_the_route_is_the_geometric_morph(bending):
+    V, F = bending
+    S, T = V[0], V[16]
+    far, _ = synthetic.bent_cylinder_database(angles=np.full(6, 0.4), twist=np.linspace(0.9, 1.6, 6))
+    space_db = pipeline.variant_spaces(far, F, "follow")
+    plan = pipeline.plan_path(space_db, S, T, F, "follow", n_frames=9)
+    assert plan.followed and plan.path.n_references == 0
+    result = pipeline.guided_morph(space_db, S, T, F, 9, "follow")
+    arap = pipeline.baseline("arap", S, T, F, 9)
+    np.testing.assert_array_equal(result.frames[1:-1], arap.frames[1:-1])
+    np.testing.assert_array_equal(result.frames[0], S)
+    np.testing.assert_array_equal(result.frames[-1], T)
+
+
+def test_follow_is_the_chain_path_when_the_data_covers_the_route_from_the_ends(bending):
+    V, F = bending
+    space_db = pipeline.variant_spaces(V[::2], F, "follow")
+    S, T = V[4], V[30]
+    plan = pipeline.plan_path(space_db, S, T, F, "follow", n_frames=9)
+    assert not plan.followed
+    chain = pipeline.guided_morph(pipeline.variant_spaces(V[::2], F, "chain"), S, T, F, 9, "chain")
+    follow = pipeline.guided_morph(space_db, S, T, F, 9, "follow")
+    np.testing.assert_allclose(follow.frames, chain.frames, atol=1e-12)
+
+
+def test_follow_never_detours_where_chain_does(bending):
+    """The gap protocol in miniature: the real in-plane bend between the ends is not in the
+    database, an out-of-plane arc of poses is. ``chain`` walks the arc; ``follow`` stays on the
+    geometric route and is as close to the real motion as ARAP."""
+    V, F = bending
+    S, T = V[8], V[24]
+    k = np.linspace(0.0, 1.0, 17)
+    arc, _ = synthetic.bent_cylinder_database(angles=0.4 + 0.4 * k, twist=0.9 * np.sin(np.pi * k))
+    rest = V[np.r_[0:5, 28:41]]
+    database = np.concatenate([arc[1:-1], rest])
+    truth = V[8:25]
+    scores = {}
+    for variant in ("chain", "follow"):
+        space_db = pipeline.variant_spaces(database, F, variant)
+        frames = pipeline.guided_morph(space_db, S, T, F, 9, variant).frames
+        scores[variant] = realism.motion_measures(frames, truth, truth[::2], 1.0)["set"]
+    scores["arap"] = realism.motion_measures(pipeline.baseline("arap", S, T, F, 9).frames, truth, truth[::2],
+                                             1.0)["set"]
+    assert scores["chain"] > 2 * scores["arap"]
+    assert scores["follow"] <= 1.05 * scores["arap"]
+
+
+def test_interpolate_from_the_geometric_morph_keeps_the_ends_and_takes_given_times(bending):
+    V, F = bending
+    refs = V[[0, 6, 16]]
+    result = pipeline.interpolate(refs, F, 9, {"start": "geometric", "weights": "bspline"},
+                                  times=np.array([0.0, 0.25, 1.0]))
+    np.testing.assert_array_equal(result.reference_times, [0.0, 0.25, 1.0])
+    np.testing.assert_array_equal(result.frames[0], refs[0])
+    np.testing.assert_array_equal(result.frames[-1], refs[-1])
+    # the frame at the middle reference's time comes close to it (B-spline weights peak there)
+    at = pipeline.interpolate(refs, F, 5, {"start": "geometric", "weights": "bspline"},
+                              times=np.array([0.0, 0.25, 1.0])).frames[1]
+    assert np.sqrt(((at - refs[1]) ** 2).sum(1).mean()) < 0.5 * np.sqrt(((refs[0] - refs[1]) ** 2).sum(1).mean())
