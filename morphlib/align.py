@@ -1,5 +1,6 @@
 """Rigid and similarity alignment (Kabsch / Umeyama): rotation, translation and optionally one
-uniform scale; never a reflection."""
+uniform scale; never a reflection. Homogeneous matrices of these motions, and their interpolation
+(the keyframe placement of a morph)."""
 
 import numpy as np
 
@@ -204,3 +205,96 @@ def place_chain(shapes, sweeps=200, tol=1e-9):
     X = S.copy()
     X[1:-1] = centred[1:-1] @ np.swapaxes(R[1:-1], 1, 2) + p[1:-1, None, :]
     return X, energies
+
+
+def rigid_matrix(R, t):
+    """The homogeneous matrix (4, 4) float64 of the motion ``x -> x @ R.T + t``: ``R (3, 3)``, ``t (3,)``."""
+    M = np.eye(4)
+    M[:3, :3], M[:3, 3] = R, t
+    return M
+
+
+def inverse_rigid(R, t):
+    """The homogeneous matrix (4, 4) float64 undoing ``aligned = V @ R.T + t``: ``V = (aligned - t) @ R``."""
+    R = np.asarray(R, dtype=np.float64)
+    return rigid_matrix(R.T, -np.asarray(t, dtype=np.float64) @ R)
+
+
+def transform_points(V, M):
+    """Points moved by homogeneous matrices: ``V @ M[:3, :3].T + M[:3, 3]``.
+
+    Parameters
+    ----------
+    V : (n, 3) or (K, n, 3) float64
+    M : (4, 4) or (K, 4, 4) float64
+        One matrix for all points, or one per stacked shape.
+
+    Returns
+    -------
+    (n, 3) or (K, n, 3) float64
+    """
+    V, M = np.asarray(V, dtype=np.float64), np.asarray(M, dtype=np.float64)
+    return V @ np.swapaxes(M[..., :3, :3], -1, -2) + M[..., None, :3, 3]
+
+
+def split_similarity(M):
+    """``(s, R, b)`` of a similarity ``M (4, 4)``: ``M x = s R x + b`` with ``s > 0``, ``R`` proper.
+
+    Raises MorphlibError when ``M[:3, :3]`` is not a positive multiple of a rotation.
+    """
+    from morphlib.errors import MorphlibError
+
+    M = np.asarray(M, dtype=np.float64)
+    A = M[:3, :3]
+    det = np.linalg.det(A)
+    s = float(np.cbrt(det)) if det > 0 else 0.0
+    if s <= 0 or not np.allclose(A.T @ A, s * s * np.eye(3), rtol=0, atol=1e-6 * s * s):
+        raise MorphlibError("placement: the transform is not a similarity (scale, rotation, translation)")
+    return s, A / s, M[:3, 3].copy()
+
+
+def rotation_angle(R):
+    """Angle in radians, in [0, π], of a rotation ``R (3, 3)`` (or ``(K, 3, 3)``: (K,))."""
+    from scipy.spatial.transform import Rotation
+
+    return np.linalg.norm(Rotation.from_matrix(R).as_rotvec(), axis=-1)
+
+
+def interpolate_similarity(M0, M1, times, centre):
+    """Similarities from ``M0`` (time 0) to ``M1`` (time 1) that move a shape about ``centre``
+    without jumps or swing.
+
+    With ``M_i x = s_i R_i x + b_i``: the scale is log-linear, ``s(t) = s_0^(1-t) s_1^t``; the
+    rotation follows the geodesic of SO(3), ``R(t) = exp(t log(R_1 R_0ᵀ)) R_0``; and the image of
+    ``centre`` moves on the straight line from ``M0 @ centre`` to ``M1 @ centre``:
+    ``M(t) x = s(t) R(t) (x - c) + (1 - t) M_0 c + t M_1 c``. Rotating about a point of the shape
+    (its centroid) rather than the origin keeps the shape from swinging along an arc when the
+    origin lies far from it. Times 0 and 1 give ``M0`` and ``M1`` exactly.
+
+    Parameters
+    ----------
+    M0, M1 : (4, 4) float64
+        Similarities (:func:`split_similarity`).
+    times : (K,) float64
+        In [0, 1].
+    centre : (3,) float64
+        The point the motion turns about, in the coordinates ``M0`` and ``M1`` act on.
+
+    Returns
+    -------
+    M : (K, 4, 4) float64
+    """
+    from scipy.spatial.transform import Rotation
+
+    times = np.asarray(times, dtype=np.float64)
+    c = np.asarray(centre, dtype=np.float64)
+    (s0, R0, b0), (s1, R1, b1) = split_similarity(M0), split_similarity(M1)
+    w = Rotation.from_matrix(R1 @ R0.T).as_rotvec()
+    R = Rotation.from_rotvec(times[:, None] * w).as_matrix() @ R0
+    s = s0 ** (1.0 - times) * s1 ** times
+    p0, p1 = s0 * R0 @ c + b0, s1 * R1 @ c + b1
+    M = np.tile(np.eye(4), (len(times), 1, 1))
+    M[:, :3, :3] = s[:, None, None] * R
+    M[:, :3, 3] = (1.0 - times)[:, None] * p0 + times[:, None] * p1 - np.einsum("kij,j->ki", M[:, :3, :3], c)
+    M[times == 0.0], M[times == 1.0] = M0, M1
+    return M

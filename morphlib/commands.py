@@ -29,7 +29,7 @@ def int_at_least(low):
 def add_subcommands(sub):
     """Register ``morph`` on the argparse sub-parser collection ``sub``."""
     from morphlib import defaults
-    from morphlib.pipeline import METHODS, PATH_VARIANTS
+    from morphlib.pipeline import METHODS, PATH_VARIANTS, PLACEMENTS
 
     p = sub.add_parser(
         "morph", help="morph a source into a target guided by a database",
@@ -45,6 +45,11 @@ def add_subcommands(sub):
                    help=f"frames in all, end points included (default {defaults.N_FRAMES})")
     p.add_argument("--out", required=True, help="output folder (frames.npz, one mesh per frame, summary.json)")
     p.add_argument("--method", choices=METHODS, default="datadriven", help="default: datadriven")
+    p.add_argument("--placement", choices=PLACEMENTS, default="keyframes",
+                   help="keyframes (default): the first frame is the source and the last the target, each "
+                        "where it was given (position, orientation, and scale for mesh files), the motion "
+                        "between them interpolated along the morph; source: every frame in the source's "
+                        "placement (the target's own motion removed)")
     p.add_argument("--exclude", default=None, help="models to leave out of the database, e.g. 3,5-9")
     p.add_argument("--format", choices=[s[1:] for s in WRITE_SUFFIXES] + ["glb"], default="obj",
                    help="format of the per-frame meshes (default obj); glb: one animated glTF 2.0 binary, "
@@ -259,7 +264,7 @@ def cmd_morph(args):
                      if v is not None}
     options = dict(n_frames=args.frames, method=args.method, max_size=args.max_size, seed=args.seed,
                    path_options={"solver": args.path_solver}, interpolation=interpolation,
-                   show_progress=not args.quiet, variant=args.path_variant)
+                   show_progress=not args.quiet, variant=args.path_variant, placement=args.placement)
     if is_mesh_file(args.source) or is_mesh_file(args.target):
         result, summary_extra = morph_foreign(database, source, target, landmarks=args.landmarks,
                                               target_landmarks=args.target_landmarks, exclude=exclude, say=say,
@@ -273,7 +278,8 @@ def cmd_morph(args):
             summary_extra.update(models=database.n_models, models_after_interp=space_db.n_models,
                                  local_spaces=int(len(space_db.exemplars)))
     summary = {"database": str(args.database or prepared.meta.get("database")),
-               **({"spaces": str(args.spaces)} if args.spaces else {}), "path_variant": args.path_variant, **summary_extra,
+               **({"spaces": str(args.spaces)} if args.spaces else {}), "path_variant": args.path_variant,
+               "placement": args.placement, **summary_extra,
                **result.summary(space_db if not is_mesh_file(args.source) and not is_mesh_file(args.target) else None)}
     write_morph_folder(out, result.frames, faces, summary, fmt=args.format)
     say(f"wrote {len(result.frames)} frames to {out}/ ({args.method}; " +

@@ -7,16 +7,22 @@ The command line, the Python API and the workflow stages all call these function
              -> find_path -> variant_references                               online,  Sec. 3.3
              -> [remesh_inputs -> fit_inputs -> transfer_references]          inputs outside, Sec. 3.5
              -> interpolate (or baseline)                                     Sec. 3.4
-             -> place_in_source_frame
+             -> place_keyframes (or place_in_source_frame)
 
 Placement convention. Every step works in the *aligned database frame*: each model rigidly
 aligned onto model ``reference`` (Sec. 3.1); an input outside the database is remeshed and rigidly
 aligned onto that template, and the target end (input and Eq. 8 fit alike) is rigidly aligned onto
 the source end. The workflow stores frames in that frame, so that every method of an experiment
-shares one set of coordinates. :func:`morph` and :func:`morph_foreign` (CLI and API) then move the
-frames by one rigid motion into the source's own position: for a database model the inverse of
-its alignment, for a mesh file the inverse of the similarity (scale, rotation, translation) of its
-landmarks that brought it to the database (:func:`remesh_inputs`).
+shares one set of coordinates. :func:`morph` and :func:`morph_foreign` (CLI and API) then place
+the frames (``placement=``, :data:`PLACEMENTS`):
+
+* ``"keyframes"`` (default): the first frame is the source as given and the last the target as
+  given. Each end has its own motion out of the aligned frame (a database model: the inverse of
+  its alignment; a mesh file: the inverse of the similarity of its landmarks that brought it to
+  the database, ``to_input`` of :func:`remesh_inputs`), and the frame of time ``t`` is moved by
+  their interpolation at ``t`` about the ends' centroid (:func:`place_keyframes`,
+  :func:`morphlib.align.interpolate_similarity`).
+* ``"source"``: every frame moved by the source's motion (the target's own motion removed).
 """
 
 import time
@@ -27,6 +33,8 @@ import numpy as np
 from morphlib import defaults
 from morphlib.errors import MorphlibError
 
+#: where :func:`morph` and :func:`morph_foreign` put the frames (module docstring)
+PLACEMENTS = ("keyframes", "source")
 METHODS = ("datadriven", "arap", "poisson", "linear", "spacetime", "morphomatics-dcm", "morphomatics-fcm")
 #: peer-library methods of METHODS, available with the optional extra ``[peers]``
 PEER_METHODS = ("morphomatics-dcm", "morphomatics-fcm")
@@ -170,6 +178,9 @@ class MorphResult:
         ``path_s``, ``factor_s``, ``iteration_s`` (mean seconds per iteration), ``total_s``.
     iterations : list of int
         Local/global iterations used by each frame (data-driven method).
+    placement : (K, 4, 4) float64 or None
+        The similarity that moved each frame out of the aligned database frame
+        (:func:`place_keyframes`); None for frames still in it.
     """
 
     frames: np.ndarray = field(repr=False)
@@ -181,6 +192,7 @@ class MorphResult:
     displacement: list = field(default_factory=list, repr=False)
     timings: dict = field(default_factory=dict)
     iterations: list = field(default_factory=list, repr=False)
+    placement: object = field(default=None, repr=False)
 
     def summary(self, space_db=None):
         """JSON-ready description: references chosen, path length per iteration, timings."""
@@ -997,9 +1009,76 @@ def check_frames(n_frames):
         raise MorphlibError(f"need at least 2 frames, got {n_frames}")
 
 
+def check_placement(placement):
+    if placement not in PLACEMENTS:
+        raise MorphlibError(f"unknown placement {placement!r} (expected one of {', '.join(PLACEMENTS)})")
+
+
 def place_in_source_frame(frames, rotation, translation):
     """Undo a rigid alignment ``aligned = V @ rotation.T + translation``: (K, n, 3) float64."""
     return (np.asarray(frames, dtype=np.float64) - translation) @ rotation
+
+
+def place_keyframes(frames, times, start, end, centre=None):
+    """Frames of the aligned database frame moved so that the first is the source as given and the
+    last the target as given, the motion between them interpolated along the morph.
+
+    The frame of time ``t`` is moved by :func:`morphlib.align.interpolate_similarity` of ``start``
+    and ``end`` at ``t``: log-linear scale, geodesic rotation, and the centre moving on a straight
+    line, the rotation turning about ``centre``. In the aligned frame both ends have one centroid
+    (Procrustes moves centroids onto each other), so by default the motion turns about the shape's
+    own centroid and no frame swings about a far origin.
+
+    Parameters
+    ----------
+    frames : (K, n, 3) float64
+        In the aligned frame; ``frames[0]`` the source end, ``frames[-1]`` the target end.
+    times : (K,) float64
+        Their times in [0, 1] (:attr:`MorphResult.times`).
+    start, end : (4, 4) float64
+        Similarities taking the source end (time 0) and the target end (time 1) from the aligned
+        frame onto the source and the target as given.
+    centre : (3,) float64, optional
+        Default: the midpoint of the centroids of ``frames[0]`` and ``frames[-1]``.
+
+    Returns
+    -------
+    placed : (K, n, 3) float64
+    placement : (K, 4, 4) float64
+        ``placed[k] = frames[k] @ placement[k, :3, :3].T + placement[k, :3, 3]``.
+    """
+    from morphlib.align import interpolate_similarity, transform_points
+
+    frames = np.asarray(frames, dtype=np.float64)
+    if centre is None:
+        centre = 0.5 * (frames[0].mean(axis=0) + frames[-1].mean(axis=0))
+    placement = interpolate_similarity(start, end, times, centre)
+    return transform_points(frames, placement), placement
+
+
+def place_result(result, start, end, placement="keyframes", source=None):
+    """Move a MorphResult out of the aligned frame, in place: frames at ``result.times`` and
+    references at ``result.reference_times`` (:func:`place_keyframes`, about the frames' centre),
+    or, for ``placement="source"``, everything by the source's motion ``start`` (``source``: a
+    function doing exactly that to a (K, n, 3) stack, default :func:`~morphlib.align.
+    transform_points` by ``start``). Sets ``result.placement``; returns ``result``.
+    """
+    from morphlib.align import transform_points
+
+    check_placement(placement)
+    K = len(result.frames)
+    if placement == "source":
+        move = source or (lambda X: transform_points(X, start))
+        result.frames = move(result.frames)
+        if result.references is not None:
+            result.references = move(result.references)
+        result.placement = np.tile(np.asarray(start, dtype=np.float64), (K, 1, 1))
+        return result
+    centre = 0.5 * (result.frames[0].mean(axis=0) + result.frames[-1].mean(axis=0))
+    result.frames, result.placement = place_keyframes(result.frames, result.times, start, end, centre)
+    if result.references is not None:
+        result.references = place_keyframes(result.references, result.reference_times, start, end, centre)[0]
+    return result
 
 
 def kept_models(database, exclude, protected=()):
@@ -1016,7 +1095,7 @@ def kept_models(database, exclude, protected=()):
 def morph(database, source, target, n_frames=defaults.N_FRAMES, method="datadriven", exclude=None,
           max_size=defaults.UPSAMPLE_MAX_SIZE, preference=None, seed=defaults.SEED, path_options=None,
           interpolation=None, reference=defaults.ALIGN_REFERENCE, show_progress=True,
-          variant=defaults.PATH_VARIANT, prepared=None):
+          variant=defaults.PATH_VARIANT, prepared=None, placement="keyframes"):
     """One call: morph model ``source`` of ``database`` into model ``target``.
 
     Parameters
@@ -1038,17 +1117,24 @@ def morph(database, source, target, n_frames=defaults.N_FRAMES, method="datadriv
     prepared : PreparedSpaces, optional
         The offline stage of ``database``, done before (:func:`prepare`); ``exclude``,
         ``max_size``, ``preference``, ``seed`` and ``reference`` are then those it was prepared with.
+    placement : {"keyframes", "source"}
+        ``"keyframes"``: the first frame is the source and the last the target, each where the
+        database has it, the rigid motion between them interpolated along the morph
+        (:func:`place_keyframes`); ``"source"``: every frame (and reference) in the source's
+        position and orientation.
 
     Returns
     -------
     result : MorphResult
-        Frames (and references) in the source's original position and orientation.
+        Frames and references placed; ``result.placement`` holds each frame's rigid motion out of
+        the aligned frame.
     space_db : ShapeSpaceDatabase or None
     """
-    from morphlib.align import align_database
+    from morphlib.align import align_database, inverse_rigid
 
     check_method(method)
     check_frames(n_frames)
+    check_placement(placement)
     i, j = database.index(source), database.index(target)
     space_db = None
     if prepared is not None:
@@ -1066,9 +1152,9 @@ def morph(database, source, target, n_frames=defaults.N_FRAMES, method="datadriv
                                   seed=seed, interpolation=interpolation, show_progress=show_progress)
     result = morph_pair(method, space_db, aligned[i], aligned[j], database.faces, n_frames, path_options,
                         interpolation, show_progress=show_progress, variant=variant)
-    result.frames = place_in_source_frame(result.frames, rotations[i], translations[i])
-    if result.references is not None:
-        result.references = place_in_source_frame(result.references, rotations[i], translations[i])
+    # the morph ends at aligned[j] itself (no alignment onto the source): its own alignment, undone
+    place_result(result, inverse_rigid(rotations[i], translations[i]), inverse_rigid(rotations[j], translations[j]),
+                 placement, source=lambda X: place_in_source_frame(X, rotations[i], translations[i]))
     return result, space_db
 
 
@@ -1076,15 +1162,18 @@ def morph_foreign(database, source, target, landmarks=None, target_landmarks=Non
                   method="datadriven", exclude=None, max_size=defaults.UPSAMPLE_MAX_SIZE, preference=None,
                   seed=defaults.SEED, path_options=None, interpolation=None, lam=defaults.FIT_LAMBDA,
                   reference=defaults.ALIGN_REFERENCE, transfer_method=defaults.TRANSFER_METHOD, say=print,
-                  show_progress=True, variant=defaults.PATH_VARIANT, prepared=None):
+                  show_progress=True, variant=defaults.PATH_VARIANT, prepared=None, placement="keyframes"):
     """Morph mesh files ``source`` and ``target`` (or database models) guided by ``database``
     (with ``prepared`` spaces, as :func:`morph`).
 
     Mesh files may be open (holes, borders) and of any scale and placement: each is brought to the
-    database by the similarity transform of its landmarks (:func:`remesh_inputs`), every step
-    runs in the database's frame, and the frames come back in the source's own scale and
-    placement, so a similarity transform of the inputs moves the frames by just that transform.
-    Frames have the database connectivity.
+    database by the similarity transform of its landmarks (:func:`remesh_inputs`) and every step
+    runs in the database's frame. With ``placement="keyframes"`` (default) the first frame is the
+    remeshed source in the source's own scale and placement and the last the remeshed target in
+    the target's (each moved by its own ``to_input``), the similarity between them interpolated
+    along the morph (:func:`place_keyframes`); with ``"source"`` every frame comes back in the
+    source's scale and placement. Either way a similarity transform of both inputs moves the frames
+    by just that transform. Frames have the database connectivity.
 
     Returns
     -------
@@ -1092,13 +1181,14 @@ def morph_foreign(database, source, target, landmarks=None, target_landmarks=Non
     summary : dict
         JSON-ready description (closest models, remeshing quality, transfer sides) and ``faces``.
     """
-    from morphlib.align import align_database, rigid_align
+    from morphlib.align import align_database, inverse_rigid, procrustes, rigid_align
     from morphlib.errors import LandmarkError
     from morphlib.io import MESH_SUFFIXES, read_mesh
     from morphlib.landmarks import read_landmarks
 
     check_method(method)
     check_frames(n_frames)
+    check_placement(placement)
     if prepared is not None:
         aligned = prepared.aligned.vertices
         rotations = prepared.aligned.extras["align_rotations"]
@@ -1153,14 +1243,23 @@ def morph_foreign(database, source, target, landmarks=None, target_landmarks=Non
     else:
         ends_V = np.stack([ends["source"], rigid_align(ends["target"], ends["source"])])
         result = morph_transferred(method, ends_V, F, n_frames)
+    # every step ran in the database's frame: each end's motion out of it, the similarity that
+    # brought a mesh file there inverted, or a database model's alignment undone
+    out_of_aligned = {}
+    for role, item in (("source", source), ("target", target)):
+        if role in files:
+            out_of_aligned[role] = np.asarray(quality[list(files).index(role)]["to_input"], dtype=np.float64)
+        else:
+            i = database.index(item)
+            out_of_aligned[role] = inverse_rigid(rotations[i], translations[i])
+    # the morph ends at the target end rigidly aligned onto the source end: that motion, undone
+    R, t = procrustes(ends["target"], ends["source"])
+    end = out_of_aligned["target"] @ inverse_rigid(R, t)
     if "source" in files:
-        # every step ran in the database's frame: the similarity that brought the source there,
-        # inverted, returns the frames to the source's own scale and placement
-        M = np.asarray(quality[0]["to_input"])
-        result.frames = result.frames @ M[:3, :3].T + M[:3, 3]
-        if result.references is not None:
-            result.references = result.references @ M[:3, :3].T + M[:3, 3]
+        M = out_of_aligned["source"]
+        source_motion = lambda X: X @ M[:3, :3].T + M[:3, 3]  # noqa: E731
     else:
         i = database.index(source)
-        result.frames = place_in_source_frame(result.frames, rotations[i], translations[i])
+        source_motion = lambda X: place_in_source_frame(X, rotations[i], translations[i])  # noqa: E731
+    place_result(result, out_of_aligned["source"], end, placement, source=source_motion)
     return result, summary
