@@ -1255,11 +1255,9 @@ def morph_foreign(database, source, target, landmarks=None, target_landmarks=Non
     # the morph ends at the target end rigidly aligned onto the source end: that motion, undone
     R, t = procrustes(ends["target"], ends["source"])
     end = out_of_aligned["target"] @ inverse_rigid(R, t)
-    if "source" in files:
-        M = out_of_aligned["source"]
-        source_motion = lambda X: X @ M[:3, :3].T + M[:3, 3]  # noqa: E731
-    else:
+    source_motion = None  # placement="source", mesh file: its to_input (transform_points)
+    if "source" not in files:
         i = database.index(source)
-        source_motion = lambda X: place_in_source_frame(X, rotations[i], translations[i])  # noqa: E731
+        source_motion = lambda X: place_in_source_frame(X, rotations[i], translations[i])
     place_result(result, out_of_aligned["source"], end, placement, source=source_motion)
     return result, summary

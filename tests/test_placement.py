@@ -199,9 +199,10 @@ def test_foreign_keyframes_are_the_remeshed_inputs_in_their_own_scale_and_placem
     for frame, (V, F_in) in zip((result.frames[0], result.frames[-1]), inputs):
         assert _closest_points(frame, V, F_in)[0].max() < 0.01 * diag(V)
         assert diag(frame) == pytest.approx(diag(V), rel=0.01)
-    # scale log-linear, rotation on the geodesic: no jump between frames
+    # remesh_inputs gives the target the source's similarity scale (its own size is a shape change
+    # in the database frame): one scale throughout
     s = np.array([split_similarity(M)[0] for M in result.placement])
-    np.testing.assert_allclose(np.diff(np.log(s)), np.log(s[-1] / s[0]) / 3, atol=1e-12)
+    np.testing.assert_allclose(s, s[0], rtol=1e-12)
 
 
 def test_foreign_target_with_a_database_source_and_the_source_placement(foreign_pair):
@@ -211,6 +212,10 @@ def test_foreign_target_with_a_database_source_and_the_source_placement(foreign_
     want = expected_ends(database, [read_mesh(paths[1])], lm)[0]
     assert np.abs(result.frames[-1] - want).max() <= 1e-9 * diag(want)
     assert np.abs(result.frames[0] - database.vertices[1]).max() <= 1e-9 * diag(database.vertices[1])
+    # from the database's scale to the target file's: log-linear, so no frame jumps in size
+    s = np.array([split_similarity(M)[0] for M in result.placement])
+    assert s[0] == pytest.approx(1.0, abs=1e-12) and s[-1] > 2.0
+    np.testing.assert_allclose(np.diff(np.log(s)), np.log(s[-1] / s[0]) / 3, rtol=1e-9)
     # placement="source": every frame moved by the source's motion only (first placement everywhere)
     old, _ = pipeline.morph_foreign(database, 1, paths[1], placement="source", **options)
     assert np.abs(old.frames[0] - result.frames[0]).max() <= 1e-12 * diag(want)

@@ -101,19 +101,28 @@ def test_whole_workflow_end_to_end_on_a_tiny_database(tmp_path):
     assert frames.shape == (5,) + aligned.shape[1:]
     np.testing.assert_allclose(frames[0], aligned[1], atol=1e-8)
     np.testing.assert_allclose(frames[-1], aligned[-1], atol=1e-8)
-    # The CLI runs the same orchestration: its frames, in the source's own position, are the
-    # workflow's (aligned frame) moved by the inverse of the source's alignment.
+    # The CLI runs the same orchestration: its frames are the workflow's (aligned frame) placed by
+    # the same function, the motion from the source's alignment undone to the target's
+    # (keyframes, the default), or all moved by the inverse of the source's alignment (source).
+    from morphlib.align import inverse_rigid
     from morphlib.cli import main
+    from morphlib.pipeline import place_keyframes
 
-    out = tmp_path / "cli"
-    assert main(["morph", "--database", str(tmp_path / "tiny.npz"), "--source", "1", "--target", "7",
-                 "--frames", "5", "--out", str(out), "--quiet"]) == 0
-    with np.load(out / "frames.npz") as data:
-        cli_frames = data["vertices"]
+    cli_frames = {}
+    for placement in ("keyframes", "source"):
+        out = tmp_path / f"cli-{placement}"
+        assert main(["morph", "--database", str(tmp_path / "tiny.npz"), "--source", "1", "--target", "7",
+                     "--frames", "5", "--out", str(out), "--placement", placement, "--quiet"]) == 0
+        with np.load(out / "frames.npz") as data:
+            cli_frames[placement] = data["vertices"]
     with np.load(results / "aligned" / "tiny.npz") as data:
-        R, t = data["align_rotations"][1], data["align_translations"][1]
-    assert not np.allclose(R, np.eye(3))
-    np.testing.assert_allclose(cli_frames @ R.T + t, frames, rtol=0, atol=1e-12)
+        R, t = data["align_rotations"], data["align_translations"]
+    with np.load(results / "morph" / "tiny" / "bend" / "datadriven.npz") as data:
+        times = data["times"]
+    assert not np.allclose(R[1], np.eye(3))
+    np.testing.assert_allclose(cli_frames["source"] @ R[1].T + t[1], frames, rtol=0, atol=1e-12)
+    placed, _ = place_keyframes(frames, times, inverse_rigid(R[1], t[1]), inverse_rigid(R[7], t[7]))
+    np.testing.assert_allclose(cli_frames["keyframes"], placed, rtol=0, atol=1e-12)
     report = results / "report"
     for name in ("index.md", "table1.csv", "table1.md", "metrics.csv", "metrics.md"):
         assert (report / name).stat().st_size > 0
