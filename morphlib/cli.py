@@ -36,12 +36,18 @@ def main(argv=None):
     except MorphlibError as exc:
         print(f"morphlib: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("morphlib: interrupted", file=sys.stderr)
-        return 130
-    except Terminated:
-        print("morphlib: terminated", file=sys.stderr)
-        return 143
+    except MemoryError as exc:
+        from morphlib.faults import memory_message
+
+        print(f"morphlib: error: {memory_message(getattr(args, 'out', None) or args.command, exc)}", file=sys.stderr)
+        return 2
+    except (KeyboardInterrupt, Terminated) as exc:
+        # the conventional 128 + signal status; a write it cut short left nothing and is named
+        word, status = ("interrupted", 130) if isinstance(exc, KeyboardInterrupt) else ("terminated", 143)
+        path = getattr(exc, "morphlib_path", None)
+        print(f"morphlib: error: {path}: {word} while writing; nothing was left behind, run the command again"
+              if path is not None else f"morphlib: {word}", file=sys.stderr)
+        return status
     finally:
         signal.signal(signal.SIGTERM, previous)
 

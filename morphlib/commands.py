@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from morphlib.errors import MorphlibError
+from morphlib.faults import check_writable, step, writing
 from morphlib.io import MESH_SUFFIXES, WRITE_SUFFIXES, json_default
 
 
@@ -105,11 +106,7 @@ def check_output_file(out, suffix=".npz"):
         raise MorphlibError(f"{out}: the prepared spaces are written as {suffix} (name the file *{suffix})")
     if out.is_dir():
         raise MorphlibError(f"{out}: is a folder; give a file name")
-    probe = out.resolve().parent
-    while not probe.exists():
-        probe = probe.parent
-    if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
-        raise MorphlibError(f"{out}: cannot write here ({probe} is not a writable folder)")
+    check_writable(out)
 
 
 def cmd_prepare(args):
@@ -120,12 +117,16 @@ def cmd_prepare(args):
     check_output_file(args.out)
     say = (lambda *a: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
     parse_index_ranges(args.exclude)
-    database = load_database(args.database)
+    with step("reading the database"):
+        database = load_database(args.database)
     exclude = parse_index_list(args.exclude, database.n_models)
     say(f"database {args.database}: {database.n_models} models, {database.n_vertices} vertices")
-    prepared = prepare(database, variant=args.path_variant, max_size=args.max_size, seed=args.seed, exclude=exclude,
-                       workers=args.cores or available_cores(), show_progress=not args.quiet, scalable=args.scalable)
-    results.save_spaces(args.out, prepared)
+    with step(f"preparing the {args.path_variant} shape spaces"):
+        prepared = prepare(database, variant=args.path_variant, max_size=args.max_size, seed=args.seed,
+                           exclude=exclude, workers=args.cores or available_cores(), show_progress=not args.quiet,
+                           scalable=args.scalable)
+    with step("writing the prepared spaces"):
+        results.save_spaces(args.out, prepared)
     meta = prepared.meta
     say(f"wrote {args.out}: variant {args.path_variant}, {meta['models_after_interp']} models in "
         f"{meta['local_spaces']} local spaces ({meta['timings']['total_s']:.1f} s)")
@@ -244,7 +245,8 @@ def cmd_morph(args):
     check_output_folder(out)
     say = (lambda *a: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
     parse_index_ranges(args.exclude or "")
-    database, prepared = open_spaces(args)
+    with step("reading the database"):
+        database, prepared = open_spaces(args)
     args.exclude = args.exclude or ""
     args.max_size = defaults.UPSAMPLE_MAX_SIZE if args.max_size is None else args.max_size
     args.seed = defaults.SEED if args.seed is None else args.seed
@@ -260,22 +262,24 @@ def cmd_morph(args):
     options = dict(n_frames=args.frames, method=args.method, max_size=args.max_size, seed=args.seed,
                    path_options={"solver": args.path_solver}, interpolation=interpolation,
                    show_progress=not args.quiet, variant=args.path_variant)
-    if is_mesh_file(args.source) or is_mesh_file(args.target):
-        result, summary_extra = morph_foreign(database, source, target, landmarks=args.landmarks,
-                                              target_landmarks=args.target_landmarks, exclude=exclude, say=say,
-                                              prepared=prepared, **options)
-        faces = summary_extra.pop("faces")
-    else:
-        result, space_db = morph(database, source, target, exclude=exclude, prepared=prepared, **options)
-        faces = database.faces
-        summary_extra = {"source": database.names[source].item(), "target": database.names[target].item()}
-        if space_db is not None:
-            summary_extra.update(models=database.n_models, models_after_interp=space_db.n_models,
-                                 local_spaces=int(len(space_db.exemplars)))
+    with step(f"morphing ({args.method}, {args.frames} frames of {database.n_vertices} vertices)"):
+        if is_mesh_file(args.source) or is_mesh_file(args.target):
+            result, summary_extra = morph_foreign(database, source, target, landmarks=args.landmarks,
+                                                  target_landmarks=args.target_landmarks, exclude=exclude, say=say,
+                                                  prepared=prepared, **options)
+            faces = summary_extra.pop("faces")
+        else:
+            result, space_db = morph(database, source, target, exclude=exclude, prepared=prepared, **options)
+            faces = database.faces
+            summary_extra = {"source": database.names[source].item(), "target": database.names[target].item()}
+            if space_db is not None:
+                summary_extra.update(models=database.n_models, models_after_interp=space_db.n_models,
+                                     local_spaces=int(len(space_db.exemplars)))
     summary = {"database": str(args.database or prepared.meta.get("database")),
                **({"spaces": str(args.spaces)} if args.spaces else {}), "path_variant": args.path_variant, **summary_extra,
                **result.summary(space_db if not is_mesh_file(args.source) and not is_mesh_file(args.target) else None)}
-    write_morph_folder(out, result.frames, faces, summary, fmt=args.format)
+    with step("writing the frames"):
+        write_morph_folder(out, result.frames, faces, summary, fmt=args.format)
     say(f"wrote {len(result.frames)} frames to {out}/ ({args.method}; " +
         ", ".join(f"{k} {v:.3f}" for k, v in result.timings.items()) + ")")
     return 0
@@ -300,12 +304,7 @@ def check_output_folder(out):
         if foreign:
             raise MorphlibError(f"{out}: holds files morphlib did not write ({', '.join(foreign[:3])}"
                                 f"{', ...' if len(foreign) > 3 else ''}); choose another --out")
-    parent = out.resolve().parent
-    probe = parent
-    while not probe.exists():
-        probe = probe.parent
-    if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
-        raise MorphlibError(f"{out}: cannot write here ({probe} is not a writable folder)")
+    check_writable(out)
 
 
 def write_morph_folder(out, frames, faces, summary, fmt="obj"):
@@ -320,20 +319,37 @@ def write_morph_folder(out, frames, faces, summary, fmt="obj"):
     out = Path(out)
     check_output_folder(out)
     parent = out.resolve().parent
-    parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.resolve().name}.", dir=parent))
+    created = [p for p in [parent, *parent.parents] if not p.exists()]  # removed again on failure
+    done = False
     try:
-        np.savez(tmp / "frames.npz", vertices=frames, faces=faces)  # float64 coordinates barely compress
-        if fmt == "glb":
-            from morphlib.gltf import write_morph_glb
+        with writing(out):
+            parent.mkdir(parents=True, exist_ok=True)
+            tmp = Path(tempfile.mkdtemp(prefix=f".{out.resolve().name}.", dir=parent))
+    except BaseException:
+        _remove_empty(created)
+        raise
+    try:
+        with writing(out / "frames.npz"):
+            np.savez(tmp / "frames.npz", vertices=frames, faces=faces)  # float64 coordinates barely compress
+        try:
+            if fmt == "glb":
+                from morphlib.gltf import write_morph_glb
 
-            write_morph_glb(tmp / "morph.glb", frames, faces)
-        if fmt != "glb":
-            write_mesh_sequence([tmp / f"frame_{k:03d}.{fmt}" for k in range(len(frames))], frames, faces)
-        (tmp / "summary.json").write_text(json.dumps(summary, indent=2, default=json_default) + "\n")
+                write_morph_glb(tmp / "morph.glb", frames, faces)
+            if fmt != "glb":
+                write_mesh_sequence([tmp / f"frame_{k:03d}.{fmt}" for k in range(len(frames))], frames, faces)
+        except MorphlibError as exc:  # name the file the user asked for, not its hidden first home
+            raise type(exc)(str(exc).replace(str(tmp), str(out))) from None
+        except BaseException as exc:
+            if getattr(exc, "morphlib_path", None) is not None:
+                exc.morphlib_path = Path(str(exc.morphlib_path).replace(str(tmp), str(out)))
+            raise
+        with writing(out / "summary.json"):
+            (tmp / "summary.json").write_text(json.dumps(summary, indent=2, default=json_default) + "\n")
         if not out.exists():
             try:
                 tmp.rename(out)
+                done = True
                 return out
             except OSError:
                 # another morph created `out` meanwhile: treat it as an earlier output
@@ -342,10 +358,23 @@ def write_morph_folder(out, frames, faces, summary, fmt="obj"):
                 check_output_folder(out)
         new = {p.name for p in tmp.iterdir()}
         for name in sorted(new - {"summary.json"}) + ["summary.json"]:
-            os.replace(tmp / name, out / name)
+            with writing(out / name):
+                os.replace(tmp / name, out / name)
         for stale in out.iterdir():
             if stale.name not in new and OUTPUT_FILE.match(stale.name):
                 stale.unlink()
+        done = True
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+        if not done:
+            _remove_empty(created)
     return out
+
+
+def _remove_empty(folders):
+    """Remove ``folders`` (innermost first) while they are empty: what a failed write created."""
+    for folder in folders:
+        try:
+            folder.rmdir()
+        except OSError:
+            return

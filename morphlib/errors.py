@@ -36,3 +36,15 @@ class TransferError(MorphlibError):
 def located(path, message):
     """Return ``"<path>: <message>"``, or the message alone when ``path`` is None."""
     return f"{path}: {message}" if path is not None else str(message)
+
+
+class StorageError(MorphlibError):
+    """The machine failed a file operation (full disk, permissions, read-only or special filesystem)."""
+
+
+class DamagedFileError(MorphlibError):
+    """A file the tool wrote earlier is damaged or truncated (checksum, archive or header)."""
+
+
+class OutOfMemoryError(MorphlibError):
+    """A step needed more memory than the machine (or the process's limit) gives."""

@@ -176,28 +176,62 @@ def write_mesh_sequence(paths, frames, F):
 
 
 class atomic_output:
-    """Context manager yielding a temporary path that replaces ``path`` only on success."""
+    """Context manager yielding a temporary path that replaces ``path`` only on success.
+
+    Whatever fails (the body, the temporary file, the final rename) removes the temporary file;
+    an OSError becomes a :class:`~morphlib.errors.StorageError` naming ``path`` and what to do
+    (:func:`morphlib.faults.os_error_message`), and an interruption (SIGTERM, Ctrl-C) carries
+    ``path`` as its ``morphlib_path`` for the command's message."""
 
     def __init__(self, path):
         self.path = Path(path)
+        self.tmp = None
 
     def __enter__(self):
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=self.path.suffix or ".tmp",
-                                   dir=self.path.parent)
-        os.close(fd)
+        from morphlib.faults import writing
+
+        self.created = [p for p in self.path.parents if not p.exists()]  # removed again on failure
+        try:
+            with writing(self.path):
+                self.path.parent.mkdir(parents=True, exist_ok=True)
+                fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=self.path.suffix or ".tmp",
+                                           dir=self.path.parent)
+                os.close(fd)
+        except BaseException:
+            self._remove_created()
+            raise
         self.tmp = Path(tmp)
         return self.tmp
 
     def __exit__(self, exc_type, exc, tb):
+        from morphlib.faults import writing
+
         if exc_type is None:
-            umask = os.umask(0)
-            os.umask(umask)
-            os.chmod(self.tmp, 0o666 & ~umask)  # as open() would have created it, not mkstemp's 0600
-            os.replace(self.tmp, self.path)
-        else:
+            try:
+                umask = os.umask(0)
+                os.umask(umask)
+                os.chmod(self.tmp, 0o666 & ~umask)  # as open() would have created it, not mkstemp's 0600
+                os.replace(self.tmp, self.path)
+                return False
+            except OSError as error:
+                exc_type, exc = type(error), error
+        try:
             self.tmp.unlink(missing_ok=True)
+        except OSError:
+            pass
+        self._remove_created()
+        if issubclass(exc_type, OSError) or not issubclass(exc_type, Exception):
+            with writing(self.path):
+                raise exc
         return False
+
+    def _remove_created(self):
+        """Remove the folders :meth:`__enter__` created (innermost first, only while empty)."""
+        for folder in self.created:
+            try:
+                folder.rmdir()
+            except OSError:
+                return
 
 
 def _library_read(path, suffix):

@@ -28,7 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from morphlib.errors import MorphlibError
+from morphlib.errors import DamagedFileError, MorphlibError, StorageError
+from morphlib.faults import os_error_message
 from morphlib.io import atomic_output, json_default
 
 UPSAMPLED_KEYS = ("vertices", "faces", "provenance", "kept", "upsample_labels")
@@ -49,12 +50,41 @@ def save_npz(path, **arrays):
 
 
 def load_npz(path, keys):
-    """The arrays ``keys`` of an npz artifact as a dict (a missing key is a one-line error)."""
-    with np.load(path, allow_pickle=False) as data:
-        missing = [k for k in keys if k not in data.files]
-        if missing:
-            raise MorphlibError(f"{path}: not a complete artifact (missing {', '.join(missing)})")
-        return {k: data[k] for k in keys}
+    """The arrays ``keys`` of an npz artifact as a dict (a missing key is a one-line error, and so
+    is a damaged or truncated file: the zip members' CRC-32 is checked as they are read)."""
+    with reading(path):
+        with np.load(path, allow_pickle=False) as data:
+            missing = [k for k in keys if k not in data.files]
+            if missing:
+                raise MorphlibError(f"{path}: not a complete artifact (missing {', '.join(missing)})")
+            return {k: data[k] for k in keys}
+
+
+class reading:
+    """Context manager: a failure to read a file the tool wrote becomes one line naming ``path``:
+    an OSError as :func:`morphlib.faults.os_error_message` words it, anything else (a bad zip
+    member, a CRC-32 mismatch, a truncated array or JSON text) a :class:`DamagedFileError`."""
+
+    def __init__(self, path, what="file"):
+        self.path, self.what = path, what
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        import zipfile
+        import zlib
+
+        if exc_type is None or issubclass(exc_type, MorphlibError):
+            return False
+        if issubclass(exc_type, OSError) and getattr(exc, "errno", None) is not None:
+            raise StorageError(os_error_message(self.path, exc, writing=False)) from None
+        if issubclass(exc_type, (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error,
+                                 UnicodeDecodeError)):
+            reason = str(exc).splitlines()[0][:160] if str(exc) else exc_type.__name__
+            raise DamagedFileError(f"{self.path}: damaged or truncated {self.what} ({reason}); delete it and run "
+                                   "again to write it anew") from None
+        return False
 
 
 def save_json(path, data):
@@ -65,7 +95,7 @@ def save_json(path, data):
 
 
 def load_json(path):
-    with open(path) as handle:
+    with reading(path), open(path) as handle:
         return json.load(handle)
 
 
@@ -210,8 +240,27 @@ def load_kept(path):
     return load_npz(path, ("kept",))["kept"]
 
 
-#: identifies a prepared-spaces file and its layout (:func:`save_spaces`)
-SPACES_FORMAT, SPACES_VERSION = "morphlib-spaces", 2
+#: identifies a prepared-spaces file and its layout (:func:`save_spaces`). Version 3 stores a
+#: content checksum; version 2 (the same layout, no checksum) is still read, as a legacy version.
+SPACES_FORMAT, SPACES_VERSION = "morphlib-spaces", 3
+SPACES_LEGACY_VERSIONS = (2,)
+
+
+def spaces_checksum(arrays):
+    """``"blake2b:<hex>"`` of a prepared-spaces file's arrays (every key but ``checksum``, in key
+    order: name, dtype, shape and the bytes), read through memory maps without copies."""
+    import hashlib
+
+    digest = hashlib.blake2b(digest_size=32)
+    for key in sorted(k for k in arrays if k != "checksum"):
+        array = np.asarray(arrays[key])
+        digest.update(f"{key}\0{array.dtype.str}\0{array.shape}\0".encode())
+        array = np.ascontiguousarray(array)
+        if array.size:
+            flat = array.reshape(-1).view(np.uint8)
+            for lo in range(0, len(flat), 1 << 26):
+                digest.update(memoryview(flat[lo:lo + (1 << 26)]))
+    return "blake2b:" + digest.hexdigest()
 #: the Gram matrix of the path search is stored for spaces of at most this many models
 SPACES_GRAM_MAX = 8000
 
@@ -252,6 +301,7 @@ def save_spaces(path, prepared):
         arrays.update(gram=finder.K, gram_centre=finder.centre)
     meta = {"format": SPACES_FORMAT, "version": SPACES_VERSION, **prepared.meta}
     arrays["meta"] = np.array(json.dumps(meta, default=json_default))
+    arrays["checksum"] = np.array(spaces_checksum(arrays))
     with atomic_output(path) as tmp:
         with open(tmp, "wb") as handle:
             np.savez(handle, **arrays)
@@ -271,17 +321,41 @@ def load_spaces(path, mmap=False):
     from morphlib.pipeline import PreparedSpaces, ShapeSpaceDatabase
 
     path = Path(path)
+    damaged = f"{path}: damaged prepared spaces"
+    again = "run morphlib prepare again"
     try:
         arrays = _npz_arrays(path, mmap)
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
-        raise MorphlibError(f"{path}: cannot read prepared spaces ({exc})") from None
+    except OSError as exc:
+        if getattr(exc, "errno", None) is not None:
+            raise StorageError(os_error_message(path, exc, writing=False)) from None
+        raise DamagedFileError(f"{damaged} ({exc}); {again}") from None
+    except MemoryError:
+        if not mmap:
+            raise
+        raise DamagedFileError(f"{damaged} (an array header claims more than memory holds); {again}") from None
+    except (ValueError, zipfile.BadZipFile, EOFError, KeyError, UnicodeDecodeError) as exc:
+        raise DamagedFileError(f"{damaged} or not an npz file ({str(exc)[:160]}); {again}") from None
     if "meta" not in arrays:
         raise MorphlibError(f"{path}: not a prepared-spaces file (write one with morphlib prepare)")
-    meta = json.loads(str(arrays["meta"][()]))
-    if meta.get("format") != SPACES_FORMAT or meta.get("version") != SPACES_VERSION:
-        raise MorphlibError(f"{path}: prepared spaces of format {meta.get('format')!r} version "
-                            f"{meta.get('version')!r}; this morphlib reads {SPACES_FORMAT!r} version {SPACES_VERSION} "
-                            "(run morphlib prepare again)")
+    if "checksum" in arrays and str(arrays["checksum"][()]) != spaces_checksum(arrays):
+        raise DamagedFileError(f"{damaged} (its content checksum differs from the one stored when it was "
+                               f"written); {again}")
+    try:
+        meta = json.loads(str(arrays["meta"][()]))
+        version = meta.get("version")
+    except (ValueError, AttributeError):
+        raise DamagedFileError(f"{damaged} (its meta entry is not JSON); {again}") from None
+    readable = f"this morphlib reads versions {SPACES_LEGACY_VERSIONS[0]}-{SPACES_VERSION}"
+    if meta.get("format") != SPACES_FORMAT:
+        raise MorphlibError(f"{path}: not a prepared-spaces file (format {meta.get('format')!r}); {again}")
+    if not isinstance(version, int) or not (version == SPACES_VERSION or version in SPACES_LEGACY_VERSIONS):
+        newer = isinstance(version, int) and version > SPACES_VERSION
+        raise MorphlibError(f"{path}: prepared spaces of format version {version!r}, "
+                            f"{'newer than' if newer else 'no longer read by'} this morphlib ({readable}); "
+                            + ("upgrade morphlib or " if newer else "") + again)
+    if version == SPACES_VERSION and "checksum" not in arrays:
+        raise DamagedFileError(f"{damaged} (version {version} without its checksum); {again}")
+    # version 2 (legacy) carries no checksum: read as it is, damage cannot be told from content
     missing = [k for k in ("vertices", "faces", "names", "kept", "provenance", "labels", "exemplars")
                if k not in arrays]
     if missing:

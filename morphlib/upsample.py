@@ -263,7 +263,8 @@ def interpolate_cluster_pairs(vertices, F, clusters, t=0.5, workers=1, show_prog
         # for the task of a worker that died, the executor reports the dead worker.
         fork = "fork" in multiprocessing.get_all_start_methods() and "jax" not in sys.modules
         context = multiprocessing.get_context("fork" if fork else "spawn")
-        pool = ProcessPoolExecutor(workers, mp_context=context, initializer=_init_pair_worker, initargs=(state,))
+        pool = ProcessPoolExecutor(workers, mp_context=context, initializer=_init_pair_worker,
+                                   initargs=(state, os.getpid()))
         results = pool.map(_interpolate_block, tasks)
     try:
         blocks = progress(results, desc="upsample: interpolating pairs", total=len(tasks)) if show_progress \
@@ -283,7 +284,10 @@ def interpolate_cluster_pairs(vertices, F, clusters, t=0.5, workers=1, show_prog
 _PAIR_STATE = {}
 
 
-def _init_pair_worker(state):
+def _init_pair_worker(state, parent_pid):
+    from .faults import die_with_parent
+
+    die_with_parent(parent_pid)  # a killed command leaves no worker behind
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     _PAIR_STATE.update(state=state, cache={})
 

@@ -1,13 +1,11 @@
 """The procedural database: action sequences, held-out poses, default experiments, landmarks."""
 
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
-from morphlib.errors import DatabaseError, MorphlibError
+from morphlib.errors import MorphlibError
 from morphlib.procedural import motion
 from morphlib.procedural import skeleton as sk
 from morphlib.procedural.character import generate_character
@@ -272,17 +270,10 @@ def character_landmarks(source="default", target="stocky"):
 
 def save_database_npz(path, data):
     """Write a database dict with ``np.savez_compressed`` atomically (temporary file + rename)."""
+    from morphlib.io import atomic_output
+
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp.npz", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_output(path) as tmp:
         with open(tmp, "wb") as fh:
             np.savez_compressed(fh, **{k: np.asarray(v) for k, v in data.items()})
-        os.replace(tmp, path)
-    except OSError as exc:
-        raise DatabaseError(f"{path}: cannot write database ({exc.strerror or exc})") from None
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
     return path

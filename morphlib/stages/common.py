@@ -12,10 +12,14 @@ def log(message):
 class logged:
     """Context manager for Snakemake scripts: stderr (and stdout) go to the rule's log, and a
     :class:`~morphlib.errors.MorphlibError` ends the script with its one-line message (also
-    printed to the console's stderr) and exit status 2 (the error contract of the CLI)."""
+    printed to the console's stderr) and exit status 2 (the error contract of the CLI); so does a
+    MemoryError (:func:`morphlib.faults.memory_message`, naming the job's first output). Every
+    output is written atomically (:mod:`morphlib.results`): a failed job leaves none."""
 
     def __init__(self, snakemake):
         self.log_path = snakemake.log[0] if len(snakemake.log) else None
+        outputs = getattr(snakemake, "output", [])
+        self.output = outputs[0] if len(outputs) else getattr(snakemake, "rule", "job")
 
     def __enter__(self):
         self.console = sys.__stderr__
@@ -30,13 +34,23 @@ class logged:
 
         if self.log_path:
             sys.stderr, sys.stdout = sys.__stderr__, sys.__stdout__
-            self.handle.close()
+            try:
+                self.handle.close()
+            except OSError:  # the disk that failed the job may refuse the log too
+                pass
+        if exc_type is not None and issubclass(exc_type, MemoryError):
+            from morphlib.faults import out_of_memory
+
+            exc_type, exc = MorphlibError, out_of_memory(self.output, exc)
         if exc_type is not None and issubclass(exc_type, MorphlibError):
             message = f"morphlib: error: {exc}"
             print(message, file=self.console)
             if self.log_path:
-                with open(self.log_path, "a") as handle:
-                    handle.write(message + "\n")
+                try:
+                    with open(self.log_path, "a") as handle:
+                        handle.write(message + "\n")
+                except OSError:  # a full disk: the console has the line
+                    pass
             raise SystemExit(2)
         if exc_type is not None and self.log_path:
             import traceback
