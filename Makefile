@@ -5,10 +5,24 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.morphlib-installed
 CORES  ?= 2
 
-.PHONY: run test setup dry-run lint bench slurm-check clean test-browser
+.PHONY: run test setup dry-run lint bench slurm-check clean test-browser test-slow
 
+# After a killed run Snakemake leaves a lock: it is removed (snakemake --unlock) only while this
+# `make run` holds .snakemake/make-run.lock (flock: the kernel releases it whatever killed a run),
+# so a second `make run` in the same folder is refused instead of unlocking a live one.
+# WORKDIR and SNAKEMAKE_ARGS (e.g. --configfile) select another run (tests/test_killed_run.py).
+WORKDIR ?= .
 run: $(STAMP)
-	$(BIN)/snakemake --cores $(CORES)
+	@mkdir -p $(WORKDIR)/.snakemake
+	flock --nonblock --conflict-exit-code 75 $(WORKDIR)/.snakemake/make-run.lock sh -c \
+	  '$(BIN)/snakemake -d $(WORKDIR) $(SNAKEMAKE_ARGS) --unlock --cores 1 >/dev/null 2>&1; \
+	   exec $(BIN)/snakemake -d $(WORKDIR) $(SNAKEMAKE_ARGS) --cores $(CORES)' \
+	  || { s=$$?; [ $$s -eq 75 ] && echo "make run: another make run is using this folder"; exit $$s; }
+
+# The slow fault tests: the workflow killed at a random job (SIGKILL to Snakemake, then to one job)
+# and rerun, its metrics.csv compared byte for byte with an uninterrupted run's (several minutes).
+test-slow: $(STAMP)
+	MORPHLIB_SLOW=1 $(BIN)/python -m pytest tests/test_killed_run.py -v -rs
 
 test: $(STAMP)
 	$(BIN)/python -m pytest
