@@ -336,15 +336,16 @@ def load_spaces(path, mmap=False):
     except (ValueError, zipfile.BadZipFile, EOFError, KeyError, UnicodeDecodeError) as exc:
         raise DamagedFileError(f"{damaged} or not an npz file ({str(exc)[:160]}); {again}") from None
     if "meta" not in arrays:
+        if "checksum" in arrays or {"kept", "provenance"} <= set(arrays):
+            raise DamagedFileError(f"{damaged} (its meta entry is missing); {again}")
         raise MorphlibError(f"{path}: not a prepared-spaces file (write one with morphlib prepare)")
-    if "checksum" in arrays and str(arrays["checksum"][()]) != spaces_checksum(arrays):
-        raise DamagedFileError(f"{damaged} (its content checksum differs from the one stored when it was "
-                               f"written); {again}")
     try:
         meta = json.loads(str(arrays["meta"][()]))
         version = meta.get("version")
     except (ValueError, AttributeError):
-        raise DamagedFileError(f"{damaged} (its meta entry is not JSON); {again}") from None
+        what = "its content checksum differs" if "checksum" in arrays and \
+            str(arrays["checksum"][()]) != spaces_checksum(arrays) else "its meta entry is not JSON"
+        raise DamagedFileError(f"{damaged} ({what}); {again}") from None
     readable = f"this morphlib reads versions {SPACES_LEGACY_VERSIONS[0]}-{SPACES_VERSION}"
     if meta.get("format") != SPACES_FORMAT:
         raise MorphlibError(f"{path}: not a prepared-spaces file (format {meta.get('format')!r}); {again}")
@@ -355,7 +356,11 @@ def load_spaces(path, mmap=False):
                             + ("upgrade morphlib or " if newer else "") + again)
     if version == SPACES_VERSION and "checksum" not in arrays:
         raise DamagedFileError(f"{damaged} (version {version} without its checksum); {again}")
-    # version 2 (legacy) carries no checksum: read as it is, damage cannot be told from content
+    # the version first (another version may checksum otherwise); version 2 (legacy) carries no
+    # checksum: read as it is, damage cannot be told from content
+    if "checksum" in arrays and str(arrays["checksum"][()]) != spaces_checksum(arrays):
+        raise DamagedFileError(f"{damaged} (its content checksum differs from the one stored when it was "
+                               f"written); {again}")
     missing = [k for k in ("vertices", "faces", "names", "kept", "provenance", "labels", "exemplars")
                if k not in arrays]
     if missing:

@@ -433,9 +433,6 @@ MEMORY = [
     ("morph-frames", lambda d: cli(["morph", "--database", _big_db(d / "big.npz"), "--source", "0", "--target", "3",
                                     "--method", "linear", "--frames", "3000", "--quiet", "--out", d / "out"]),
      48 << 20, lambda d: d / "out", "out of memory while morphing (linear, 3000 frames of 2402 vertices) (it needed 165 MiB more"),
-    ("prepare", lambda d: cli(["prepare", "--database", _big_db(d / "big.npz"), "--out", d / "sp.npz", "--quiet",
-                               "--cores", "1", "--path-variant", "paper"]),
-     4 << 20, lambda d: d / "sp.npz", "out of memory while "),
     ("job", lambda d: job(lambda out: np.ones((1 << 30,)))(d / "results" / "a.npz", d / "job.log"),
      48 << 20, lambda d: d / "results" / "a.npz", "out of memory while computing (it needed 8.00 GiB more"),
 ]

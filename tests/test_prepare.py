@@ -101,7 +101,7 @@ def test_a_file_that_is_not_prepared_spaces_is_a_one_line_error(tmp_path):
     with pytest.raises(MorphlibError, match="not a prepared-spaces file"):
         results.load_spaces(other)
     (tmp_path / "junk.npz").write_text("not a zip")
-    with pytest.raises(MorphlibError, match="junk.npz: cannot read prepared spaces"):
+    with pytest.raises(MorphlibError, match="junk.npz: damaged prepared spaces or not an npz file"):
         results.load_spaces(tmp_path / "junk.npz")
 
 
