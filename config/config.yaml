@@ -28,11 +28,16 @@ rank_fit:
   fit_fraction: 0.5
 
 # Upsampling (Sec. 3.2 step 1): databases with fewer than `max_size` models are clustered with
-# Affinity Propagation (preference null = median similarity, scikit-learn's default) and one model
-# is ARAP-interpolated half-way between every pair inside each cluster.
+# Affinity Propagation and one model is ARAP-interpolated half-way between every pair inside each
+# cluster; the local shape spaces (step 2) cluster the upsampled database with the same settings.
+# Only the `paper` path variant uses them. Similarity of two models: -d̄ (distance) or -d̄²
+# (squared) of Eq. 1; preference: median or minimum of the similarities, or a number. -d̄ with the
+# median comes closest to Table 1's upsampled sizes (docs/PERFORMANCE.md).
 upsample:
   max_size: 200           # defaults.UPSAMPLE_MAX_SIZE
-  preference: null
+  similarity: distance    # defaults.AP_SIMILARITY
+  preference: median      # defaults.AP_PREFERENCE
+  damping: 0.9            # defaults.AP_DAMPING
   # processes of one upsampling job (the same result for any number). With 1, the upsampling of
   # the database variants runs beside the other jobs: the paper run took 16.6 min, against 18.9 min
   # with every core in each job, on 2 cores. Raise it for a run of one database on many cores.

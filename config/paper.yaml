@@ -1,6 +1,6 @@
 # Paper reproduction: the real datasets of ../shared/datasets beside the default database.
 #   snakemake --cores 2 --configfile config/paper.yaml
-# Only the keys below differ from config/config.yaml (Snakemake merges the two). Datasets that are
+# The keys below differ from config/config.yaml or are stated for Table 1 (Snakemake merges the two). Datasets that are
 # missing are reported and skipped.
 datasets:
   - default
@@ -9,6 +9,14 @@ datasets:
   - scape_convmesh_2161
   - sumner_cat_poses
   - cragl_pjump
+
+# Affinity Propagation of Sec. 3.2 ("default parameter settings"): the settings whose upsampled
+# databases come closest to Table 1 (horse 49 -> 189 models, paper 173; SCAPE 71 -> 272, paper 225;
+# docs/PERFORMANCE.md). The same as config/config.yaml's, stated here because Table 1 depends on them.
+upsample:
+  similarity: distance
+  preference: median
+  damping: 0.9
 
 # Sec. 3.2-3.4 as published for every morph, Table 1 and the figures; the realism protocol still
 # shows every variant side by side.

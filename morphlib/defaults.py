@@ -25,6 +25,26 @@ ITERATIONS = 3
 #: reference times: "uniform" (paper, t_k = (k-1)/(N_R-1)) or "distance" (cumulative Eq. 1)
 TIME_SPACING = "uniform"
 
+#: Affinity Propagation [FD07], both clusterings of Sec. 3.2 (upsampling, local shape spaces), on the
+#: paper's d = d̄² (Eq. 1). Similarity of two models: "distance" (s = -d̄ = -sqrt(d)) or "squared"
+#: (s = -d̄² = -d). With "distance" and the median preference the upsampled databases come closest to
+#: Table 1 (horse 49 -> 189 models, paper 173; SCAPE 71 -> 272, paper 225; "squared": 329 and 377;
+#: docs/PERFORMANCE.md, issue 29)
+AP_SIMILARITY = "distance"
+
+#: preference (every model's self-similarity): "median" (Frey & Dueck's default) or "minimum" of the
+#: off-diagonal similarities, or a number (a similarity)
+AP_PREFERENCE = "median"
+
+#: damping, at most this many iterations, stop after this many with unchanged exemplars: the
+#: defaults of Frey & Dueck's reference implementation apcluster.m (lam 0.9, maxits 1000, convits
+#: 100; their Science paper's experiments used lam 0.5: the same counts within 2 %, PERFORMANCE.md).
+#: scikit-learn's defaults (0.5, 200, 15) fail to converge on upsampled databases of a few hundred
+#: models.
+AP_DAMPING = 0.9
+AP_MAX_ITER = 1000
+AP_CONVERGENCE_ITER = 100
+
 #: path variant (see morphlib.pipeline.PATH_VARIANTS): "paper", "discrete", "neighbourhood" or "chain";
 #: "chain" measured closest to held-out real poses on the visible plausibility protocol (README)
 PATH_VARIANT = "chain"

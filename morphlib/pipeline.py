@@ -263,7 +263,7 @@ def describe_references(path, provenance=None):
 
 # ---------------------------------------------------------------------------------- offline steps
 def upsample(vertices, F, max_size=defaults.UPSAMPLE_MAX_SIZE, preference=None, seed=defaults.SEED,
-             interpolation=None, show_progress=True, workers=1, prior=None):
+             interpolation=None, show_progress=True, workers=1, prior=None, similarity=None, damping=None):
     """Sec. 3.2 step 1: :func:`morphlib.upsample.upsample_database` with ARAP pair interpolation.
 
     Parameters
@@ -273,8 +273,12 @@ def upsample(vertices, F, max_size=defaults.UPSAMPLE_MAX_SIZE, preference=None, 
     F : (m, 3) int64
     max_size : int
         Databases with fewer models are upsampled.
-    preference : float, optional
-        Affinity Propagation preference (default: median similarity).
+    preference : {"median", "minimum"} or float, optional
+        Affinity Propagation preference (default :data:`morphlib.defaults.AP_PREFERENCE`).
+    similarity : {"distance", "squared"}, optional
+        Affinity Propagation similarities -d̄ or -d̄² (default :data:`morphlib.defaults.AP_SIMILARITY`).
+    damping : float, optional
+        Affinity Propagation damping (default :data:`morphlib.defaults.AP_DAMPING`).
     interpolation : dict, optional
         Options of the ARAP pair interpolation.
     workers : int
@@ -290,17 +294,19 @@ def upsample(vertices, F, max_size=defaults.UPSAMPLE_MAX_SIZE, preference=None, 
     from morphlib.upsample import upsample_database
 
     return upsample_database(vertices, F, max_size=max_size, preference=preference, random_state=seed,
-                             show_progress=show_progress, workers=workers, prior=prior,
-                             **pair_interpolation(interpolation))
+                             show_progress=show_progress, workers=workers, prior=prior, similarity=similarity,
+                             damping=damping, **pair_interpolation(interpolation))
 
 
-def cluster(upsampled, preference=None, seed=defaults.SEED, upsample_s=0.0):
+def cluster(upsampled, preference=None, seed=defaults.SEED, upsample_s=0.0, similarity=None, damping=None):
     """Sec. 3.2 step 2: local shape spaces (Affinity Propagation) of an upsampled database.
 
     Parameters
     ----------
     upsampled : morphlib.upsample.UpsampleResult
         Or any object with ``vertices (M, n, 3)``, ``provenance (M, 2)`` and ``labels``.
+    preference, similarity, damping
+        Affinity Propagation settings, as in :func:`upsample`.
 
     Returns
     -------
@@ -309,22 +315,26 @@ def cluster(upsampled, preference=None, seed=defaults.SEED, upsample_s=0.0):
     from morphlib.shape_space import cluster_shapes
 
     start = time.perf_counter()
-    spaces = cluster_shapes(upsampled.vertices, preference=preference, random_state=seed)
+    spaces = cluster_shapes(upsampled.vertices, preference=preference, random_state=seed, similarity=similarity,
+                            damping=damping)
     return ShapeSpaceDatabase(upsampled.vertices, upsampled.provenance, spaces.labels, spaces.exemplars,
                               upsampled.labels, upsample_s, time.perf_counter() - start)
 
 
 def build_shape_spaces(vertices, F, max_size=defaults.UPSAMPLE_MAX_SIZE, preference=None, seed=defaults.SEED,
-                       interpolation=None, show_progress=True, workers=1):
-    """The whole offline stage (Sec. 3.2): :func:`upsample`, then :func:`cluster`.
+                       interpolation=None, show_progress=True, workers=1, similarity=None, damping=None):
+    """The whole offline stage (Sec. 3.2): :func:`upsample`, then :func:`cluster` (both with the
+    Affinity Propagation settings ``preference``, ``similarity``, ``damping``).
 
     Returns
     -------
     ShapeSpaceDatabase
     """
     start = time.perf_counter()
-    upsampled = upsample(vertices, F, max_size, preference, seed, interpolation, show_progress, workers)
-    return cluster(upsampled, preference, seed, upsample_s=time.perf_counter() - start)
+    upsampled = upsample(vertices, F, max_size, preference, seed, interpolation, show_progress, workers,
+                         similarity=similarity, damping=damping)
+    return cluster(upsampled, preference, seed, upsample_s=time.perf_counter() - start, similarity=similarity,
+                   damping=damping)
 
 
 #: interpolation of Sec. 3.4 as published (Gaussian weights, uniform t_k, three iterations)
@@ -361,10 +371,12 @@ PATH_VARIANTS = {
 
 
 def variant_spaces(vertices, F, variant=defaults.PATH_VARIANT, max_size=defaults.UPSAMPLE_MAX_SIZE,
-                   preference=None, seed=defaults.SEED, interpolation=None, show_progress=True, workers=1):
+                   preference=None, seed=defaults.SEED, interpolation=None, show_progress=True, workers=1,
+                   similarity=None, damping=None):
     """The offline stage of a :data:`PATH_VARIANTS` entry: a ShapeSpaceDatabase.
 
-    ``paper`` runs :func:`build_shape_spaces`; the other variants use the original models only,
+    ``paper`` runs :func:`build_shape_spaces` (Affinity Propagation settings ``preference``,
+    ``similarity``, ``damping``); the other variants use the original models only,
     each its own space (``discrete``, ``chain``) or grouped by
     :func:`morphlib.shape_space.neighbourhood_shapes` (``neighbourhood``).
     """
@@ -373,7 +385,8 @@ def variant_spaces(vertices, F, variant=defaults.PATH_VARIANT, max_size=defaults
 
     spec = variant_spec(variant)
     if spec["spaces"] == "upsampled":
-        return build_shape_spaces(vertices, F, max_size, preference, seed, interpolation, show_progress, workers)
+        return build_shape_spaces(vertices, F, max_size, preference, seed, interpolation, show_progress, workers,
+                                  similarity=similarity, damping=damping)
     vertices = np.asarray(vertices, dtype=np.float64)
     N = len(vertices)
     provenance = original_provenance(N)
@@ -523,7 +536,7 @@ SCALABLE_PATH_OPTIONS = {"max_references": 20}
 
 def prepare(database, variant=defaults.PATH_VARIANT, max_size=defaults.UPSAMPLE_MAX_SIZE, preference=None,
             seed=defaults.SEED, interpolation=None, exclude=None, reference=defaults.ALIGN_REFERENCE, workers=1,
-            show_progress=True, scalable=None):
+            show_progress=True, scalable=None, similarity=None, damping=None):
     """The whole offline stage of ``database`` for path ``variant``: alignment (Sec. 3.1) and the
     variant's spaces (:func:`variant_spaces`: upsampling and clustering for ``paper``).
 
@@ -532,6 +545,8 @@ def prepare(database, variant=defaults.PATH_VARIANT, max_size=defaults.UPSAMPLE_
     database : MeshDatabase
     exclude : sequence of int or str, optional
         Models left out of the spaces (they stay in the aligned database).
+    preference, similarity, damping
+        Affinity Propagation settings of the dense ``paper`` stage (:func:`upsample`).
     workers : int
         Processes for the upsampling.
     scalable : bool, optional
@@ -566,12 +581,12 @@ def prepare(database, variant=defaults.PATH_VARIANT, max_size=defaults.UPSAMPLE_
     else:
         space_db = variant_spaces(aligned[keep], database.faces, variant, max_size=max_size, preference=preference,
                                   seed=seed, interpolation=interpolation, show_progress=show_progress,
-                                  workers=workers)
+                                  workers=workers, similarity=similarity, damping=damping)
     aligned_db = MeshDatabase(aligned, database.faces, database.names,
                               {"align_rotations": rotations, "align_translations": translations}, database.path)
     kept = np.flatnonzero(keep).astype(np.int64)
-    config = {"max_size": max_size, "preference": preference, "seed": seed, "reference": reference,
-              "interpolation": interpolation}
+    config = {"max_size": max_size, **ap_settings(preference, similarity, damping), "seed": seed,
+              "reference": reference, "interpolation": interpolation}
     if scalable:
         finder = space_db.finder
         config.update(scalable=True, k=int(finder.k), n_candidates=int(finder.n_candidates))
@@ -585,9 +600,19 @@ def prepare(database, variant=defaults.PATH_VARIANT, max_size=defaults.UPSAMPLE_
     return PreparedSpaces(aligned_db, kept, space_db, meta)
 
 
+def ap_settings(preference=None, similarity=None, damping=None):
+    """The Affinity Propagation settings of the offline stage, JSON-ready, defaults filled in
+    (:mod:`morphlib.defaults`): dict with ``preference`` ("median", "minimum" or a number),
+    ``similarity`` and ``damping``."""
+    return {"preference": defaults.AP_PREFERENCE if preference is None else preference,
+            "similarity": defaults.AP_SIMILARITY if similarity is None else similarity,
+            "damping": float(defaults.AP_DAMPING if damping is None else damping)}
+
+
 def spaces_meta(database, variant, space_db, kept, config, timings, **extra):
     """The ``meta`` of :class:`PreparedSpaces` (JSON-ready): ``variant``, ``config`` (the offline
-    options: ``max_size``, ``preference``, ``seed``, ``reference``, ``interpolation`` as given,
+    options: ``max_size``, ``preference``, ``similarity``, ``damping`` (:func:`ap_settings`), ``seed``,
+    ``reference``, ``interpolation`` as given,
     ``exclude`` derived from ``kept``), the input's :func:`content_hash`, sizes, ``timings`` and
     ``extra`` entries."""
     config = dict(config, max_size=int(config["max_size"]), seed=int(config["seed"]),

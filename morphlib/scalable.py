@@ -453,6 +453,11 @@ def knn_graph(idx, d, n_models):
 #: keep changing at any damping (0.99 and 8000 iterations included): the majority fallback.
 SCALABLE_AP_DAMPING, SCALABLE_AP_MAX_ITER = 0.97, 2000
 
+#: similarity on kNN graphs (:func:`morphlib.shape_space.similarities`): -d̄², with which the
+#: settings above were measured; a complete graph takes the dense stage's
+#: :data:`morphlib.defaults.AP_SIMILARITY`
+SCALABLE_AP_SIMILARITY = "squared"
+
 #: Stacks of at most this many models to cluster get the complete graph of Eq. 1 distances
 #: (:func:`morphlib.pipeline.scalable_spaces`): the upsampled small databases of Sec. 3.2 (the
 #: samba's 175 models give 2,375). The dense (N, N) matrix costs 8 N² bytes (72 MB here), the
@@ -500,7 +505,8 @@ class ScalablePreparation:
 
 def prepare_scalable(vertices, k=10, n_candidates=30, n_components=48, reference=0, cluster=False,
                      preference=None, out=None, seed=0, align=True, on_stage=None, search_dims=16,
-                     n_iter=2, damping=None, max_iter=None, fallback=True, threads=1, complete_max=0):
+                     n_iter=2, damping=None, max_iter=None, fallback=True, threads=1, complete_max=0,
+                     similarity=None):
     """The scalable offline stage: align, reduce, kNN, exact distances, (clusters).
 
     Parameters
@@ -528,11 +534,11 @@ def prepare_scalable(vertices, k=10, n_candidates=30, n_components=48, reference
         force on all of them).
     n_iter : int
         Power iterations of the randomized PCA.
-    damping, max_iter : float, int, optional
+    damping, max_iter, similarity : float, int, str, optional
         Affinity Propagation settings (default: :data:`SCALABLE_AP_DAMPING`,
-        :data:`SCALABLE_AP_MAX_ITER` on a kNN graph; the dense stage's
-        :data:`morphlib.shape_space.AP_DAMPING`, :data:`~morphlib.shape_space.AP_MAX_ITER` on a
-        complete graph).
+        :data:`SCALABLE_AP_MAX_ITER`, :data:`SCALABLE_AP_SIMILARITY` on a kNN graph; the dense
+        stage's :data:`morphlib.defaults.AP_DAMPING`, :data:`~morphlib.defaults.AP_MAX_ITER`,
+        :data:`~morphlib.defaults.AP_SIMILARITY` on a complete graph).
     fallback : bool
         When the messages do not converge in ``max_iter`` iterations, take the majority exemplar
         decisions of the last window (True, with a warning; ``cluster_info`` records it) or raise.
@@ -595,18 +601,21 @@ def prepare_scalable(vertices, k=10, n_candidates=30, n_components=48, reference
     done("distances", start)
     spaces = None
     if cluster:
-        from .shape_space import AP_DAMPING, AP_MAX_ITER
+        from . import defaults
+        from .shape_space import similarities
 
         start = time.perf_counter()
         if damping is None:
-            damping = AP_DAMPING if complete else SCALABLE_AP_DAMPING
+            damping = defaults.AP_DAMPING if complete else SCALABLE_AP_DAMPING
         if max_iter is None:
-            max_iter = AP_MAX_ITER if complete else SCALABLE_AP_MAX_ITER
-        if preference is None and not complete:  # complete: the median edge similarity, of all pairs
-            preference = -sampled_median_sq_distance(X, n, seed=seed)
+            max_iter = defaults.AP_MAX_ITER if complete else SCALABLE_AP_MAX_ITER
+        if similarity is None:
+            similarity = defaults.AP_SIMILARITY if complete else SCALABLE_AP_SIMILARITY
+        if preference in (None, "median") and not complete:  # complete: the median edge similarity, of all pairs
+            preference = float(similarities(sampled_median_sq_distance(X, n, seed=seed), similarity))
         cluster_info = {}
         spaces = sparse_affinity_propagation(graph, preference=preference, damping=damping, max_iter=max_iter,
-                                             fallback=fallback, info=cluster_info)
+                                             fallback=fallback, info=cluster_info, similarity=similarity)
         done("cluster", start)
     return ScalablePreparation(aligned, R, t, reduction, idx, graph, spaces, seconds,
                                cluster_info if cluster else {}, complete)

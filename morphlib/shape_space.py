@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import kernels
+from . import defaults, kernels
 from .errors import MorphlibError
 
 
@@ -66,11 +66,62 @@ def squared_distances(vertices):
     return d
 
 
-#: Frey & Dueck's reference settings of Affinity Propagation (their ``apcluster`` defaults: damping
-#: 0.9, at most 1000 iterations, stop after 100 unchanged ones). The paper runs AP "with the default
-#: parameter settings"; scikit-learn's own defaults (0.5, 200, 15) fail to converge on upsampled
-#: databases of a few hundred models.
-AP_DAMPING, AP_MAX_ITER, AP_CONVERGENCE_ITER = 0.9, 1000, 100
+#: Affinity Propagation settings (their one home is :mod:`morphlib.defaults`)
+AP_DAMPING, AP_MAX_ITER, AP_CONVERGENCE_ITER = defaults.AP_DAMPING, defaults.AP_MAX_ITER, defaults.AP_CONVERGENCE_ITER
+
+#: similarity choices of :func:`affinity_propagation`: s from the paper's d = d̄²
+AP_SIMILARITIES = ("distance", "squared")
+
+#: preference choices of :func:`affinity_propagation` besides a number
+AP_PREFERENCES = ("median", "minimum")
+
+
+def similarities(d, similarity=None):
+    """Affinity Propagation similarities of dissimilarities ``d`` (the paper's d = d̄²).
+
+    Parameters
+    ----------
+    d : (N, N) or (E,) float64
+        Non-negative d = d̄² (a matrix, or the entries of a sparse graph).
+    similarity : {"distance", "squared"}, optional
+        ``s = -sqrt(d) = -d̄`` or ``s = -d = -d̄²`` (default :data:`morphlib.defaults.AP_SIMILARITY`).
+
+    Returns
+    -------
+    ndarray, the shape of ``d``
+    """
+    similarity = defaults.AP_SIMILARITY if similarity is None else similarity
+    if similarity == "distance":
+        return -np.sqrt(np.maximum(d, 0.0))
+    if similarity == "squared":
+        return -np.asarray(d, dtype=np.float64)
+    raise MorphlibError(f"affinity propagation: unknown similarity {similarity!r} "
+                        f"(expected one of {', '.join(AP_SIMILARITIES)})")
+
+
+def resolve_preference(off, preference=None):
+    """The numeric preference of ``preference`` given the off-diagonal similarities ``off``.
+
+    Parameters
+    ----------
+    off : (K,) float64
+        Similarities between distinct models.
+    preference : {"median", "minimum"} or float, optional
+        Default :data:`morphlib.defaults.AP_PREFERENCE`; a number is returned as it is.
+
+    Returns
+    -------
+    float
+    """
+    preference = defaults.AP_PREFERENCE if preference is None else preference
+    if isinstance(preference, str):
+        if preference not in AP_PREFERENCES:
+            raise MorphlibError(f"affinity propagation: unknown preference {preference!r} "
+                                f"(expected a number or one of {', '.join(AP_PREFERENCES)})")
+        if off.size == 0:
+            return 0.0
+        return float(np.median(off) if preference == "median" else np.min(off))
+    return float(preference)
 
 
 #: stacks of at least this many models are clustered by the compiled message passing
@@ -121,18 +172,23 @@ def _compiled_affinity_propagation(S, preference, damping, max_iter, convergence
     return centres.astype(np.int64), np.searchsorted(centres, labels).astype(np.int64), bool(converged), it + 1
 
 
-def affinity_propagation(d, preference=None, damping=AP_DAMPING, max_iter=AP_MAX_ITER,
-                         convergence_iter=AP_CONVERGENCE_ITER, random_state=0):
-    """Affinity Propagation [FD07] on similarities ``-d``.
+def affinity_propagation(d, preference=None, damping=None, max_iter=AP_MAX_ITER,
+                         convergence_iter=AP_CONVERGENCE_ITER, random_state=0, similarity=None):
+    """Affinity Propagation [FD07] on similarities ``-d̄`` or ``-d`` (:func:`similarities`).
 
     Parameters
     ----------
     d : (N, N) float64
         Symmetric dissimilarities (the paper's d = d̄²).
-    preference : float, optional
-        Self-similarity; defaults to the median of the off-diagonal similarities (the default of
-        Frey and Dueck, "default parameter settings" in Sec. 3.2).
-    damping, max_iter, convergence_iter, random_state
+    preference : {"median", "minimum"} or float, optional
+        Self-similarity: the median (Frey and Dueck's default, "default parameter settings" in
+        Sec. 3.2) or minimum of the off-diagonal similarities, or a number (default
+        :data:`morphlib.defaults.AP_PREFERENCE`).
+    similarity : {"distance", "squared"}, optional
+        Default :data:`morphlib.defaults.AP_SIMILARITY`.
+    damping : float, optional
+        Default :data:`morphlib.defaults.AP_DAMPING`.
+    max_iter, convergence_iter, random_state
         As in :class:`sklearn.cluster.AffinityPropagation`, which clusters fewer than
         :data:`AP_COMPILED_MIN` models (and any without numba); larger stacks take the compiled
         message passing, step by step the same.
@@ -152,10 +208,9 @@ def affinity_propagation(d, preference=None, damping=AP_DAMPING, max_iter=AP_MAX
         raise MorphlibError(f"affinity propagation needs a square non-empty matrix, got {d.shape}")
     if not np.all(np.isfinite(d)):
         raise MorphlibError("affinity propagation: distance matrix has non-finite values")
-    S = -d
-    if preference is None:
-        off = S[~np.eye(N, dtype=bool)]
-        preference = float(np.median(off)) if off.size else 0.0
+    damping = defaults.AP_DAMPING if damping is None else float(damping)
+    S = similarities(d, similarity)
+    preference = resolve_preference(S[~np.eye(N, dtype=bool)], preference)
     if N == 1:
         return ShapeSpaces(np.zeros(1, np.int64), [np.zeros(1, np.int64)], np.zeros(1, np.int64),
                            float(preference), 0)
@@ -202,7 +257,7 @@ def cluster_shapes(vertices, d=None, preference=None, random_state=0, **ap_kwarg
     d : (N, N) float64, optional
         Precomputed d = d̄²; computed from ``vertices`` when omitted.
     preference, random_state, **ap_kwargs
-        See :func:`affinity_propagation`.
+        See :func:`affinity_propagation` (``similarity``, ``damping``, ...).
 
     Returns
     -------
@@ -364,11 +419,11 @@ def _ap_messages(s, indptr, cols, diag, damping, max_iter, convergence_iter):
     return it, converged, E, window.sum(axis=0).astype(np.int64), A[where_diag] + R[where_diag]
 
 
-def sparse_affinity_propagation(graph, preference=None, damping=AP_DAMPING, max_iter=AP_MAX_ITER,
-                                convergence_iter=AP_CONVERGENCE_ITER, fallback=False, info=None):
+def sparse_affinity_propagation(graph, preference=None, damping=None, max_iter=AP_MAX_ITER,
+                                convergence_iter=AP_CONVERGENCE_ITER, fallback=False, info=None, similarity=None):
     """Affinity Propagation [FD07] with messages on the edges of a sparse graph only.
 
-    Similarities are ``s(i, k) = -d̄(i, k)²`` (the paper's d = d̄²) on the edges of ``graph`` and
+    Similarities are ``s(i, k) = -d̄(i, k)`` or ``-d̄(i, k)²`` (:func:`similarities`) on the edges of ``graph`` and
     the preference on the diagonal; a pair without an edge has similarity -inf (it can never be a
     member and its exemplar). The updates, damping, convergence test (the exemplar decisions
     unchanged for ``convergence_iter`` iterations) and final exemplar refinement are those of
@@ -387,9 +442,10 @@ def sparse_affinity_propagation(graph, preference=None, damping=AP_DAMPING, max_
     ----------
     graph : (N, N) scipy.sparse matrix
         Symmetric Eq. 1 distances d̄ on edges (e.g. :func:`morphlib.scalable.knn_graph`).
-    preference : float, optional
-        Self-similarity; default: the median edge similarity.
-    damping, max_iter, convergence_iter
+    preference : {"median", "minimum"} or float, optional
+        Self-similarity: the median or minimum edge similarity, or a number (default
+        :data:`morphlib.defaults.AP_PREFERENCE`).
+    damping, max_iter, convergence_iter, similarity
         As in :func:`affinity_propagation`.
     fallback : bool
         Without convergence: False raises, True takes the majority decisions (above).
@@ -417,18 +473,18 @@ def sparse_affinity_propagation(graph, preference=None, damping=AP_DAMPING, max_
     G.eliminate_zeros()
     if not np.all(np.isfinite(G.data)):
         raise MorphlibError("sparse affinity propagation: graph has non-finite distances")
-    if preference is None:
-        preference = float(np.median(-G.data ** 2)) if G.nnz else 0.0
+    damping = defaults.AP_DAMPING if damping is None else float(damping)
+    preference = resolve_preference(similarities(G.data ** 2, similarity), preference)
     if N == 1:
         return ShapeSpaces(np.zeros(1, np.int64), [np.zeros(1, np.int64)], np.zeros(1, np.int64),
                            float(preference), 0)
     # the diagonal joins the pattern: CSR with sorted columns, diagonal entries flagged
-    S = (-G.multiply(G)).tocsr() + sp.identity(N, format="csr") * 1.0
+    S = (G + sp.identity(N, format="csr")).tocsr()
     S.sort_indices()
     indptr, cols = S.indptr, S.indices.astype(np.int64)
     rows = np.repeat(np.arange(N), np.diff(indptr))
     diag = rows == cols
-    s = S.data.copy()
+    s = similarities(S.data ** 2, similarity)
     s[diag] = preference
     it, converged, E, held, evidence = _ap_messages(s, indptr, cols, diag, damping, max_iter, convergence_iter)
     window = min(it, convergence_iter)

@@ -1,7 +1,8 @@
 """Database upsampling (Sec. 3.2, step 1).
 
 Small databases (fewer than ``max_size`` models, 200 in the paper) are clustered with Affinity
-Propagation on d = d̄², and one model is interpolated (ARAP, [HAWG08]) half-way between every pair
+Propagation on d = d̄² (similarities -d̄ by default, :data:`morphlib.defaults.AP_SIMILARITY`), and
+one model is interpolated (ARAP, [HAWG08]) half-way between every pair
 of models of the same cluster.
 """
 
@@ -26,7 +27,7 @@ class UpsampleResult:
     ----------
     vertices : (M, n, 3) float64
         The ``N`` original models first (same order), then the interpolated ones;
-        ``M = N + sum_k C(N_k, 2)``.
+        ``M = N + sum_k C(N_k, 2)`` (:func:`upsampled_count`).
     provenance : (M, 2) int64
         Row ``(i, -1)`` for original model ``i``; row ``(i, j)`` (``i < j``) for a model
         interpolated between originals ``i`` and ``j`` at time ``t``.
@@ -52,6 +53,23 @@ class UpsampleResult:
     @property
     def upsampled(self):
         return self.clusters is not None
+
+
+def upsampled_count(sizes):
+    """Models after upsampling: the originals plus one per pair inside each cluster.
+
+    Parameters
+    ----------
+    sizes : (k,) int
+        Models per cluster (they sum to the database's N).
+
+    Returns
+    -------
+    int
+        ``sum_k s_k + sum_k s_k (s_k - 1) / 2``.
+    """
+    sizes = np.asarray(sizes, dtype=np.int64)
+    return int(sizes.sum() + (sizes * (sizes - 1) // 2).sum())
 
 
 def original_provenance(N):
@@ -109,7 +127,7 @@ class PriorUpsampling:
 
 def upsample_database(vertices, F, max_size=defaults.UPSAMPLE_MAX_SIZE, interpolate=None, t=0.5, d=None,
                       preference=None, random_state=0, show_progress=True, workers=1, prior=None,
-                      **interp_kwargs):
+                      similarity=None, damping=None, **interp_kwargs):
     """Cluster a small database and add one interpolated model per intra-cluster pair.
 
     Parameters
@@ -129,8 +147,9 @@ def upsample_database(vertices, F, max_size=defaults.UPSAMPLE_MAX_SIZE, interpol
         Interpolation time of the new models (0.5 in the paper).
     d : (N, N) float64, optional
         Precomputed d = d̄²; computed when omitted.
-    preference, random_state
-        Affinity Propagation settings (see :func:`morphlib.shape_space.affinity_propagation`).
+    preference, random_state, similarity, damping
+        Affinity Propagation settings (see :func:`morphlib.shape_space.affinity_propagation`;
+        defaults :data:`morphlib.defaults.AP_PREFERENCE`, ``AP_SIMILARITY``, ``AP_DAMPING``).
     show_progress : bool
         Print progress of the interpolation loop to stderr.
     workers : int
@@ -154,7 +173,8 @@ def upsample_database(vertices, F, max_size=defaults.UPSAMPLE_MAX_SIZE, interpol
         return UpsampleResult(vertices.copy(), originals, None, None, float(t))
     if d is None:
         d = squared_distances(vertices)
-    clusters = cluster_shapes(vertices, d=d, preference=preference, random_state=random_state)
+    clusters = cluster_shapes(vertices, d=d, preference=preference, random_state=random_state,
+                              similarity=similarity, damping=damping)
     pairs = [pair for members in clusters.members for pair in combinations(members.tolist(), 2)]
     if interpolate is None:
         reused = {}
@@ -305,4 +325,4 @@ def _interpolate_block(task):
     return np.stack([interp.pair(i, j, t) for i, j in block])
 
 
-__all__ = ["UpsampleResult", "PriorUpsampling", "upsample_database", "interpolate_cluster_pairs", "ShapeSpaces"]
+__all__ = ["UpsampleResult", "PriorUpsampling", "upsample_database", "upsampled_count", "interpolate_cluster_pairs", "ShapeSpaces"]

@@ -124,10 +124,12 @@ def test_knn_graph_symmetric_and_connected():
 
 def test_sparse_affinity_propagation_equals_dense_on_complete_graph():
     V = database(60, seed=4)
-    dense = cluster_shapes(V)
-    sparse = sparse_affinity_propagation(complete_graph(V), preference=dense.preference)
-    assert np.array_equal(sparse.labels, dense.labels)
-    assert np.array_equal(sparse.exemplars, dense.exemplars)
+    for similarity in ("distance", "squared"):  # the median preference of the same similarities
+        dense = cluster_shapes(V, similarity=similarity)
+        sparse = sparse_affinity_propagation(complete_graph(V), similarity=similarity)
+        assert sparse.preference == pytest.approx(dense.preference, rel=1e-12)
+        assert np.array_equal(sparse.labels, dense.labels)
+        assert np.array_equal(sparse.exemplars, dense.exemplars)
     # on a kNN graph: every model in a cluster whose exemplar is a neighbour or reached by the graph
     prep = prepare_scalable(V, k=8, n_candidates=20, n_components=8, cluster=True)
     spaces = prep.spaces
@@ -248,7 +250,7 @@ def test_sparse_affinity_propagation_matches_sklearn(N, damping, quantile):
                               convergence_iter=50, random_state=0).fit(S)
     info = {}
     ours = sparse_affinity_propagation(sp.csr_matrix(D), preference=preference, damping=damping, max_iter=1000,
-                                       convergence_iter=50, info=info)
+                                       convergence_iter=50, info=info, similarity="squared")
     assert info["converged"] and info["unstable"] == 0
     assert ours.n_iter == ref.n_iter_ < 1000
     assert sorted(ours.exemplars) == sorted(ref.cluster_centers_indices_)
@@ -260,7 +262,7 @@ def test_sparse_affinity_propagation_matches_sklearn(N, damping, quantile):
     ref = AffinityPropagation(affinity="precomputed", preference=preference, damping=damping, max_iter=2000,
                               convergence_iter=50, random_state=0).fit(Sg)
     ours = sparse_affinity_propagation(G, preference=preference, damping=damping, max_iter=2000,
-                                       convergence_iter=50)
+                                       convergence_iter=50, similarity="squared")
     assert ours.n_iter == ref.n_iter_ < 2000 and ours.n_clusters == len(ref.cluster_centers_indices_)
 
 
@@ -269,11 +271,12 @@ def test_sparse_affinity_propagation_fallback():
     D, G = blobs(200, seed=200)
     preference = float(np.percentile(-D ** 2, 10))
     with pytest.raises(MorphlibError, match="did not converge"):
-        sparse_affinity_propagation(G, preference=preference, damping=0.7, max_iter=600, convergence_iter=50)
+        sparse_affinity_propagation(G, preference=preference, damping=0.7, max_iter=600, convergence_iter=50,
+                                    similarity="squared")
     info = {}
     with pytest.warns(RuntimeWarning, match="majority"):
         spaces = sparse_affinity_propagation(G, preference=preference, damping=0.7, max_iter=600,
-                                             convergence_iter=50, fallback=True, info=info)
+                                             convergence_iter=50, fallback=True, info=info, similarity="squared")
     assert not info["converged"] and info["n_iter"] == 600 and info["unstable"] > 0
     assert spaces.n_iter == 600 and 1 <= spaces.n_clusters < 200
     assert np.array_equal(spaces.labels[spaces.exemplars], np.arange(spaces.n_clusters))
@@ -281,7 +284,7 @@ def test_sparse_affinity_propagation_fallback():
     # before any exemplar emerges: the one of most evidence, every model reached along the graph
     with pytest.warns(RuntimeWarning):
         early = sparse_affinity_propagation(G, preference=preference, max_iter=3, convergence_iter=2,
-                                            fallback=True)
+                                            fallback=True, similarity="squared")
     assert early.n_clusters >= 1 and len(early.labels) == 200
 
 

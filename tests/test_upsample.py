@@ -9,7 +9,7 @@ import pytest
 from morphlib.errors import MorphlibError
 from morphlib.shape_space import affinity_propagation, cluster_shapes, squared_distances
 from morphlib.synthetic import bent_cylinder_database
-from morphlib.upsample import upsample_database
+from morphlib.upsample import upsample_database, upsampled_count
 
 
 def linear(V0, V1, F, t):
@@ -47,8 +47,16 @@ def test_clusters_recover_tight_groups():
 def test_default_preference_is_median_offdiagonal_similarity():
     V, _ = three_groups()
     d = squared_distances(V)
-    ss = affinity_propagation(d)
-    assert ss.preference == pytest.approx(np.median(-d[~np.eye(len(d), dtype=bool)]))
+    off = d[~np.eye(len(d), dtype=bool)]
+    # the defaults: similarity -d̄ = -sqrt(d), the median of the similarities
+    assert affinity_propagation(d).preference == pytest.approx(np.median(-np.sqrt(off)))
+    assert affinity_propagation(d, similarity="squared").preference == pytest.approx(np.median(-off))
+    assert affinity_propagation(d, preference="minimum").preference == pytest.approx(-np.sqrt(off.max()))
+    assert affinity_propagation(d, preference=-0.25).preference == -0.25
+    with pytest.raises(MorphlibError, match="unknown similarity"):
+        affinity_propagation(d, similarity="cosine")
+    with pytest.raises(MorphlibError, match="unknown preference"):
+        affinity_propagation(d, preference="mean")
 
 
 def test_nonconvergence_raises():
@@ -91,16 +99,20 @@ def test_compiled_affinity_propagation_is_scikit_learns(N, damping, quantile, mo
     assert converged and n_iter == ref.n_iter_ < 1000
     assert np.array_equal(centres, ref.cluster_centers_indices_) and np.array_equal(labels, ref.labels_)
     monkeypatch.setattr(shape_space, "AP_COMPILED_MIN", 1)
-    compiled = affinity_propagation(d, preference=preference, damping=damping, convergence_iter=50, random_state=3)
+    compiled = affinity_propagation(d, preference=preference, damping=damping, convergence_iter=50, random_state=3,
+                                    similarity="squared")
+    assert np.array_equal(np.sort(compiled.exemplars), np.sort(ref.cluster_centers_indices_))
     monkeypatch.setattr(shape_space, "AP_COMPILED_MIN", N + 1)
-    plain = affinity_propagation(d, preference=preference, damping=damping, convergence_iter=50, random_state=3)
+    plain = affinity_propagation(d, preference=preference, damping=damping, convergence_iter=50, random_state=3,
+                                 similarity="squared")
     assert np.array_equal(compiled.labels, plain.labels) and np.array_equal(compiled.exemplars, plain.exemplars)
     assert compiled.n_iter == plain.n_iter
     # fewer iterations than the convergence window: the same error on both branches
     for threshold in (1, N + 1):
         monkeypatch.setattr(shape_space, "AP_COMPILED_MIN", threshold)
         with pytest.raises(MorphlibError, match="did not converge"):
-            affinity_propagation(d, preference=preference, damping=damping, max_iter=40, convergence_iter=50)
+            affinity_propagation(d, preference=preference, damping=damping, max_iter=40, convergence_iter=50,
+                                 similarity="squared")
 
 
 def test_upsampled_count_and_provenance(capsys):
@@ -119,6 +131,74 @@ def test_upsampled_count_and_provenance(capsys):
     expected = {(i, j) for i in range(9) for j in range(i + 1, 9) if i // 3 == j // 3}
     assert pairs == expected
     assert capsys.readouterr().err == ""  # progress bars only on a terminal (morphlib.progress)
+
+
+def two_pairs():
+    """Four translated copies of one mesh at x = -3, -2, 2, 3: d̄ = |x_i - x_j| exactly."""
+    V, F = bent_cylinder_database(angles=[0.3], n_around=6, n_along=5)
+    x = np.array([-3.0, -2.0, 2.0, 3.0])
+    return V[0] + np.stack([x, 0 * x, 0 * x], axis=1)[:, None, :], F
+
+
+def test_similarity_choice_changes_the_clusters_predictably():
+    # the same preference, 7 in d̄ units (-7 for -d̄, -49 for -d̄²): with -d̄ two exemplars
+    # (1 + 1 + 2·7 = 16) beat one (1 + 4 + 5 + 7 = 17); with -d̄² one exemplar
+    # (1 + 16 + 25 + 49 = 91) beats two (1 + 1 + 2·49 = 100)
+    V, F = two_pairs()
+    d = squared_distances(V)
+    assert d[0, 2] == pytest.approx(25.0)
+    split = affinity_propagation(d, similarity="distance", preference=-7.0)
+    merged = affinity_propagation(d, similarity="squared", preference=-49.0)
+    assert split.labels.tolist() == [0, 0, 1, 1] and merged.labels.tolist() == [0, 0, 0, 0]
+    # passed through the upsampling (step 1) and the local spaces (step 2)
+    for similarity, preference, sizes in (("distance", -7.0, [2, 2]), ("squared", -49.0, [4])):
+        up = upsample_database(V, F, interpolate=linear, similarity=similarity, preference=preference)
+        assert up.clusters.sizes.tolist() == sizes
+        assert len(up.vertices) == upsampled_count(sizes) == 4 + sum(comb(s, 2) for s in sizes)
+        from morphlib import pipeline
+
+        spaces = pipeline.cluster(upsample_database(V, F, interpolate=linear, max_size=0), preference=preference,
+                                  similarity=similarity)
+        assert np.array_equal(spaces.labels, up.labels)
+
+
+def test_damping_is_passed_through(monkeypatch):
+    # twelve random points on which a short convergence window stops damping 0.9 at other
+    # exemplars than 0.5: each equals scikit-learn's own run at that damping
+    from sklearn.cluster import AffinityPropagation
+
+    P = np.random.default_rng(2).normal(size=(12, 2))
+    d = ((P[:, None] - P[None]) ** 2).sum(-1)
+    labels = {}
+    for damping in (0.5, 0.9):
+        ours = affinity_propagation(d, damping=damping, max_iter=200, convergence_iter=15, similarity="squared")
+        ref = AffinityPropagation(affinity="precomputed", preference=float(np.median(-d[~np.eye(12, dtype=bool)])),
+                                  damping=damping, max_iter=200, convergence_iter=15, random_state=0).fit(-d)
+        assert np.array_equal(np.sort(ours.exemplars), np.sort(ref.cluster_centers_indices_))
+        labels[damping] = ours.labels
+    assert not np.array_equal(labels[0.5], labels[0.9])
+    # the upsampling hands its settings to the clustering
+    import morphlib.upsample as upsample
+
+    seen = []
+
+    def recording(vertices, **kwargs):
+        seen.append(kwargs)
+        return cluster_shapes(vertices, **kwargs)
+
+    monkeypatch.setattr(upsample, "cluster_shapes", recording)
+    V, F = three_groups()
+    upsample_database(V, F, interpolate=linear, damping=0.5, similarity="squared", preference="minimum")
+    assert {k: seen[0][k] for k in ("damping", "similarity", "preference")} == \
+        {"damping": 0.5, "similarity": "squared", "preference": "minimum"}
+
+
+def test_upsampled_count_is_the_originals_plus_the_pairs():
+    assert upsampled_count([3, 2, 1]) == 6 + 3 + 1 + 0
+    assert upsampled_count([]) == 0
+    V, F = three_groups()
+    up = upsample_database(V, F, interpolate=linear)
+    assert len(up.vertices) == upsampled_count(up.clusters.sizes) == 18
 
 
 def test_upsample_passes_t_and_kwargs():
@@ -190,18 +270,19 @@ def test_prior_upsampling_gives_the_same_models_and_skips_shared_clusters(tmp_pa
     from morphlib.upsample import PriorUpsampling
 
     V, F = bent_cylinder_database(angles=[0.0, 0.05, 0.1, 1.2, 1.25, 1.3, 2.4, 2.45], n_around=6, n_along=8)
-    full = upsample_database(V, F, show_progress=False)
+    # -d̄² similarities: three clusters, the one losing model 6 keeps a pair to interpolate
+    full = upsample_database(V, F, show_progress=False, similarity="squared")
     settings = {"t": 0.5}
     results.save_upsampled(tmp_path / "full.npz", full, F, np.arange(len(V)), settings)
     kept = np.array([0, 1, 2, 3, 4, 5, 7])  # one model left out: its cluster changes, the others not
-    alone = upsample_database(V[kept], F, show_progress=False)
+    alone = upsample_database(V[kept], F, show_progress=False, similarity="squared")
     prior = results.load_prior_upsampling(tmp_path / "full.npz", kept, settings)
     shared = prior.shared_pairs(alone.clusters)
     assert 0 < len(shared) < alone.clusters.n_clusters
     interpolated = []
     block = upsample._interpolate_block
     monkeypatch.setattr(upsample, "_interpolate_block", lambda task: interpolated.append(task[0]) or block(task))
-    again = upsample_database(V[kept], F, show_progress=False, prior=prior)
+    again = upsample_database(V[kept], F, show_progress=False, prior=prior, similarity="squared")
     # bit for bit what the upsampling alone gives, with only the clusters not shared interpolated
     assert np.array_equal(again.vertices, alone.vertices) and np.array_equal(again.provenance, alone.provenance)
     assert set(interpolated) == set(range(alone.clusters.n_clusters)) - set(shared)

@@ -180,3 +180,38 @@ def test_a_workflow_script_error_is_one_line_and_status_2(tmp_path, capfd):
     assert exit_info.value.code == 2
     assert capfd.readouterr().err.splitlines() == ["morphlib: error: data.npz: something is wrong"]
     assert log.read_text().endswith("morphlib: error: data.npz: something is wrong\n")
+
+
+def test_schema_accepts_the_affinity_propagation_settings():
+    from snakemake.exceptions import WorkflowError
+    from snakemake.utils import validate
+
+    schema = str(REPO / "workflow" / "schemas" / "config.schema.yaml")
+    base = yaml.safe_load((REPO / "config" / "config.yaml").read_text())
+    paper = yaml.safe_load((REPO / "config" / "paper.yaml").read_text())
+    assert paper["upsample"] == {"similarity": "distance", "preference": "median", "damping": 0.9}
+    for upsample in ({"similarity": "squared", "preference": "minimum", "damping": 0.5},
+                     {"similarity": "distance", "preference": -0.01}, {"preference": None}):
+        config = {**base, "upsample": {"max_size": 200, **upsample}}
+        validate(config, schema)
+        assert config["upsample"]["similarity"] in ("distance", "squared") and config["upsample"]["damping"] >= 0.5
+    for bad in ({"similarity": "cosine"}, {"preference": "mean"}, {"damping": 1.0}, {"damping": 0.3}):
+        with pytest.raises(WorkflowError):
+            validate({**base, "upsample": {"max_size": 200, **bad}}, schema)
+
+
+def test_table1_gives_the_papers_upsampled_size_beside_ours(tmp_path):
+    import json
+
+    from morphlib.stages.report import table1
+
+    up = tmp_path / "up.json"
+    up.write_text(json.dumps({"dataset": "sumner_horse_gallop", "vertices": 8431, "models": 49,
+                              "models_after_interp": 189}))
+    path = tmp_path / "path.json"
+    path.write_text(json.dumps({"dataset": "sumner_horse_gallop", "finding_path_s": 0.5}))
+    morph = tmp_path / "morph.json"
+    morph.write_text(json.dumps({"dataset": "sumner_horse_gallop", "cholesky_s": 0.1, "iteration_s": 0.2}))
+    row = table1(["sumner_horse_gallop"], [up], [path], [morph]).iloc[0]
+    assert row["models_after_interp"] == 189 and row["paper_models_after_interp"] == 173
+    assert row["ratio_models_after_interp"] == pytest.approx(189 / 173)

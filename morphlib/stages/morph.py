@@ -53,10 +53,11 @@ def variant_database(aligned, experiments_json, variant):
 
 def upsample_database(aligned, experiments_json, dataset, variant, output, summary,
                       max_size=defaults.UPSAMPLE_MAX_SIZE, preference=None, seed=defaults.SEED, interpolation=None,
-                      workers=1, prior=None):
+                      workers=1, prior=None, similarity=None, damping=None):
     """Sec. 3.2 step 1 on one database variant (pairs interpolated by ``workers`` processes).
     ``prior``: the upsampled full database (same settings), whose clusters shared with this
-    variant are copied instead of interpolated again."""
+    variant are copied instead of interpolated again. ``preference``, ``similarity``, ``damping``:
+    the Affinity Propagation settings (:func:`morphlib.pipeline.upsample`)."""
     database, kept = variant_database(aligned, experiments_json, variant)
     settings = {"pair_interpolation": pipeline.pair_interpolation(interpolation), "t": 0.5}
     start = time.perf_counter()
@@ -68,7 +69,8 @@ def upsample_database(aligned, experiments_json, dataset, variant, output, summa
         if previous is not None and not np.array_equal(previous.vertices[previous.index], database.vertices):
             raise MorphlibError(f"{prior}: its models differ from those of variant {variant} (stale file?)")
     result = pipeline.upsample(database.vertices, database.faces, max_size=max_size, preference=preference,
-                               seed=seed, interpolation=interpolation, workers=workers, prior=previous)
+                               seed=seed, interpolation=interpolation, workers=workers, prior=previous,
+                               similarity=similarity, damping=damping)
     seconds = time.perf_counter() - start
     if previous is not None and result.clusters is not None:
         shared = previous.shared_pairs(result.clusters)
@@ -83,32 +85,33 @@ def upsample_database(aligned, experiments_json, dataset, variant, output, summa
                                 "models": int(len(kept)),
                                 "models_after_interp": int(len(result.vertices)), "upsampled": bool(result.upsampled),
                                 "clusters": int(len(sizes)), "cluster_sizes": sizes.tolist(), "seconds": seconds,
-                                "max_size": max_size, "workers": int(workers)})
+                                "max_size": max_size, "workers": int(workers),
+                                "affinity_propagation": pipeline.ap_settings(preference, similarity, damping)})
 
 
 def build_shape_spaces(database_npz, aligned, upsampled, dataset, variant, output, summary, preference=None,
                        seed=defaults.SEED, max_size=defaults.UPSAMPLE_MAX_SIZE, interpolation=None,
-                       reference=defaults.ALIGN_REFERENCE):
-    """Sec. 3.2 step 2: Affinity Propagation clustering of the upsampled database, written with
-    the aligned database as prepared spaces (:func:`morphlib.results.save_spaces`, the file
-    ``morphlib prepare`` writes)."""
+                       reference=defaults.ALIGN_REFERENCE, similarity=None, damping=None):
+    """Sec. 3.2 step 2: Affinity Propagation clustering of the upsampled database (``preference``,
+    ``similarity``, ``damping``: as the upsampling's), written with the aligned database as
+    prepared spaces (:func:`morphlib.results.save_spaces`, the file ``morphlib prepare`` writes)."""
     from morphlib.database import load_database
 
     up = results.load_upsampled(upsampled)
-    space_db = pipeline.cluster(up, preference=preference, seed=seed)
+    space_db = pipeline.cluster(up, preference=preference, seed=seed, similarity=similarity, damping=damping)
     sizes = np.bincount(space_db.labels)
     log(f"{space_db.n_models} models -> {len(space_db.exemplars)} local shape spaces (sizes {sizes.tolist()})")
     database = load_database(database_npz, validate=False)
     aligned_db = load_database(aligned, validate=False)
     aligned_db.extras = {k: aligned_db.extras[k] for k in ("align_rotations", "align_translations")}
-    config = {"max_size": max_size, "preference": preference, "seed": seed, "reference": reference,
-              "interpolation": interpolation}
+    ap = pipeline.ap_settings(preference, similarity, damping)
+    config = {"max_size": max_size, **ap, "seed": seed, "reference": reference, "interpolation": interpolation}
     meta = pipeline.spaces_meta(database, "paper", space_db, up.kept, config, {"cluster_s": space_db.cluster_s},
                                 dataset=dataset, database_variant=variant)
     results.save_spaces(output, pipeline.PreparedSpaces(aligned_db, up.kept, space_db, meta))
     results.save_json(summary, {"dataset": dataset, "variant": variant, "models": int(space_db.n_models),
                                 "local_spaces": int(len(space_db.exemplars)), "sizes": sizes.tolist(),
-                                "exemplars": space_db.exemplars.tolist(), "preference": preference,
+                                "exemplars": space_db.exemplars.tolist(), "affinity_propagation": ap,
                                 "seconds": space_db.cluster_s})
 
 

@@ -66,6 +66,8 @@ def table1(datasets, upsampled, paths, morphs):
         paper = PAPER_TABLE1.get(name)
         if paper:
             row.update(paper)
+            # Sec. 3.2 step 1: N + sum_k s_k (s_k - 1) / 2 models, set by the clustering (issue 29)
+            row["ratio_models_after_interp"] = row["models_after_interp"] / paper["paper_models_after_interp"]
             for key in ("finding_path_s", "cholesky_s", "iteration_s"):
                 row[f"speedup_{key}"] = paper[f"paper_{key}"] / row[key] if row[key] > 0 else np.nan
         rows.append(row)
@@ -243,10 +245,18 @@ def make_report(outdir, datasets, upsampled, paths, morphs, metric_files, figure
 
     t1_cols = ["dataset", "vertices", "models", "models_after_interp", "finding_path_s", "cholesky_s", "iteration_s"]
     paper_cols = [c for c in ("paper_dataset", "paper_vertices", "paper_models", "paper_models_after_interp",
-                              "paper_finding_path_s", "paper_cholesky_s", "paper_iteration_s",
-                              "speedup_finding_path_s", "speedup_cholesky_s", "speedup_iteration_s") if c in t1]
-    table1_md = ("# Table 1 reproduction\n\nOurs: this machine, mean over the showcase experiments of each dataset "
-                 "(`finding_path_s`: path optimisation, `cholesky_s`: factorisation of the interpolation "
+                              "ratio_models_after_interp", "paper_finding_path_s", "paper_cholesky_s",
+                              "paper_iteration_s", "speedup_finding_path_s", "speedup_cholesky_s",
+                              "speedup_iteration_s") if c in t1]
+    sizes_cols = [c for c in ("dataset", "models", "paper_models", "models_after_interp", "paper_models_after_interp",
+                              "ratio_models_after_interp") if c in t1]
+    table1_md = ("# Table 1 reproduction\n\n## Database sizes\n\n`models_after_interp`: the database after "
+                 "upsampling (Sec. 3.2 step 1: one ARAP model between every pair of an Affinity Propagation "
+                 "cluster, N + sum s(s-1)/2 for cluster sizes s; config `upsample`), beside the paper's; "
+                 "`ratio_models_after_interp` = ours / paper's. Our samba has 175 frames, the paper's Dancer "
+                 "149 (docs/PERFORMANCE.md gives both counts).\n\n" + to_markdown(t1[sizes_cols])
+                 + "\n## Timings and sizes\n\nOurs: this machine, mean over the showcase experiments of each "
+                 "dataset (`finding_path_s`: path optimisation, `cholesky_s`: factorisation of the interpolation "
                  "matrix, `iteration_s`: one local/global iteration of one frame). Paper: Intel Core2Quad "
                  "2.4 GHz. `speedup_*` = paper seconds / our seconds (different machines and, for SCAPE, a "
                  "5.8x smaller mesh: read them as orders of magnitude).\n\n" + to_markdown(t1[t1_cols + paper_cols]))
@@ -308,7 +318,7 @@ def make_report(outdir, datasets, upsampled, paths, morphs, metric_files, figure
     lines = ["# morphlib report", "",
              "Data-driven shape morphing (Gao et al. 2013) against geometric interpolation "
              "(linear, Poisson [XZWB06], ARAP with source and target only).", "",
-             "- [Table 1: timings](table1.md) ([csv](table1.csv))",
+             "- [Table 1: database sizes and timings](table1.md) ([csv](table1.csv))",
              "- [Metrics per experiment and method](metrics.md) ([csv](metrics.csv))"]
     if realism_md:
         lines.append("- [Realism: in-between frames against held-out real poses, every path variant](realism.md)")

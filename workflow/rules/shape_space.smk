@@ -35,7 +35,9 @@ rule upsample_database:
     threads: config["upsample"]["threads"]
     params:
         max_size=lambda wildcards: upsample_max_size(wildcards.dataset, wildcards.variant),
-        preference=config["upsample"]["preference"],
+        preference=config["upsample"].get("preference"),
+        similarity=config["upsample"]["similarity"],
+        damping=config["upsample"]["damping"],
         seed=config["seed"],
         interpolation=interpolation_params(),
     log:
@@ -57,7 +59,9 @@ rule build_shape_spaces:
         spaces="results/shape_spaces/{dataset}/{variant}.npz",
         summary="results/shape_spaces/{dataset}/{variant}.json",
     params:
-        preference=config["upsample"]["preference"],
+        preference=config["upsample"].get("preference"),
+        similarity=config["upsample"]["similarity"],
+        damping=config["upsample"]["damping"],
         seed=config["seed"],
         max_size=lambda wildcards: upsample_max_size(wildcards.dataset, wildcards.variant),
         interpolation=interpolation_params(),

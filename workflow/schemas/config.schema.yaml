@@ -35,7 +35,18 @@ properties:
     type: object
     properties:
       max_size: {type: integer, minimum: 0}
-      preference: {type: ["number", "null"]}
+      preference:
+        description: Affinity Propagation preference (both clusterings of Sec. 3.2); median or minimum of the similarities, a number, or null (defaults.AP_PREFERENCE)
+        anyOf:
+          - {type: number}
+          - {type: "null"}
+          - {type: string, enum: [median, minimum]}
+      similarity:
+        type: string
+        enum: [distance, squared]
+        default: distance
+        description: "Affinity Propagation similarity from Eq. 1: -d̄ (distance) or -d̄² (squared); defaults.AP_SIMILARITY"
+      damping: {type: number, minimum: 0.5, exclusiveMaximum: 1, default: 0.9, description: Affinity Propagation damping (defaults.AP_DAMPING)}
       threads: {type: integer, minimum: 1, default: 1, description: processes of one upsampling job}
     required: [max_size]
     additionalProperties: false
