@@ -49,9 +49,12 @@ path:
   # paper: Sec. 3.2-3.4 as published (upsampled database, Affinity Propagation spaces, Gaussian
   # weights, uniform t_k); discrete: the original models only; neighbourhood: small spaces of
   # mutually near originals, blends made rigid; chain: the original models with edges costing d̄⁴,
-  # so the path walks through near real poses. The last three use C² B-spline weights and t_k by
-  # distance, iterated to a tolerance. See morphlib.pipeline.PATH_VARIANTS and the README.
-  variant: chain          # defaults.PATH_VARIANT
+  # so the path walks through near real poses; follow (the default): chain's route where the
+  # database covers the motion (data at both ends and along the geometric morph), else the
+  # geometric ARAP morph pulled to the real poses right next to it (morphlib.follow,
+  # docs/REALISM.md). The last four use C² B-spline weights, iterated to a tolerance. See
+  # morphlib.pipeline.PATH_VARIANTS and the README.
+  variant: follow         # defaults.PATH_VARIANT
   solver: fast            # defaults.PATH_SOLVER
   max_iterations: 50      # defaults.PATH_MAX_ITERATIONS
   tol: 1.0e-9             # defaults.PATH_TOL
@@ -158,7 +161,9 @@ catalogue:
       - {name: gallop_06_12, source: 6, target: 12}
       - {name: gallop_15_23, source: 15, target: 23}
     protocols: [plausibility, fidelity, realism]
-    realism: {sequence: [1, 24], cross: sumner_horse_poses}   # one gallop cycle; the cross protocol: another recording
+    # one gallop cycle (24 frames: a reference's phase is counted forward from the source's); the
+    # cross protocol's database: another recording of the horse
+    realism: {sequence: [1, 24], cycle: 24, cross: sumner_horse_poses}
   vlasic_samba:
     path: vlasic_samba/vlasic_samba.npz
     up: "y"

@@ -45,9 +45,10 @@ AP_DAMPING = 0.9
 AP_MAX_ITER = 1000
 AP_CONVERGENCE_ITER = 100
 
-#: path variant (see morphlib.pipeline.PATH_VARIANTS): "paper", "discrete", "neighbourhood" or "chain";
-#: "chain" measured closest to held-out real poses on the visible plausibility protocol (README)
-PATH_VARIANT = "chain"
+#: path variant (see morphlib.pipeline.PATH_VARIANTS): "paper", "discrete", "neighbourhood", "chain" or
+#: "follow"; "follow" (chain's route where the data covers the motion, else the geometric morph's)
+#: measured best over the four realism protocols at once (docs/REALISM.md)
+PATH_VARIANT = "follow"
 
 #: path solver: "fast" (active-set QP on Gram matrices) or "cvxpy" (the paper's CVX formulation)
 PATH_SOLVER = "fast"

@@ -1,28 +1,59 @@
-"""References that follow the geometric morph: the real poses next to it, in its order and time.
+"""The ``follow`` path variant: the data's route where the data covers the motion, else the
+geometric morph's route pulled to the real poses right next to it.
 
-The shortest-path variants (Sec. 3.3) choose the route through the database; when the real motion
-between the ends is not in it, the cheapest route may detour through unrelated poses or run a cycle
-backwards. Here the route is the geometric as-rigid-as-possible morph's, and the database only
-corrects it:
+The shortest path through the database (Sec. 3.3, here the ``chain`` variant's) puts every frame
+next to a real pose, but when the real in-between motion is not in the database the cheapest route
+may detour through unrelated poses or run a cycle backwards. Whether the data covers the motion
+is judged on the geometric as-rigid-as-possible morph ``G(t)`` between the ends
+(:class:`morphlib.baselines.arap.ARAPInterpolator`), sampled at ``samples`` times: the data route
+is trusted (:func:`data_covers_route`) when
 
-1. the geometric morph ``G(t)`` between the ends (:class:`morphlib.baselines.arap.ARAPInterpolator`)
-   at ``samples`` times;
-2. for each in-between sample, the nearest database model after rigid alignment (Eq. 1);
-3. it becomes a reference at the sample's time, rigidly placed onto the sample, when it lies within
-   ``radius`` of the sample, in units of the larger of the two ends' distances to the sample
-   (``d̄(G(t), S)`` and ``d̄(G(t), T)``... its smaller one: how far the morph has come from the
-   nearer end), so that a pose is used only where it is close to the route compared with how far
-   the route has gone;
-4. a model chosen at several samples keeps its first (and the following ones its last) time only:
-   the references run forward along the morph.
+1. its first and last steps are at most ``trust`` times the database's own spacing
+   (:func:`database_spacing`: the median distance of a model to its nearest other model), so the
+   data reaches both ends; and
+2. the in-between samples of ``G`` lie on average within ``coverage`` spacings of a real pose and
+   within ``relative`` times the ends' distance ``d̄(S, T)`` (Eq. 1): the region the motion
+   passes through is sampled by the database, absolutely and compared with the size of the motion.
 
-The references then guide the interpolation of Sec. 3.4 (Eq. 5-6) at their own times. With no
-pose near the route the morph is the geometric one.
+Otherwise (:func:`follow_references`) the references are ``G``'s in-between samples that have a
+real pose within ``radius`` spacings, replaced by that pose rigidly placed onto the sample, at the
+sample's time; a pose is used once, at its first sample, so the references run forward along the
+morph. The frames then start from ``G`` (Sec. 3.4 with a geometric start), and with no pose near
+``G`` the morph is the geometric one.
+
+Thresholds measured on the realism protocols (dense, sparse, gap, cross) of the procedural
+database and the samba sequence, checked on the horse gallop and pjump (docs/REALISM.md).
 """
 
 from dataclasses import dataclass
 
 import numpy as np
+
+#: thresholds of the ``follow`` variant (module docstring), in database spacings or relative to
+#: the ends' distance
+FOLLOW_DEFAULTS = {"trust": 3.0, "coverage": 2.0, "relative": 0.3, "radius": 1.0, "samples": 9}
+
+
+@dataclass
+class GeometricRoute:
+    """The geometric morph between the ends and its distances to the database.
+
+    Attributes
+    ----------
+    frames : (samples, n, 3) float64
+        ``G`` at ``times`` (the ends included).
+    times : (samples,) float64
+    distances : (samples - 2,) float64
+        Eq. 1 distance of each in-between sample to its nearest database model, after rigid
+        alignment.
+    nearest : (samples - 2,) int64
+        That model's index.
+    """
+
+    frames: np.ndarray
+    times: np.ndarray
+    distances: np.ndarray
+    nearest: np.ndarray
 
 
 @dataclass
@@ -35,19 +66,13 @@ class FollowedReferences:
         Source, the chosen database models (each placed onto its sample), target.
     times : (R,) float64
         Their times, 0 and 1 at the ends.
-    members : (R-2,) int64
+    members : (R - 2,) int64
         Database index of each intermediate reference.
-    distances : (samples-2,) float64
-        Each in-between sample's distance to its nearest model, relative (see module docstring).
-    geometric : (samples, n, 3) float64
-        The geometric morph at the sample times.
     """
 
     references: np.ndarray
     times: np.ndarray
     members: np.ndarray
-    distances: np.ndarray
-    geometric: np.ndarray
 
 
 def database_spacing(dbar, tol=1e-3):
@@ -61,6 +86,7 @@ def database_spacing(dbar, tol=1e-3):
     Returns
     -------
     float
+        ``inf`` for fewer than two distinct models.
     """
     D = np.array(dbar, dtype=np.float64)
     if len(D) < 2:
@@ -71,61 +97,72 @@ def database_spacing(dbar, tol=1e-3):
     return float(np.median(nearest)) if len(nearest) else float("inf")
 
 
-def follow_references(database, source, target, F, samples=9, radius=0.35, pool=None, spacing=None):
-    """The references of the module docstring.
+def geometric_route(pool, source, target, F, samples=FOLLOW_DEFAULTS["samples"]):
+    """:class:`GeometricRoute` of the ARAP morph from ``source`` to ``target`` ((n, 3) each) against
+    the database ``pool`` (:class:`morphlib.metrics.ShapePool` of (N, n, 3) models)."""
+    from morphlib.baselines.arap import ARAPInterpolator
+    from morphlib.metrics import nearest_distance
+
+    times = np.linspace(0.0, 1.0, max(int(samples), 3))
+    G = ARAPInterpolator(np.asarray(source, dtype=np.float64), np.asarray(target, dtype=np.float64), F,
+                         align=False).frames(times)
+    distances, nearest = nearest_distance(G[1:-1], pool, scale=1.0, return_index=True)
+    return GeometricRoute(G, times, distances, nearest)
+
+
+def data_covers_route(steps, route, spacing, trust=FOLLOW_DEFAULTS["trust"], coverage=FOLLOW_DEFAULTS["coverage"],
+                      relative=FOLLOW_DEFAULTS["relative"]):
+    """Whether the data route is trusted (module docstring, tests 1 and 2).
 
     Parameters
     ----------
-    database : (N, n, 3) float64
-        Models, in the frame of ``source``/``target`` up to a rigid motion each.
+    steps : (R - 1,) float64
+        Eq. 1 lengths of the data route's steps, from the source to the target.
+    route : GeometricRoute
+    spacing : float
+        :func:`database_spacing` of the database.
+    """
+    if not np.isfinite(spacing) or len(steps) == 0:
+        return False
+    ends = np.sqrt(((route.frames[0] - route.frames[-1]) ** 2).sum(-1).mean())
+    gap = float(route.distances.mean()) if len(route.distances) else 0.0
+    return bool(max(steps[0], steps[-1]) <= trust * spacing and gap <= coverage * spacing
+                and gap <= relative * max(ends, 1e-300))
+
+
+def follow_references(route, pool, spacing, source, target, radius=FOLLOW_DEFAULTS["radius"]):
+    """References along the geometric morph (module docstring).
+
+    Parameters
+    ----------
+    route : GeometricRoute
     source, target : (n, 3) float64
-    F : (m, 3) int64
-    samples : int
-        Times of the geometric morph examined (ends included).
+        The ends (the first and last references, as given).
+    pool : morphlib.metrics.ShapePool
+        The database the route was measured against.
+    spacing : float
+        :func:`database_spacing` of the database.
     radius : float
-        Largest distance of a used model to its sample, relative to the sample's distance from
-        the nearer end.
-    pool : morphlib.metrics.ShapePool, optional
-        ``database`` prepared for nearest-shape queries (reused between calls).
+        Largest distance of a used model to its sample, in spacings.
 
     Returns
     -------
     FollowedReferences
     """
     from morphlib.align import procrustes
-    from morphlib.baselines.arap import ARAPInterpolator
-    from morphlib.metrics import ShapePool, nearest_distance
 
-    source = np.asarray(source, dtype=np.float64)
-    target = np.asarray(target, dtype=np.float64)
-    times = np.linspace(0.0, 1.0, int(samples))
-    G = ARAPInterpolator(source, target, F, align=False).frames(times)
-    inner = G[1:-1]
-    pool = pool if pool is not None else ShapePool(np.asarray(database, dtype=np.float64))
-    dist, index = nearest_distance(inner, pool, scale=1.0, return_index=True)
-
-    def rms(A, B):
-        return np.sqrt(((A - B) ** 2).sum(-1).mean(-1))
-
-    if spacing is None:
-        progress = np.minimum(rms(inner, source[None]), rms(inner, target[None]))
-        relative = dist / np.maximum(progress, 1e-300)
-    else:
-        relative = dist / max(float(spacing), 1e-300)
     chosen, seen = [], set()
-    for k in np.flatnonzero(relative <= radius):
-        j = int(index[k])
-        if j in seen:
-            continue
-        seen.add(j)
-        chosen.append((k, j))
-    refs, ref_times = [source], [0.0]
+    for k in np.flatnonzero(route.distances <= radius * spacing):
+        j = int(route.nearest[k])
+        if j not in seen:
+            seen.add(j)
+            chosen.append((k, j))
+    refs, times = [np.asarray(source, dtype=np.float64)], [0.0]
     for k, j in chosen:
         X = pool.shapes[j]
-        R, t = procrustes(X, inner[k])
+        R, t = procrustes(X, route.frames[k + 1])
         refs.append(X @ R.T + t)
-        ref_times.append(times[k + 1])
-    refs.append(target)
-    ref_times.append(1.0)
-    return FollowedReferences(np.stack(refs), np.asarray(ref_times), np.asarray([j for _, j in chosen], dtype=np.int64),
-                              relative, G)
+        times.append(float(route.times[k + 1]))
+    refs.append(np.asarray(target, dtype=np.float64))
+    times.append(1.0)
+    return FollowedReferences(np.stack(refs), np.asarray(times), np.asarray([j for _, j in chosen], dtype=np.int64))

@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from morphlib import defaults
+from morphlib.follow import FOLLOW_DEFAULTS
 from morphlib.errors import MorphlibError
 
 #: where :func:`morph` and :func:`morph_foreign` put the frames (module docstring)
@@ -94,6 +95,15 @@ class ShapeSpaceDatabase:
             dbar = np.sqrt(np.maximum(d[:, None] + d[None, :] - 2.0 * K, 0.0) / self.finder.n)
             self._spacing = database_spacing(dbar)
         return self._spacing
+
+    @property
+    def pool(self):
+        """The models prepared for nearest-shape queries (:class:`morphlib.metrics.ShapePool`)."""
+        if getattr(self, "_pool", None) is None:
+            from morphlib.metrics import ShapePool
+
+            self._pool = ShapePool(np.asarray(self.vertices, dtype=np.float64))
+        return self._pool
 
     @property
     def finder(self):
@@ -397,10 +407,11 @@ PATH_VARIANTS = {
     # default 0.615 -> 0.566, samba 0.322 -> 0.218, pjump 0.291 -> 0.204, horse 0.646 unchanged)
     "chain": {"spaces": "originals", "local_spaces": False, "edge_power": 2.0, "rigid": False, "place": True,
               "interpolation": {**REALISM_INTERPOLATION, "time_spacing": "uniform"}},
-    # the geometric ARAP morph's route, its frames pulled to the real poses next to it, in its
-    # order and at its times (morphlib.follow): no detour, no reversed cycle, the geometric morph
-    # where no pose lies near it
-    "follow": {"spaces": "originals", "local_spaces": False, "follow": {"radius": 1.0, "trust": 2.3},
+    # chain's route where the database covers the motion (data at both ends and along the
+    # geometric ARAP morph), else the geometric morph's route with its frames pulled to the real
+    # poses right next to it, in its order and at its times (morphlib.follow): no detour through
+    # unrelated poses, no cycle run backwards, the geometric morph where no pose lies near it
+    "follow": {"spaces": "originals", "local_spaces": False, "follow": FOLLOW_DEFAULTS,
                "rigid": False, "place": False, "interpolation": {**REALISM_INTERPOLATION, "time_spacing": "uniform"}},
 }
 
@@ -840,10 +851,9 @@ class PlannedPath:
 def plan_path(space_db, source, target, F, variant=defaults.PATH_VARIANT, path_options=None,
               n_frames=defaults.N_FRAMES):
     """Sec. 3.3 as the path variant does it: :func:`find_path` and :func:`variant_references`, or,
-    for ``follow``, the ``chain`` path when its first and last steps are within ``trust`` times
-    the database's own spacing (:attr:`ShapeSpaceDatabase.spacing`: the data covers the route
-    from the ends), else the references along the geometric morph
-    (:func:`morphlib.follow.follow_references`, sampled at the ``n_frames`` frame times).
+    for ``follow`` (:mod:`morphlib.follow`), the ``chain`` path where the data covers the route
+    (:func:`morphlib.follow.data_covers_route`), else the references along the geometric morph
+    (:func:`morphlib.follow.follow_references`) with frames started from it.
 
     Returns
     -------
@@ -851,23 +861,29 @@ def plan_path(space_db, source, target, F, variant=defaults.PATH_VARIANT, path_o
     """
     spec = variant_spec(variant)
     options, _ = variant_options(variant, path_options)
+    if "follow" in spec and space_db.graph is not None:
+        # scalable spaces (10^5 models): the data covers the route by construction of the kNN
+        # graph's use, and a nearest-shape pool of every model would not fit: the chain path
+        variant, spec = "chain", variant_spec("chain")
+        options, _ = variant_options("chain", {k: v for k, v in (path_options or {}).items() if k != "follow"})
     if "follow" not in spec:
         path = find_path(space_db, source, target, **options)
         return PlannedPath(path, variant_references(path, space_db, F, variant))
-    from morphlib.follow import follow_references
+    from morphlib.follow import data_covers_route, follow_references, geometric_route
     from morphlib.path import PathResult
 
     follow = {**spec["follow"], **options.pop("follow", {})}
     options.pop("local_spaces", None)
     chain_options, _ = variant_options("chain", options)
     path = find_path(space_db, source, target, **chain_options)
+    start = time.perf_counter()
     steps = np.sqrt(((path.references[1:] - path.references[:-1]) ** 2).sum(-1).mean(-1))
     spacing = space_db.spacing
-    if max(steps[0], steps[-1]) <= follow["trust"] * spacing:
+    route = geometric_route(space_db.pool, source, target, F, follow["samples"])
+    if data_covers_route(steps, route, spacing, follow["trust"], follow["coverage"], follow["relative"]):
+        path.time_s += time.perf_counter() - start  # the route's test is part of the search
         return PlannedPath(path, variant_references(path, space_db, F, "chain"))
-    start = time.perf_counter()
-    followed = follow_references(space_db.vertices, source, target, F, samples=max(int(n_frames), 3),
-                                 radius=float(follow["radius"]), spacing=spacing)
+    followed = follow_references(route, space_db.pool, spacing, source, target, follow["radius"])
     members = followed.members
     path = PathResult(references=followed.references, clusters=np.asarray(space_db.labels)[members],
                       members=[np.array([m]) for m in members], weights=[np.ones(1) for _ in members],

@@ -685,7 +685,18 @@ class ProtocolRunner:
                                        variant, self.path_options, self.interpolation)
         members = [int(np.asarray(m)[np.argmax(w)]) for m, w in zip(result.path.members, result.path.weights)]
         order = [positions[m] for m in members if m < len(positions) and np.isfinite(positions[m])]
+        cycle = (self.spec.get("realism") or {}).get("cycle")
+        if cycle and order and np.isfinite(positions_of_source := self._position(a)):
+            # a cyclic motion: each reference's phase counted forward from the source's
+            order = [float((p - positions_of_source) % cycle) for p in order]
         return result.frames, len(members), order
+
+    def _position(self, model):
+        for seq in protocol_sequences(self.database, self.spec, whole=True):
+            hit = np.flatnonzero(np.asarray(seq) == model)
+            if len(hit):
+                return float(hit[0])
+        return float("nan")
 
     def run(self, kind, variants, baselines=GEOMETRIC):
         """Every method on every pair of protocol ``kind``: one row per pair and method

@@ -7,7 +7,8 @@ import pytest
 from morphlib import pipeline, realism, synthetic
 from morphlib.baselines.arap import ARAPInterpolator
 from morphlib.database import MeshDatabase
-from morphlib.follow import database_spacing, follow_references
+from morphlib.follow import FOLLOW_DEFAULTS, data_covers_route, database_spacing, follow_references, geometric_route
+from morphlib.metrics import ShapePool
 
 
 @pytest.fixture(scope="module")
@@ -138,11 +139,34 @@ def test_follow_takes_the_poses_on_the_route_in_order_and_at_their_times(bending
     # the database: the geometric frames themselves, shuffled and each moved rigidly, plus far poses
     far, _ = synthetic.bent_cylinder_database(angles=np.full(4, 0.3), twist=np.linspace(1.0, 1.6, 4))
     inner = [G[k] @ rotation_about(np.array([1.0, 0.2, 0.0]), 0.2 * k).T + k for k in range(1, 8)]
-    database = np.concatenate([np.stack(inner)[::-1], far])
-    followed = follow_references(database, S, T, F, samples=9, radius=0.5, spacing=1.0)
+    pool = ShapePool(np.concatenate([np.stack(inner)[::-1], far]))
+    route = geometric_route(pool, S, T, F, samples=9)
+    np.testing.assert_allclose(route.frames, G, atol=1e-12)
+    assert np.all(route.distances < 1e-9)
+    followed = follow_references(route, pool, 1.0, S, T, radius=0.5)
     np.testing.assert_array_equal(followed.members, np.arange(6, -1, -1))
     np.testing.assert_allclose(followed.times, times)
     np.testing.assert_allclose(followed.references[1:-1], G[1:-1], atol=1e-9)
+    np.testing.assert_array_equal(followed.references[0], S)
+    # a pose met again later along the route is used once, at its first sample
+    repeated = ShapePool(np.stack([inner[2], far[0]]))
+    again = follow_references(geometric_route(repeated, S, T, F, samples=9), repeated, 1e3, S, T)
+    assert again.members.tolist() == [0] and len(again.references) == 3
+
+
+def test_data_covers_route_needs_data_at_the_ends_and_along_the_geometric_morph(bending):
+    V, F = bending
+    S, T = V[0], V[16]
+    route = geometric_route(ShapePool(V[::2]), S, T, F, samples=9)
+    spacing = database_spacing(np.sqrt(((V[::2, None] - V[None, ::2]) ** 2).sum(-1).mean(-1)))
+    short = np.full(8, spacing)
+    assert data_covers_route(short, route, spacing)
+    jump = 1.5 * FOLLOW_DEFAULTS["trust"] * spacing
+    assert not data_covers_route(np.r_[jump, short], route, spacing)  # a jump from the source
+    assert not data_covers_route(np.r_[short, jump], route, spacing)  # a jump onto the target
+    assert data_covers_route(np.r_[short[:4], jump, short[4:]], route, spacing)  # inside: the data's own
+    far = geometric_route(ShapePool(V[30:]), S, T, F, samples=9)  # no data along the route
+    assert not data_covers_route(short, far, spacing)
 
 
 def test_follow_without_poses_near_the_route_is_the_geometric_morph(bending):

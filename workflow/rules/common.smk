@@ -181,6 +181,27 @@ def realism_variant(dataset):
 REALISM_DATASETS = [d for d in DATASETS if runs_realism(d)]
 
 
+def cross_recording(dataset):
+    """The file of the other recording of a dataset's character (its catalogue entry's
+    realism.cross), or None."""
+    other = (spec(dataset).get("realism") or {}).get("cross")
+    return dataset_file(other) if other else None
+
+
+def protocols_of(dataset):
+    """The motion-aware protocols a realism dataset runs: sparse and gap always, cross on a
+    database of actions (procedural) or with another recording available."""
+    out = []
+    for protocol in config["realism"].get("protocols", []):
+        if protocol == "cross" and "procedural" not in spec(dataset) and cross_recording(dataset) is None:
+            continue
+        out.append(protocol)
+    return out
+
+
+PROTOCOL_TABLES = [f"results/realism/{d}/protocol_{p}.csv" for d in REALISM_DATASETS for p in protocols_of(d)]
+
+
 def upsample_max_size(dataset, variant):
     """Upsampling (Sec. 3.2) of a database variant: always for the full database (Figures 2-3,
     the paper variant of the realism protocol) and the realism variant; for the protocol

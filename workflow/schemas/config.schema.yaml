@@ -213,6 +213,7 @@ properties:
               minItems: 2
               maxItems: 2
             cross: {type: string, description: another recording of the character (catalogue name), the database of the cross protocol}
+            cycle: {type: integer, minimum: 2, description: frames of one cycle of a cyclic motion (the phase of a reference is counted forward from the source's)}
           additionalProperties: false
       oneOf:
         - required: [path]
