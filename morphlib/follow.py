@@ -16,8 +16,8 @@ is trusted (:func:`data_covers_route`) when
    passes through is sampled by the database, absolutely and compared with the size of the motion.
 
 Otherwise (:func:`follow_references`) the references are ``G``'s in-between samples that have a
-real pose within ``radius`` spacings, replaced by that pose rigidly placed onto the sample, at the
-sample's time; a pose is used once, at its first sample, so the references run forward along the
+real pose within ``radius`` spacings and ``relative`` times ``d̄(S, T)``, replaced by that pose
+rigidly placed onto the sample, at the sample's time; a pose is used once, at its first sample, so the references run forward along the
 morph. The frames then start from ``G`` (Sec. 3.4 with a geometric start), and with no pose near
 ``G`` the morph is the geometric one.
 
@@ -130,7 +130,8 @@ def data_covers_route(steps, route, spacing, trust=FOLLOW_DEFAULTS["trust"], cov
                 and gap <= relative * max(ends, 1e-300))
 
 
-def follow_references(route, pool, spacing, source, target, radius=FOLLOW_DEFAULTS["radius"]):
+def follow_references(route, pool, spacing, source, target, radius=FOLLOW_DEFAULTS["radius"],
+                      relative=FOLLOW_DEFAULTS["relative"]):
     """References along the geometric morph (module docstring).
 
     Parameters
@@ -142,8 +143,10 @@ def follow_references(route, pool, spacing, source, target, radius=FOLLOW_DEFAUL
         The database the route was measured against.
     spacing : float
         :func:`database_spacing` of the database.
-    radius : float
-        Largest distance of a used model to its sample, in spacings.
+    radius, relative : float
+        Largest distance of a used model to its sample: ``radius`` spacings and ``relative`` times
+        the ends' distance ``d̄(S, T)`` (a sparse database's nearest pose may be farther from the
+        route than the ends are from each other).
 
     Returns
     -------
@@ -151,8 +154,10 @@ def follow_references(route, pool, spacing, source, target, radius=FOLLOW_DEFAUL
     """
     from morphlib.align import procrustes
 
+    ends = np.sqrt(((np.asarray(source, dtype=np.float64) - np.asarray(target, dtype=np.float64)) ** 2).sum(-1).mean())
+    limit = min(radius * spacing, relative * ends)
     chosen, seen = [], set()
-    for k in np.flatnonzero(route.distances <= radius * spacing):
+    for k in np.flatnonzero(route.distances <= limit):
         j = int(route.nearest[k])
         if j not in seen:
             seen.add(j)

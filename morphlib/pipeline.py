@@ -883,7 +883,7 @@ def plan_path(space_db, source, target, F, variant=defaults.PATH_VARIANT, path_o
     if data_covers_route(steps, route, spacing, follow["trust"], follow["coverage"], follow["relative"]):
         path.time_s += time.perf_counter() - start  # the route's test is part of the search
         return PlannedPath(path, variant_references(path, space_db, F, "chain"))
-    followed = follow_references(route, space_db.pool, spacing, source, target, follow["radius"])
+    followed = follow_references(route, space_db.pool, spacing, source, target, follow["radius"], follow["relative"])
     members = followed.members
     path = PathResult(references=followed.references, clusters=np.asarray(space_db.labels)[members],
                       members=[np.array([m]) for m in members], weights=[np.ones(1) for _ in members],

@@ -773,8 +773,9 @@ def add_protocol_ratios(table):
         part = part.copy()
         measures = PROTOCOL_MEASURES[kind]
         geometric = part[part["method"].isin(GEOMETRIC)]
-        best = geometric.groupby(["source", "target"])[list(measures)].min().add_suffix("_best").reset_index()
-        keyed = part.merge(best, on=["source", "target"], how="left")
+        keys = [k for k in ("dataset", "source", "target") if k in part]
+        best = geometric.groupby(keys)[list(measures)].min().add_suffix("_best").reset_index()
+        keyed = part.merge(best, on=keys, how="left")
         for measure in measures:
             part[f"{measure}_ratio"] = (keyed[measure] / keyed[f"{measure}_best"]).to_numpy()
         if "captured_roughness" in part:

@@ -228,3 +228,20 @@ def test_interpolate_from_the_geometric_morph_keeps_the_ends_and_takes_given_tim
     at = pipeline.interpolate(refs, F, 5, {"start": "geometric", "weights": "bspline"},
                               times=np.array([0.0, 0.25, 1.0])).frames[1]
     assert np.sqrt(((at - refs[1]) ** 2).sum(1).mean()) < 0.5 * np.sqrt(((refs[0] - refs[1]) ** 2).sum(1).mean())
+
+
+def test_protocol_ratios_are_per_dataset_and_protocol():
+    import pandas as pd
+
+    rows = []
+    for dataset, scale in (("a", 1.0), ("b", 10.0)):
+        for method, value in (("linear", 2.0), ("arap", 1.0), ("follow", 0.5)):
+            rows.append({"dataset": dataset, "protocol": "gap", "source": 0, "target": 8, "method": method,
+                         "set": scale * value, "timed": scale * value, "roughness": 1.0,
+                         "captured_roughness": 2.0, "reversed": False, "n_references": 0})
+    table = realism.add_protocol_ratios(pd.DataFrame(rows))
+    follow = table[table["method"] == "follow"]
+    np.testing.assert_allclose(follow["set_ratio"], [0.5, 0.5])
+    np.testing.assert_allclose(follow["rough_ratio"], [0.5, 0.5])
+    summary = realism.summarise_protocols(table)
+    assert summary[(summary["method"] == "follow")]["median_set"].tolist() == [0.5, 0.5]
