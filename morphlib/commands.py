@@ -94,6 +94,7 @@ def add_subcommands(sub):
                         "(default above 5000 models)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(handler=cmd_prepare)
+    add_landmarks_subcommand(sub)
     return sub
 
 
@@ -384,3 +385,60 @@ def _remove_empty(folders):
             folder.rmdir()
         except OSError:
             return
+
+
+def add_landmarks_subcommand(sub):
+    """Register ``landmarks`` (the landmark picking page, :mod:`morphlib.picker`) on ``sub``."""
+    from morphlib import defaults
+
+    p = sub.add_parser(
+        "landmarks", help="write a page for picking the landmarks of a mesh outside the database",
+        description="Write one self-contained HTML page showing a database template and an input mesh side "
+                    "by side, on which landmark pairs are clicked, checked (similarity-fit residuals) and "
+                    "downloaded as the JSON that morphlib morph --landmarks reads.")
+    p.add_argument("--database", required=True, help="folder of meshes, .npz, or procedural:NAME")
+    p.add_argument("--input", required=True, help="the mesh outside the database (OBJ/OFF/PLY/STL)")
+    p.add_argument("--template", default=str(defaults.ALIGN_REFERENCE),
+                   help=f"database model shown as the template, index or name (default {defaults.ALIGN_REFERENCE}, "
+                        "the alignment reference; every model has the same vertex indices)")
+    p.add_argument("--landmarks", help="JSON or CSV landmark pairs to preload (template index, input index)")
+    p.add_argument("--out", required=True, help="the page to write (.html)")
+    p.add_argument("--up", choices=["x", "y", "z"], default="y", help="up axis of the initial views (default y)")
+    p.add_argument("--quiet", action="store_true", help="no summary line")
+    p.set_defaults(handler=cmd_landmarks)
+
+
+def cmd_landmarks(args):
+    from morphlib.database import load_database
+    from morphlib.io import read_mesh
+    from morphlib.landmarks import read_landmarks
+    from morphlib.picker import write_picker
+
+    out = Path(args.out)
+    if out.suffix.lower() not in (".html", ".htm"):
+        raise MorphlibError(f"{out}: the picking page is written as .html (name the file *.html)")
+    if out.is_dir():
+        raise MorphlibError(f"{out}: is a folder; give a file name")
+    check_writable(out)
+    with step("reading the database"):
+        database = load_database(args.database)
+    template = resolve_model(database, args.template, "--template")
+    V, F = read_mesh(args.input)
+    pairs, names = None, None
+    if args.landmarks:
+        from morphlib.errors import LandmarkError
+
+        try:
+            pairs, names = read_landmarks(args.landmarks, database.n_vertices, len(V), return_names=True)
+        except LandmarkError as error:
+            raise LandmarkError(f"{error} (columns: database template vertex, vertex of the input {args.input})") \
+                from None
+    with writing(out):
+        write_picker(out, database.vertices[template], database.faces, V, F, pairs=pairs, names=names,
+                     template_name=str(database.names[template]), input_name=Path(args.input).name,
+                     database=str(args.database), up=args.up)
+    if not args.quiet:
+        print(f"wrote {out} ({out.stat().st_size / 1e6:.1f} MB): template {database.names[template]} "
+              f"({database.n_vertices} vertices), input {args.input} ({len(V)} vertices)"
+              + (f", {len(pairs)} pairs from {args.landmarks}" if pairs is not None else ""), file=sys.stderr)
+    return 0
