@@ -186,7 +186,7 @@ def picker_payload(template_V, template_F, input_V, input_F, pairs=None, names=N
             "input": _mesh_payload(input_V, input_F, input_name),
             "pairs": pairs.tolist(), "names": [str(n) for n in names], "colours": PAIR_COLOURS,
             "meshColours": [TEMPLATE_COLOUR, INPUT_COLOUR], "database": str(database),
-            "download": f"{stem}_landmarks.json", "camera": _eye(up, 30.0, 15.0, distance=2.0), "minFit": MIN_FIT_PAIRS}
+            "download": f"{stem}_landmarks.json", "camera": _eye(up, 30.0, 15.0, distance=3.2), "minFit": MIN_FIT_PAIRS}
 
 
 def math_js():
@@ -236,7 +236,7 @@ _PAGE = """<!DOCTYPE html>
 <style>
 body { margin: 0; font: 13px sans-serif; display: flex; height: 100vh; }
 #picker { flex: 1; min-width: 0; }
-#panel { width: 430px; padding: 8px 10px; overflow-y: auto; border-left: 1px solid #ccc; box-sizing: border-box; }
+#panel { width: 470px; padding: 8px 10px; overflow-y: auto; border-left: 1px solid #ccc; box-sizing: border-box; }
 #panel h1 { font-size: 15px; margin: 2px 0 6px; }
 #panel p { margin: 4px 0; color: #444; }
 #status { min-height: 2.6em; padding: 4px; background: #f4f4f4; margin: 6px 0; }
@@ -244,7 +244,7 @@ body { margin: 0; font: 13px sans-serif; display: flex; height: 100vh; }
 #pairs td, #pairs th { padding: 2px 3px; border-bottom: 1px solid #e4e4e4; text-align: left; }
 #pairs tr.active { background: #fff3b0; }
 #pairs tr.bad td.residual { color: #d00000; font-weight: bold; }
-#pairs input { width: 110px; }
+#pairs input { width: 150px; }
 .num { display: inline-block; min-width: 20px; text-align: center; color: white; border-radius: 9px;
        cursor: pointer; font-weight: bold; }
 button { font-size: 12px; }

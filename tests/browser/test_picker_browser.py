@@ -113,9 +113,9 @@ def test_pick_move_delete_name_download(browser, tmp_path):
                            "return [e.x, e.y, e.z];})()")
     c, s = np.cos(0.4), np.sin(0.4)
     R = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-    template = front_vertices(V, F, eye)
-    target = front_vertices(W, G, eye)
-    assert len(set(template)) == 4 and len(set(target)) == 4
+    template = front_vertices(V, F, eye, count=6)
+    target = front_vertices(W, G, eye, count=6)
+    assert len(set(template)) == 6 and len(set(target)) == 6
 
     browser.evaluate("document.getElementById('next-name').value = 'left_eye'")
     for k in range(3):
@@ -134,8 +134,14 @@ def test_pick_move_delete_name_download(browser, tmp_path):
     np.testing.assert_allclose(st["residuals"], pair_residuals(P, Q), rtol=1e-4, atol=1e-6 * 3)
     assert browser.evaluate("document.querySelectorAll('#pairs tbody tr').length") == 3
 
-    # a vertex already used on a side is refused
+    # a click on a picked vertex hits its dot, which selects the pair (Esc: no longer)
     click_vertex(browser, 0, template[1])
+    assert state(browser)["active"] == 1
+    browser.call("Input.dispatchKeyEvent", type="keyDown", key="Escape", code="Escape", windowsVirtualKeyCode=27)
+    drawn(browser)
+    assert state(browser)["active"] == -1
+    # a vertex already used on a side is refused
+    assert browser.evaluate(f"morphlibPicker.pick(0, {template[1]})") is False
     assert len(state(browser)["pairs"]) == 3
     assert "already in pair 2" in browser.evaluate("document.getElementById('status').textContent")
 
@@ -149,8 +155,8 @@ def test_pick_move_delete_name_download(browser, tmp_path):
     assert st["active"] == -1 and st["pairs"][1]["v"] == [template[3], target[1]]
 
     # a fourth pair, then delete it with its ✕
-    click_vertex(browser, 0, template[1])
-    click_vertex(browser, 1, target[3])
+    click_vertex(browser, 0, template[4])
+    click_vertex(browser, 1, target[4])
     assert len(state(browser)["pairs"]) == 4
     click_element(browser, "#pairs .delete", 3)
     st = state(browser)
@@ -179,9 +185,10 @@ def test_pick_move_delete_name_download(browser, tmp_path):
     # pairs are renamed in the table
     browser.evaluate("(function(){var i=document.querySelectorAll('#pairs input.name')[2]; i.value='nose';"
                      "i.dispatchEvent(new Event('change'));})()")
-    # a fourth pair for morph's minimum, through the page's own pick
-    browser.evaluate(f"morphlibPicker.pick(0, {template[1]}).then(() => morphlibPicker.pick(1, {target[3]}))")
-    expected.append([template[1], target[3]])
+    # a fourth pair for morph's minimum
+    click_vertex(browser, 0, template[5])
+    click_vertex(browser, 1, target[5])
+    expected.append([template[5], target[5]])
     names = ["left_eye", "right_eye", "nose", "landmark_4"]
     assert [p["name"] for p in state(browser)["pairs"]] == names
 
@@ -219,7 +226,7 @@ def test_loaded_landmarks_show_their_dots(browser, tmp_path):
     V, F, W, G = meshes()
     np.savez(tmp_path / "db.npz", vertices=np.stack([V, 1.1 * V]), faces=F, names=np.array(["sphere", "big"]))
     write_mesh(tmp_path / "ellipsoid.obj", W, G)
-    eye = [1.0, 0.3, 1.7]  # the page's initial view (azimuth 30°, elevation 15°, y up)
+    eye = [1.0, 0.3, 1.7]  # direction of the page's initial view (azimuth 30°, elevation 15°, y up)
     template, target = front_vertices(V, F, eye), front_vertices(W, G, eye)
     lm = tmp_path / "lm.json"
     lm.write_text(json.dumps({"pairs": [[a, b] for a, b in zip(template, target)],
@@ -240,4 +247,36 @@ def test_loaded_landmarks_show_their_dots(browser, tmp_path):
         patch = pixels[int(y) - 8:int(y) + 9, int(x) - 8:int(x) + 9]
         close = np.abs(patch - [230, 25, 75]).max(axis=2) < 40
         assert close.sum() >= 10, f"no dot of pair 1 at ({x:.0f}, {y:.0f}) on side {side}"
+    assert browser.errors == []
+
+
+def test_lion_to_cat_page(browser, tmp_path):
+    """The lion → cat case with the project's landmark file: its 12 pairs shown, each with a residual;
+    this screenshot replaces the synthetic one as ``landmarks.png``."""
+    from morphlib.database import load_database
+    from morphlib.io import write_mesh
+    from tests.conftest import DATASETS
+
+    cat = DATASETS / "sumner_cat_poses" / "sumner_cat_poses.npz"
+    lion = DATASETS / "sumner_lion_poses" / "sumner_lion_poses.npz"
+    if not (cat.is_file() and lion.is_file()):
+        pytest.skip(f"no Sumner cat and lion in {DATASETS}")
+    from morphlib.cli import main
+
+    lions = load_database(lion, validate=False)
+    write_mesh(tmp_path / "lion-reference.obj", lions.vertices[0], lions.faces)
+    page = tmp_path / "lion_to_cat.html"
+    landmarks = ROOT / "config" / "landmarks" / "lion_to_cat.json"
+    assert main(["landmarks", "--database", str(cat), "--input", str(tmp_path / "lion-reference.obj"),
+                 "--landmarks", str(landmarks), "--out", str(page), "--quiet"]) == 0
+    open_page(browser, page)
+    st = state(browser)
+    assert len(st["pairs"]) == 12 and all(r is not None for r in st["residuals"])
+    assert browser.evaluate("[2, 3].map(t => document.getElementById('picker').data[t].x"
+                            ".filter(x => x !== null).length)") == [12, 12]
+    png = browser.screenshot()
+    assert image(png).std() > 5
+    figures = ROOT / "results" / "report" / "figures"
+    figures.mkdir(parents=True, exist_ok=True)
+    (figures / "landmarks.png").write_bytes(png)
     assert browser.errors == []
