@@ -159,6 +159,8 @@ class PreparedSpaces:
         original models only those derived from stored ``paper`` spaces (:func:`variant_space_db`)."""
         if variant == self.variant:
             return self.space_db
+        if variant_spec(variant)["spaces"] == variant_spec(self.variant)["spaces"] == "originals":
+            return self.space_db  # chain, discrete and follow search the same spaces
         if self.variant == "paper" and variant_spec(variant)["spaces"] != "upsampled":
             return variant_space_db(self.space_db, variant)
         where = f"{self.path}: " if self.path else ""

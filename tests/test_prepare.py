@@ -6,7 +6,7 @@ from itertools import combinations
 import numpy as np
 import pytest
 
-from morphlib import pipeline, results
+from morphlib import defaults, pipeline, results
 from morphlib.cli import main
 from morphlib.database import load_database
 from morphlib.errors import MorphlibError
@@ -129,7 +129,7 @@ def test_cli_prepare_then_morph_equals_one_call(tmp_path, tiny_database, capsys)
     b = np.load(tmp_path / "b" / "frames.npz")["vertices"]
     assert np.array_equal(a, b)
     summary = json.loads((tmp_path / "a" / "summary.json").read_text())
-    assert summary["spaces"] == str(spaces) and summary["path_variant"] == "chain"
+    assert summary["spaces"] == str(spaces) and summary["path_variant"] == defaults.PATH_VARIANT
     # the database the spaces came from passes the content check
     assert main(["morph", "--spaces", str(spaces), "--database", str(tiny_database), "--source", "0",
                  "--target", "5", "--frames", "3", "--out", str(tmp_path / "c"), "--quiet"]) == 0

@@ -3,6 +3,7 @@
 import numpy as np
 
 from morphlib import pipeline, realism, results
+from morphlib.errors import MorphlibError
 from morphlib.stages.common import log
 
 
@@ -74,6 +75,15 @@ def evaluate_protocol(aligned, dataset, spec, protocol, output, variants, baseli
                                                per_class=per_class, count=count, say=log,
                                                interpolation=interpolation,
                                                path_options=pipeline.split_path_config(path_options)[1])
+    try:
+        runner.setup(protocol)
+    except MorphlibError as error:  # e.g. a sequence too short for the protocol's pairs
+        log(f"{dataset}: no {protocol} protocol ({error}); its table has no rows")
+        import pandas as pd
+
+        results.save_table(output, pd.DataFrame(columns=["dataset", "protocol", "source", "target", "method"]),
+                           sep=",")
+        return
     table = runner.run(protocol, list(variants), [b for b in baselines if b in realism.GEOMETRIC])
     log(f"{dataset} {protocol}: {len(table)} rows")
     results.save_table(output, table, sep=",")
