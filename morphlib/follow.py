@@ -17,7 +17,8 @@ is trusted (:func:`data_covers_route`) when
 
 Otherwise (:func:`follow_references`) the references are ``G``'s in-between samples that have a
 real pose within ``radius`` spacings and ``relative`` times ``d̄(S, T)``, replaced by that pose
-rigidly placed onto the sample, at the sample's time; a pose is used once, at its first sample, so the references run forward along the
+rigidly placed onto the sample, at the sample's time, when it lies between the ends (nearer to
+each than they are to each other); a pose is used once, at its first sample, so the references run forward along the
 morph. The frames then start from ``G`` (Sec. 3.4 with a geometric start), and with no pose near
 ``G`` the morph is the geometric one.
 
@@ -154,13 +155,22 @@ def follow_references(route, pool, spacing, source, target, radius=FOLLOW_DEFAUL
     """
     from morphlib.align import procrustes
 
-    ends = np.sqrt(((np.asarray(source, dtype=np.float64) - np.asarray(target, dtype=np.float64)) ** 2).sum(-1).mean())
+    from morphlib.metrics import nearest_distance
+
+    source = np.asarray(source, dtype=np.float64)
+    target = np.asarray(target, dtype=np.float64)
+    ends = np.sqrt(((source - target) ** 2).sum(-1).mean())
     limit = min(radius * spacing, relative * ends)
+    apart = float(nearest_distance(source[None], target[None], scale=1.0)[0])  # after alignment, as below
     chosen, seen = [], set()
     for k in np.flatnonzero(route.distances <= limit):
         j = int(route.nearest[k])
-        if j not in seen:
-            seen.add(j)
+        if j in seen:
+            continue
+        seen.add(j)
+        # a pose between the ends only: nearer to each end than the ends are to each other (a pose
+        # past the target, or before the source, would pull the frames out of the motion)
+        if nearest_distance(np.stack([source, target]), pool.shapes[j][None], scale=1.0).max() < apart:
             chosen.append((k, j))
     refs, times = [np.asarray(source, dtype=np.float64)], [0.0]
     for k, j in chosen:

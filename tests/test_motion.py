@@ -2,6 +2,7 @@
 path variant (references along the geometric morph, the real poses next to it)."""
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from morphlib import pipeline, realism, synthetic
@@ -148,6 +149,10 @@ def test_follow_takes_the_poses_on_the_route_in_order_and_at_their_times(bending
     np.testing.assert_allclose(followed.times, times)
     np.testing.assert_allclose(followed.references[1:-1], G[1:-1], atol=1e-9)
     np.testing.assert_array_equal(followed.references[0], S)
+    # a pose past the target is never used, however near the route's last samples it lies
+    beyond = ShapePool(V[[18, 20]])
+    past = follow_references(geometric_route(beyond, S, T, F, samples=9), beyond, 1e3, S, T, relative=1e3)
+    assert len(past.members) == 0
     # a pose met again later along the route is used once, at its first sample
     repeated = ShapePool(np.stack([inner[2], far[0]]))
     again = follow_references(geometric_route(repeated, S, T, F, samples=9), repeated, 1e3, S, T)
@@ -245,3 +250,26 @@ def test_protocol_ratios_are_per_dataset_and_protocol():
     np.testing.assert_allclose(follow["rough_ratio"], [0.5, 0.5])
     summary = realism.summarise_protocols(table)
     assert summary[(summary["method"] == "follow")]["median_set"].tolist() == [0.5, 0.5]
+
+
+def test_protocol_runner_on_a_bending_sequence(bending):
+    """The runner end to end on gap and sparse: every pair has every method, the best geometric
+    method of each pair has ratio 1, and follow does not leave the geometric route for poses
+    beyond the ends."""
+    V, F = bending
+    db = sequence_database(V, F)
+    runner = realism.ProtocolRunner("bend", db, {"sequence": [0, 40]}, n_frames=7, per_class=2, count=4,
+                                    say=lambda *a: None)
+    assert runner.applies("gap") and runner.applies("sparse") and not runner.applies("cross")
+    table = realism.add_protocol_ratios(pd.concat([runner.run("gap", ["follow"], ["linear", "arap"]),
+                                                   runner.run("sparse", ["follow"], ["linear", "arap"])]))
+    assert set(table["protocol"]) == {"gap", "sparse"}
+    gap = table[table["protocol"] == "gap"]
+    assert len(gap) == 4 * 3 and set(gap["method"]) == {"follow", "linear", "arap"}
+    best = gap[gap["method"] != "follow"].groupby(["source", "target"])["set_ratio"].min()
+    np.testing.assert_allclose(best, 1.0)
+    # the bend between the ends and around it is cut out, and every other pose lies beyond the
+    # ends: follow is the ARAP morph there, never worse
+    ratios = gap.pivot_table(index=["source", "target"], columns="method", values="set_ratio")
+    assert np.all(ratios["follow"] <= ratios["arap"] * (1 + 1e-9))
+    assert table[table["protocol"] == "sparse"]["mean"].notna().all()
