@@ -458,10 +458,9 @@ def sparse_protocol(database, spec, dbar, per_class=7, step=4):
         kept = np.flatnonzero(frame % (step // 2) == 0)
         sub = dbar[np.ix_(kept, kept)]
         pairs = [[int(kept[a]), int(kept[b]), c] for a, b, c in distance_pairs(sub, per_class)]
-        return {"kind": "sparse", "variant": "sparse", "exclude": np.setdiff1d(np.arange(database.n_models),
-                                                                                 kept).tolist(),
-                "heldout": None, "heldout_extra": np.setdiff1d(np.arange(database.n_models), kept).tolist(),
-                "pairs": pairs}
+        removed = np.setdiff1d(np.arange(database.n_models), kept).tolist()
+        return {"kind": "sparse", "variant": "sparse", "exclude": removed, "heldout": None,
+                "heldout_extra": removed, "pairs": pairs}
     first, last = (spec.get("realism") or {}).get("sequence", spec.get("sequence", [None, None]))
     if first is None:
         raise MorphlibError(f"{database.path}: the sparse protocol needs a `sequence` or a held-out set")
@@ -666,19 +665,20 @@ class ProtocolRunner:
             computed = pipeline.baselines(missing, self.vertices[a], self.vertices[b], self.F, self.n_frames)
             stored.update({m: (r.frames, r.timings["total_s"]) for m, r in computed.items()})
             if path is not None:
+                from morphlib.results import save_npz
+
                 path.parent.mkdir(parents=True, exist_ok=True)
                 arrays = {}
                 for m, (frames, seconds) in stored.items():
                     arrays[m + ".frames"], arrays[m + ".seconds"] = frames, np.float64(seconds)
-                tmp = path.with_suffix(".tmp.npz")
-                np.savez(tmp, **arrays)
-                tmp.replace(path)
+                save_npz(path, **arrays)
         return {m: stored[m] for m in names}
 
-    def variant_frames(self, variant, space_db, positions, a, b):
+    def variant_frames(self, variant, space_db, positions, a, b, source_position=np.nan):
         """Frames of path ``variant`` between models ``a`` and ``b`` through ``space_db``, and the
         sequence positions (``positions``: database model -> position, NaN where none) of its
-        intermediate references."""
+        intermediate references; on a cyclic motion (``spec["realism"]["cycle"]``) their phases
+        counted forward from ``source_position``."""
         from morphlib import pipeline
 
         result = pipeline.guided_morph(space_db, self.vertices[a], self.vertices[b], self.F, self.n_frames,
@@ -686,17 +686,9 @@ class ProtocolRunner:
         members = [int(np.asarray(m)[np.argmax(w)]) for m, w in zip(result.path.members, result.path.weights)]
         order = [positions[m] for m in members if m < len(positions) and np.isfinite(positions[m])]
         cycle = (self.spec.get("realism") or {}).get("cycle")
-        if cycle and order and np.isfinite(positions_of_source := self._position(a)):
-            # a cyclic motion: each reference's phase counted forward from the source's
-            order = [float((p - positions_of_source) % cycle) for p in order]
+        if cycle and order and np.isfinite(source_position):
+            order = [float((p - source_position) % cycle) for p in order]
         return result.frames, len(members), order
-
-    def _position(self, model):
-        for seq in protocol_sequences(self.database, self.spec, whole=True):
-            hit = np.flatnonzero(np.asarray(seq) == model)
-            if len(hit):
-                return float(hit[0])
-        return float("nan")
 
     def run(self, kind, variants, baselines=GEOMETRIC):
         """Every method on every pair of protocol ``kind``: one row per pair and method
@@ -706,7 +698,7 @@ class ProtocolRunner:
 
         from morphlib import pipeline
         from morphlib.geometry import bounding_box_diagonal
-        from morphlib.metrics import ShapePool
+        from morphlib.metrics import ShapePool, normalised_roughness
 
         setup = self.setup(kind)
         motion = kind in MOTION_PROTOCOLS
@@ -737,7 +729,7 @@ class ProtocolRunner:
                 else:
                     space_db, kept = shared[v]
                     positions = seq_position[kept]
-                frames, n_refs, order = self.variant_frames(v, space_db, positions, a, b)
+                frames, n_refs, order = self.variant_frames(v, space_db, positions, a, b, seq_position[a])
                 out[v] = (frames, n_refs, order, time.perf_counter() - start)
             for m, (frames, n_refs, order, seconds) in out.items():
                 row = {"dataset": self.name, "protocol": kind, "source": int(a), "target": int(b),
@@ -747,8 +739,6 @@ class ProtocolRunner:
                     row.update(motion_measures(frames, truth, captured, scale))
                 else:
                     mean, worst = frame_realism(frames, pool, scale)
-                    from morphlib.metrics import normalised_roughness
-
                     row.update(mean=mean, worst=worst, roughness=normalised_roughness(frames))
                 rows.append(row)
             key = "set" if motion else "mean"

@@ -49,15 +49,16 @@ def save_npz(path, **arrays):
     return Path(path)
 
 
-def load_npz(path, keys):
+def load_npz(path, keys, optional=()):
     """The arrays ``keys`` of an npz artifact as a dict (a missing key is a one-line error, and so
-    is a damaged or truncated file: the zip members' CRC-32 is checked as they are read)."""
+    is a damaged or truncated file: the zip members' CRC-32 is checked as they are read); each of
+    ``optional`` too, None where the file has none."""
     with reading(path):
         with np.load(path, allow_pickle=False) as data:
             missing = [k for k in keys if k not in data.files]
             if missing:
                 raise MorphlibError(f"{path}: not a complete artifact (missing {', '.join(missing)})")
-            return {k: data[k] for k in keys}
+            return {k: data[k] if k in data.files else None for k in (*keys, *optional)}
 
 
 class reading:
@@ -457,10 +458,8 @@ def save_path(path, references, lengths, discrete_references, source, target, re
 def load_path(path):
     """dict of :data:`PATH_KEYS`, with ``reference_times`` (None when the path sets none) and
     ``geometric_start`` (bool)."""
-    data = load_npz(path, PATH_KEYS)
-    with np.load(path, allow_pickle=False) as stored:
-        data["reference_times"] = stored["reference_times"] if "reference_times" in stored.files else None
-        data["geometric_start"] = bool(stored["geometric_start"]) if "geometric_start" in stored.files else False
+    data = load_npz(path, PATH_KEYS, optional=("reference_times", "geometric_start"))
+    data["geometric_start"] = data["geometric_start"] is not None and bool(data["geometric_start"])
     return data
 
 
@@ -521,8 +520,6 @@ def save_transferred(path, refs, faces):
 def load_transferred(path):
     """dict of :data:`TRANSFERRED_KEYS`, with ``reference_times`` (or None) and ``interpolation``
     (the plan's options, :class:`morphlib.pipeline.PlannedPath`)."""
-    data = load_npz(path, TRANSFERRED_KEYS)
-    with np.load(path, allow_pickle=False) as stored:
-        data["reference_times"] = stored["reference_times"] if "reference_times" in stored.files else None
-        data["interpolation"] = {"start": "geometric"} if "geometric_start" in stored.files else {}
+    data = load_npz(path, TRANSFERRED_KEYS, optional=("reference_times", "geometric_start"))
+    data["interpolation"] = {"start": "geometric"} if data.pop("geometric_start") is not None else {}
     return data
