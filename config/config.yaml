@@ -51,7 +51,7 @@ path:
   # mutually near originals, blends made rigid; chain: the original models with edges costing d̄⁴,
   # so the path walks through near real poses; follow (the default): chain's route where the
   # database covers the motion (data at both ends and along the geometric morph), else the
-  # geometric ARAP morph pulled to the real poses right next to it (morphlib.follow,
+  # geometric ARAP morph pulled to the real poses right next to it (morphlib.online.follow,
   # docs/REALISM.md). The last four use C² B-spline weights, iterated to a tolerance. See
   # morphlib.pipeline.PATH_VARIANTS and the README.
   variant: follow         # defaults.PATH_VARIANT

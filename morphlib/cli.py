@@ -37,7 +37,7 @@ def main(argv=None):
         print(f"morphlib: error: {exc}", file=sys.stderr)
         return 2
     except MemoryError as exc:
-        from morphlib.faults import memory_message
+        from morphlib.io.faults import memory_message
 
         print(f"morphlib: error: {memory_message(getattr(args, 'out', None) or args.command, exc)}", file=sys.stderr)
         return 2
@@ -80,8 +80,8 @@ def build_parser():
 
 
 def cmd_validate(args):
-    from morphlib.database import load_database
-    from morphlib.validate import check_database
+    from morphlib.io.database import load_database
+    from morphlib.io.validate import check_database
 
     database = load_database(args.path, validate=False)
     report = check_database(database.vertices, database.faces, database.names, args.path)
@@ -98,7 +98,7 @@ def cmd_validate(args):
 
 
 def cmd_info(args):
-    from morphlib.database import load_database
+    from morphlib.io.database import load_database
 
     database = load_database(args.path)
     V = database.vertices

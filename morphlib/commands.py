@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 
 from morphlib.errors import MorphlibError
-from morphlib.faults import check_writable, step, writing
-from morphlib.io import MESH_SUFFIXES, WRITE_SUFFIXES, json_default
+from morphlib.io.faults import check_writable, step, writing
+from morphlib.io.meshfiles import MESH_SUFFIXES, WRITE_SUFFIXES, json_default
 
 
 def int_at_least(low):
@@ -30,7 +30,9 @@ def int_at_least(low):
 def add_subcommands(sub):
     """Register ``morph`` on the argparse sub-parser collection ``sub``."""
     from morphlib import defaults
-    from morphlib.pipeline import METHODS, PATH_VARIANTS, PLACEMENTS
+    from morphlib.online.placement import PLACEMENTS
+    from morphlib.online.result import METHODS
+    from morphlib.online.variants import PATH_VARIANTS
 
     p = sub.add_parser(
         "morph", help="morph a source into a target guided by a database",
@@ -116,9 +118,9 @@ def check_output_file(out, suffix=".npz"):
 
 
 def cmd_prepare(args):
-    from morphlib import results
-    from morphlib.database import load_database
-    from morphlib.pipeline import prepare
+    from morphlib.io import results
+    from morphlib.io.database import load_database
+    from morphlib.offline.prepare import prepare
 
     check_output_file(args.out)
     say = (lambda *a: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
@@ -143,9 +145,9 @@ def open_spaces(args):
     """``(database, prepared)`` of ``morphlib morph``: the prepared spaces of ``--spaces`` (None
     without it) and the database (``--database``, checked against the spaces, or the spaces' own
     aligned database). Options of the offline stage must agree with the spaces'."""
-    from morphlib import results
-    from morphlib.database import load_database
-    from morphlib.pipeline import content_hash
+    from morphlib.io import results
+    from morphlib.io.database import load_database
+    from morphlib.offline.prepare import content_hash
 
     if args.spaces is None:
         if args.database is None:
@@ -243,7 +245,8 @@ def is_mesh_file(text):
 
 
 def cmd_morph(args):
-    from morphlib.pipeline import morph, morph_foreign
+    from morphlib.foreign.morph import morph_foreign
+    from morphlib.online.morph import morph
 
     from morphlib import defaults
 
@@ -316,12 +319,12 @@ def check_output_folder(out):
 
 def write_morph_folder(out, frames, faces, summary, fmt="obj"):
     """Write ``frames.npz``, ``frame_XXX.<fmt>`` (or, for ``fmt="glb"``, one animated ``morph.glb``:
-    :func:`morphlib.gltf.write_morph_glb`) and ``summary.json`` into ``out``.
+    :func:`morphlib.output.gltf.write_morph_glb`) and ``summary.json`` into ``out``.
 
     Everything is written to a temporary sibling folder first. A new ``out`` is that folder
     renamed; an earlier morph output gets the new files moved in one by one and loses only its
     own stale ``frame_*`` files: nothing the tool did not write is ever deleted."""
-    from morphlib.io import write_mesh_sequence
+    from morphlib.io.meshfiles import write_mesh_sequence
 
     out = Path(out)
     check_output_folder(out)
@@ -340,7 +343,7 @@ def write_morph_folder(out, frames, faces, summary, fmt="obj"):
             np.savez(tmp / "frames.npz", vertices=frames, faces=faces)  # float64 coordinates barely compress
         try:
             if fmt == "glb":
-                from morphlib.gltf import write_morph_glb
+                from morphlib.output.gltf import write_morph_glb
 
                 write_morph_glb(tmp / "morph.glb", frames, faces)
             if fmt != "glb":
@@ -388,7 +391,7 @@ def _remove_empty(folders):
 
 
 def add_landmarks_subcommand(sub):
-    """Register ``landmarks`` (the landmark picking page, :mod:`morphlib.picker`) on ``sub``."""
+    """Register ``landmarks`` (the landmark picking page, :mod:`morphlib.output.picker`) on ``sub``."""
     from morphlib import defaults
 
     p = sub.add_parser(
@@ -409,10 +412,10 @@ def add_landmarks_subcommand(sub):
 
 
 def cmd_landmarks(args):
-    from morphlib.database import load_database
-    from morphlib.io import read_mesh
-    from morphlib.landmarks import read_landmarks
-    from morphlib.picker import write_picker
+    from morphlib.io.database import load_database
+    from morphlib.io.meshfiles import read_mesh
+    from morphlib.foreign.landmarks import read_landmarks
+    from morphlib.output.picker import write_picker
 
     out = Path(args.out)
     if out.suffix.lower() not in (".html", ".htm"):

@@ -45,7 +45,7 @@ AP_DAMPING = 0.9
 AP_MAX_ITER = 1000
 AP_CONVERGENCE_ITER = 100
 
-#: path variant (see morphlib.pipeline.PATH_VARIANTS): "paper", "discrete", "neighbourhood", "chain" or
+#: path variant (see morphlib.online.variants.PATH_VARIANTS): "paper", "discrete", "neighbourhood", "chain" or
 #: "follow"; "follow" (chain's route where the data covers the motion, else the geometric morph's)
 #: measured best over the four realism protocols at once (docs/REALISM.md)
 PATH_VARIANT = "follow"

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from morphlib.align import align_database, align_to, procrustes, rigid_align
-from morphlib.distance import distance_matrix, pairwise_sq_distance, rank_fit, rank_function
+from morphlib.geometry.align import align_database, align_to, procrustes, rigid_align
+from morphlib.offline.distance import distance_matrix, pairwise_sq_distance, rank_fit, rank_function
 from morphlib.synthetic import bent_cylinder_database, icosphere, random_rotation
 
 

@@ -2,7 +2,11 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from morphlib import arap, factorization, fit, geometry, operators, rotations, synthetic
+from morphlib import synthetic
+
+from morphlib.solvers import arap, factorization, fit, rotations
+
+from morphlib.geometry import mesh as geometry, operators
 from morphlib.errors import MorphlibError
 
 METHODS = ["svd", "igl"]

@@ -3,14 +3,14 @@
 import numpy as np
 import pytest
 
-from morphlib.baselines import (LinearInterpolator, PoissonInterpolator, interpolate_pair,
+from morphlib.evaluation.baselines import (LinearInterpolator, PoissonInterpolator, interpolate_pair,
                                 make_interpolator)
-from morphlib.baselines.poisson import (consistent_rotation_logs, deformation_gradients,
+from morphlib.evaluation.baselines.poisson import (consistent_rotation_logs, deformation_gradients,
                                         face_adjacency, polar_decomposition)
 from morphlib.errors import MorphlibError
-from morphlib.geometry import face_normals
-from morphlib.gradients import gradient_operator
-from morphlib.metrics import DistortionMetrics
+from morphlib.geometry.mesh import face_normals
+from morphlib.geometry.gradients import gradient_operator
+from morphlib.evaluation.metrics import DistortionMetrics
 from morphlib.synthetic import (cylinder, icosphere, random_rotation, rotation_matrix,
                                 single_triangle, unit_cube)
 from tests.conftest import real_dataset
@@ -210,7 +210,7 @@ def test_poisson_ignores_degenerate_source_faces(sphere_pair):
 
 # --------------------------------------------------------------------------- ARAP (two references)
 def test_arap_baseline_rigid_motion_and_ends():
-    pytest.importorskip("morphlib.interpolate", reason="morphlib.interpolate (issue 4) not present")
+    pytest.importorskip("morphlib.online.interpolate", reason="morphlib.online.interpolate (issue 4) not present")
     V, F = cylinder(n_around=8, n_along=10)
     W = V @ rotation_matrix([0, 1, 1], 1.0).T + [0.5, 0.0, 0.0]
     frames = make_interpolator("arap", V, W, F).frames(np.linspace(0, 1, 5))

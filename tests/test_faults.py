@@ -221,13 +221,13 @@ def _db():
 
 
 def _save_npz(out):
-    from morphlib import results
+    from morphlib.io import results
 
     results.save_distances(out, np.eye(3), np.array(["a", "b", "c"]))
 
 
 def _save_json(out):
-    from morphlib import results
+    from morphlib.io import results
 
     results.save_json(out, {"dataset": "tiny", "values": list(range(200))})
 
@@ -235,26 +235,26 @@ def _save_json(out):
 def _save_table(out):
     import pandas as pd
 
-    from morphlib import results
+    from morphlib.io import results
 
     results.save_table(out, pd.DataFrame({"a": np.arange(100), "b": np.linspace(0, 1, 100)}), sep=",")
 
 
 def _save_text(out):
-    from morphlib import results
+    from morphlib.io import results
 
     results.save_text(out, "# report\n" + "line\n" * 100)
 
 
 def _save_morph(out):
-    from morphlib import results
+    from morphlib.io import results
 
     V, F = _db()
     results.save_morph(out, V, F, np.linspace(0, 1, len(V)))
 
 
 def _save_database(out):
-    from morphlib.database import MeshDatabase
+    from morphlib.io.database import MeshDatabase
 
     V, F = _db()
     MeshDatabase(V, F, np.array([f"m{i}" for i in range(len(V))]), {}, None).save_npz(out)
@@ -268,7 +268,7 @@ def _save_procedural(out):
 
 
 def _save_figure(out):
-    from morphlib.figures import _new_figure, _save_figure
+    from morphlib.output.figures import _new_figure, _save_figure
 
     fig = _new_figure(2, 2, 50)
     fig.add_subplot().plot([0, 1], [1, 0])
@@ -276,16 +276,16 @@ def _save_figure(out):
 
 
 def _save_mesh(out):
-    from morphlib.io import write_mesh
+    from morphlib.io.meshfiles import write_mesh
 
     V, F = _db()
     write_mesh(out, V[0], F)
 
 
 def _save_spaces(out):
-    from morphlib import results
-    from morphlib.database import MeshDatabase
-    from morphlib.pipeline import prepare
+    from morphlib.io import results
+    from morphlib.io.database import MeshDatabase
+    from morphlib.offline.prepare import prepare
 
     V, F = _db()
     results.save_spaces(out, prepare(MeshDatabase(V, F, np.array(["a", "b", "c", "d"]), {}, None), show_progress=False))
@@ -376,10 +376,10 @@ def test_refused_output_folder(case, command, inputs, disk, monkeypatch):
     out = parent / ("relprobe_out" if command == "morph" else "relprobe.npz")
     argv = morph_argv(inputs, out) if command == "morph" else ["prepare", "--database", inputs.db, "--out", out,
                                                                "--quiet", "--cores", "1"]
-    import morphlib.database
+    import morphlib.io.database
 
     before = snapshot(disk[0])
-    monkeypatch.setattr(morphlib.database, "load_database", lambda *a, **k: pytest.fail("computed first"))
+    monkeypatch.setattr(morphlib.io.database, "load_database", lambda *a, **k: pytest.fail("computed first"))
     status, err = fork_run(cli(argv), user=user)
     if needs == "user" and not ROOT:
         os.chmod(disk[0], 0o755)
@@ -441,9 +441,10 @@ MEMORY = [
 @pytest.mark.parametrize("case", MEMORY, ids=[c[0] for c in MEMORY])
 def test_out_of_memory_names_the_step_and_the_size(case, tmp_path):
     name, target, margin, named, phrase = case
-    import morphlib.baselines  # noqa: F401 - shared libraries cannot be mapped under the limit
-    import morphlib.pipeline  # noqa: F401
-    import morphlib.upsample  # noqa: F401
+    import morphlib.evaluation.baselines  # noqa: F401 - shared libraries cannot be mapped under the limit
+    import morphlib.online.morph  # noqa: F401
+    import morphlib.foreign.morph  # noqa: F401
+    import morphlib.offline.upsample  # noqa: F401
 
     target = target(tmp_path)
     before = snapshot(tmp_path)
@@ -489,7 +490,7 @@ def _rewrite_spaces(path, drop=(), **meta_changes):
     meta.update(meta_changes)
     arrays["meta"] = np.array(json.dumps(meta))
     if "checksum" in arrays:
-        from morphlib.results import spaces_checksum
+        from morphlib.io.results import spaces_checksum
 
         arrays["checksum"] = np.array(spaces_checksum(arrays))
     np.savez(path, **arrays)
@@ -543,7 +544,7 @@ def test_damaged_prepared_spaces(case, mmap, inputs, tmp_path, capsys):
             assert "content checksum differs" in err
     else:
         from morphlib.errors import MorphlibError
-        from morphlib.results import load_spaces
+        from morphlib.io.results import load_spaces
 
         with pytest.raises(MorphlibError) as info:
             load_spaces(path)
@@ -551,7 +552,7 @@ def test_damaged_prepared_spaces(case, mmap, inputs, tmp_path, capsys):
 
 
 def test_legacy_version_2_spaces_without_checksum_still_load(inputs, tmp_path, capsys):
-    from morphlib.results import SPACES_LEGACY_VERSIONS, load_spaces
+    from morphlib.io.results import SPACES_LEGACY_VERSIONS, load_spaces
 
     path = spaces_copy(inputs, tmp_path)
     _rewrite_spaces(path, drop=("checksum",), version=2)  # what the code before issue 28 wrote
@@ -576,7 +577,7 @@ def test_spaces_from_another_database_are_refused(inputs, tmp_path, capsys):
 
 
 def _artifact(kind, path):
-    from morphlib import results
+    from morphlib.io import results
 
     V, F = _db()
     if kind == "morph":
@@ -644,7 +645,7 @@ LANDMARK_DAMAGE = [
 
 @pytest.mark.parametrize("case", LANDMARK_DAMAGE, ids=[c[0] for c in LANDMARK_DAMAGE])
 def test_damaged_landmark_file(case, inputs, tmp_path, capsys):
-    from morphlib.io import write_mesh
+    from morphlib.io.meshfiles import write_mesh
 
     name, suffix, damage = case
     V, F = bent_cylinder_database(angles=np.linspace(0, 1.2, 6), n_around=6, n_along=5)

@@ -4,7 +4,11 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from morphlib import distance, figures, synthetic
+from morphlib import synthetic
+
+from morphlib.offline import distance
+
+from morphlib.output import figures
 from morphlib.errors import MorphlibError
 
 
@@ -120,7 +124,7 @@ def test_save_morph_gif(cylinders, tmp_path):
 def test_a_table_column_reads_back_without_pandas_as_written(tmp_path):
     import pandas as pd
 
-    from morphlib import results
+    from morphlib.io import results
 
     frame = pd.DataFrame({"frame": range(4), "t": [0.0, 1 / 3, 2 / 3, 1.0], "self_intersections": [0, 7, 0, 12]})
     path = results.save_table(tmp_path / "m.frames.tsv", frame)
@@ -136,9 +140,9 @@ def test_comparison_searches_intersections_only_in_frames_the_metrics_count(tmp_
     shown frames that have a pair, and the figure is the same as with the search on every frame."""
     import pandas as pd
 
-    import morphlib.metrics
-    from morphlib import results
-    from morphlib.experiments import Experiment
+    import morphlib.evaluation.metrics
+    from morphlib.io import results
+    from morphlib.evaluation.experiments import Experiment
     from morphlib.stages.evaluate import plot_experiment
 
     V, F = synthetic.icosphere(2)
@@ -146,20 +150,20 @@ def test_comparison_searches_intersections_only_in_frames_the_metrics_count(tmp_
     frames[3, :40] *= -0.2  # pushes a patch through the sphere: intersections in frame 3 only
     morph = tmp_path / "m.npz"
     results.save_morph(morph, frames, F, np.linspace(0, 1, 6))
-    counts = [morphlib.metrics.self_intersections(X, F) for X in frames]
+    counts = [morphlib.evaluation.metrics.self_intersections(X, F) for X in frames]
     assert counts[3] > 0 and counts.count(0) == 5
     table = tmp_path / "m.frames.tsv"
     results.save_table(table, pd.DataFrame({"frame": range(6), "self_intersections": counts}))
     experiments = tmp_path / "e.json"
     results.save_experiments(experiments, {"x": Experiment("x", "showcase", 0, 1)}, ["a", "b"])
     searched = []
-    real = morphlib.metrics.self_intersecting_faces
+    real = morphlib.evaluation.metrics.self_intersecting_faces
 
     def spy(X, G, **kw):
         searched.append(X.copy())
         return real(X, G, **kw)
 
-    monkeypatch.setattr(morphlib.metrics, "self_intersecting_faces", spy)
+    monkeypatch.setattr(morphlib.evaluation.metrics, "self_intersecting_faces", spy)
     out = {}
     for name, tables in (("all", None), ("counted", [table])):
         searched.clear()

@@ -7,13 +7,14 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from morphlib.align import rigid_align
-from morphlib.correspondence import carry, correspondence, mesh_boundary
-from morphlib.database import MeshDatabase
-from morphlib.io import write_mesh
-from morphlib.meshing import isotropic_remesh
-from morphlib.pipeline import morph_foreign, remesh_inputs
-from morphlib.remesh import _closest_points
+from morphlib.geometry.align import rigid_align
+from morphlib.foreign.correspondence import carry, correspondence, mesh_boundary
+from morphlib.io.database import MeshDatabase
+from morphlib.io.meshfiles import write_mesh
+from morphlib.geometry.meshing import isotropic_remesh
+from morphlib.foreign.inputs import remesh_inputs
+from morphlib.foreign.morph import morph_foreign
+from morphlib.foreign.remesh import _closest_points
 from morphlib.synthetic import bend_cylinder, bent_cylinder_database, cylinder, random_rotation
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "datasets"
@@ -197,7 +198,7 @@ def test_refusals_name_the_file_and_its_role(tubes, tmp_path):
     with pytest.raises(LandmarkError, match=r"lm\.csv.*landmarks of the target mesh .*small\.obj.*--target-landmarks"):
         run_foreign(database, [paths[0], str(small)], lm_file)
     # a registration that cannot converge names the input and what to check
-    from morphlib.remesh import remesh_to_template
+    from morphlib.foreign.remesh import remesh_to_template
 
     with pytest.raises(RegistrationError, match=r"^source mesh a\.obj: non-rigid registration.*check the landmarks"):
         remesh_to_template(database.vertices[0], database.faces, ends[1], H, lm, stiffness=[1e4],

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from morphlib import geometry as g
+from morphlib.geometry import mesh as g
 from morphlib import synthetic
 from morphlib.errors import MorphlibError
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from morphlib.errors import MorphlibError
-from morphlib.gltf import write_morph_glb
+from morphlib.output.gltf import write_morph_glb
 from morphlib.synthetic import bent_cylinder_database, icosphere
 
 pygltflib = pytest.importorskip("pygltflib")
@@ -127,7 +127,7 @@ def test_workflow_glb_of_a_showcase_morph_loads_back():
     """The export of a showcase morph of the default workflow (after ``make run``), against its npz."""
     from pathlib import Path
 
-    from morphlib import results
+    from morphlib.io import results
 
     glbs = sorted((Path(__file__).resolve().parents[1] / "results/morph/default").glob("*/datadriven.glb"))
     showcase = [p for p in glbs if not p.parent.name.startswith(("fidelity-", "plausibility-"))]

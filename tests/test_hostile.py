@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from morphlib.cli import main
-from morphlib.io import write_mesh
+from morphlib.io.meshfiles import write_mesh
 from morphlib.synthetic import bent_cylinder_database
 
 TETRA_V = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
@@ -495,7 +495,7 @@ def test_numeric_names_sort_naturally(tmp_path, capsys, monkeypatch):
     folder.mkdir()
     for k in range(1, 13):
         write_mesh(folder / f"{k}.obj", V[k % len(V)], F)
-    from morphlib.database import load_database
+    from morphlib.io.database import load_database
 
     db = load_database(folder)
     assert db.names.tolist() == [str(k) for k in range(1, 13)]
@@ -621,7 +621,7 @@ def test_table_has_at_least_120_hostile_inputs():
 
 # --- degenerate faces in the cotangent weights ----------------------------------------------------
 def test_zero_area_face_gets_zero_cotangent_weight():
-    from morphlib.geometry import corner_cotangents, cotangent_laplacian
+    from morphlib.geometry.mesh import corner_cotangents, cotangent_laplacian
 
     V, F = small_db()
     V = V[0].copy()

@@ -1,9 +1,11 @@
 import numpy as np
 import pytest
 
-from morphlib import geometry, synthetic
+from morphlib import synthetic
+
+from morphlib.geometry import mesh as geometry
 from morphlib.errors import MorphlibError
-from morphlib.interpolate import (ReferenceGuidedInterpolator, arap_interpolate_pair,
+from morphlib.online.interpolate import (ReferenceGuidedInterpolator, arap_interpolate_pair,
                                   arap_interpolate_pairs, interpolate_references,
                                   reference_times, reference_weights)
 from tests.conftest import real_dataset
@@ -133,7 +135,7 @@ def test_solved_frame_is_stationary_for_its_rotations(bent):
     """Finite-difference gradient of E(t) at the solved frame (rotations fixed) is ~0."""
     refs, F = synthetic.bent_cylinder_database(np.linspace(0, 1.2, 4), n_around=6, n_along=6)
     interp = ReferenceGuidedInterpolator(refs, F, gamma=1e-2, compiled=False)
-    from morphlib.rotations import best_rotations_stacked
+    from morphlib.solvers.rotations import best_rotations_stacked
 
     active, omega = interp.weights_at(0.4)
     X0 = interp.linear_start(0.4)
@@ -229,7 +231,7 @@ def test_horse_gallop_endpoints_and_convergence():
 def test_bspline_basis_equals_scipy_design_matrix():
     from scipy.interpolate import BSpline
 
-    from morphlib.interpolate import bspline_basis, bspline_knots
+    from morphlib.online.interpolate import bspline_basis, bspline_knots
 
     rng = np.random.default_rng(3)
     for K in (2, 3, 4, 7, 12):

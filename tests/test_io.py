@@ -3,9 +3,9 @@ import warnings
 import numpy as np
 import pytest
 
-from morphlib import io_library
+from morphlib.io import library as io_library
 from morphlib.errors import MeshFormatError
-from morphlib.io import read_mesh, write_mesh
+from morphlib.io.meshfiles import read_mesh, write_mesh
 from morphlib.synthetic import icosphere, unit_cube
 
 
@@ -75,7 +75,7 @@ def test_write_is_atomic_on_failure(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
-# --- trimesh fast path (morphlib.io_library) and its guards --------------------------------------
+# --- trimesh fast path (morphlib.io.library) and its guards --------------------------------------
 
 
 @pytest.mark.parametrize("suffix", [".obj", ".off", ".ply"])
@@ -160,7 +160,7 @@ def test_malformed_stl_is_a_one_line_error(tmp_path):
 
 @pytest.mark.parametrize("suffix", [".obj", ".off", ".ply"])
 def test_read_mesh_routes_plain_files_through_the_library(tmp_path, monkeypatch, suffix):
-    import morphlib.io as mio
+    import morphlib.io.meshfiles as mio
 
     V, F = icosphere(1)
     path = write_mesh(tmp_path / f"m{suffix}", V, F)
@@ -178,7 +178,7 @@ def test_read_mesh_routes_plain_files_through_the_library(tmp_path, monkeypatch,
 
 @pytest.mark.parametrize("suffix", [".obj", ".off", ".ply"])
 def test_write_mesh_sequence_writes_the_bytes_of_write_mesh(tmp_path, suffix):
-    from morphlib.io import write_mesh_sequence
+    from morphlib.io.meshfiles import write_mesh_sequence
 
     V, F = icosphere(1)
     frames = np.stack([V * (1 + 0.1 * k) + k for k in range(3)])

@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 
 from morphlib import synthetic
-from morphlib.arap import ARAPSystem
-from morphlib.operators import ReferenceOperators
-from morphlib.rotations import best_rotations_stacked
+from morphlib.solvers.arap import ARAPSystem
+from morphlib.geometry.operators import ReferenceOperators
+from morphlib.solvers.rotations import best_rotations_stacked
 
-kernels = pytest.importorskip("morphlib.kernels")
+kernels = pytest.importorskip("morphlib.solvers.kernels")
 if not kernels.AVAILABLE:
     pytest.skip("numba is not installed", allow_module_level=True)
 
@@ -18,12 +18,12 @@ def test_numba_is_imported_on_the_first_kernel_use_not_with_the_modules():
     import sys
 
     code = ("import sys\n"
-            "import morphlib.kernels, morphlib.rotations, morphlib.metrics, morphlib.render, morphlib.align\n"
-            "import morphlib.interpolate, morphlib.baselines.spacetime, morphlib.pipeline\n"
+            "import morphlib.solvers.kernels, morphlib.solvers.rotations, morphlib.evaluation.metrics, morphlib.output.render, morphlib.geometry.align\n"
+            "import morphlib.online.interpolate, morphlib.evaluation.baselines.spacetime, morphlib.online.morph\n"
             "assert 'numba' not in sys.modules, 'numba imported with the modules'\n"
-            "kernel = morphlib.kernels.covariances\n"
+            "kernel = morphlib.solvers.kernels.covariances\n"
             "assert 'numba' in sys.modules and hasattr(kernel, 'py_func')\n"
-            "assert morphlib.kernels.spacetime_gradient.py_func.__qualname__ == 'spacetime_gradient'\n")
+            "assert morphlib.solvers.kernels.spacetime_gradient.py_func.__qualname__ == 'spacetime_gradient'\n")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
 

@@ -1,8 +1,8 @@
 import numpy as np
 
-from morphlib.meshing import isotropic_remesh
+from morphlib.geometry.meshing import isotropic_remesh
 from morphlib.synthetic import icosphere
-from morphlib.validate import check_database
+from morphlib.io.validate import check_database
 
 
 def test_remeshing_does_not_depend_on_earlier_calls():

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from morphlib.errors import MorphlibError
-from morphlib.geometry import bounding_box_diagonal
-from morphlib.metrics import (DistortionMetrics, MorphMetrics, ShapePool, _aligned_sq_residuals, area_distortion,
+from morphlib.geometry.mesh import bounding_box_diagonal
+from morphlib.evaluation.metrics import (DistortionMetrics, MorphMetrics, ShapePool, _aligned_sq_residuals, area_distortion,
                               arap_energy, conformal_distortion, edge_length_distortion,
                               frame_metrics, morph_metrics, nearest_distance,
                               normalised_roughness, self_intersecting_faces, self_intersections,
@@ -87,7 +87,7 @@ def _hard_cases():
 
 
 def test_filtered_search_finds_exactly_libigls_pairs():
-    from morphlib import kernels
+    from morphlib.solvers import kernels
 
     if not kernels.AVAILABLE:
         pytest.skip("numba not installed: the filter is not used")
@@ -133,7 +133,7 @@ def test_rigid_motion_has_zero_distortion():
 
 
 def test_compiled_arap_energy_is_the_numpy_one():
-    from morphlib import kernels
+    from morphlib.solvers import kernels
 
     if not kernels.AVAILABLE:
         pytest.skip("numba not installed")
@@ -300,7 +300,7 @@ def test_nearest_distance_of_pool_members_is_zero_after_rigid_motion(pool):
 
 
 def test_nearest_distance_matches_explicit_definition(pool):
-    from morphlib.align import rigid_align
+    from morphlib.geometry.align import rigid_align
 
     shapes, _ = pool
     frames, others = shapes[:2], shapes[2:]
@@ -390,7 +390,7 @@ def test_frame_and_morph_metrics(pool):
 def test_prepared_metrics_of_several_morphs_equal_the_one_call_functions(pool, monkeypatch):
     # two morphs of one source, measured by one MorphMetrics: the tables and summaries of the
     # one-call functions, with each distinct shape's self-intersections counted once
-    import morphlib.metrics as metrics
+    import morphlib.evaluation.metrics as metrics
 
     shapes, F = pool
     V, W = shapes[0], bend_cylinder(cylinder(n_around=8, n_along=10)[0], np.deg2rad(200))

@@ -3,11 +3,11 @@ import json
 import numpy as np
 import pytest
 
-from morphlib.align import procrustes
+from morphlib.geometry.align import procrustes
 from morphlib.cli import main
-from morphlib.database import MeshDatabase
-from morphlib.io import read_mesh, write_mesh
-from morphlib.pipeline import morph
+from morphlib.io.database import MeshDatabase
+from morphlib.io.meshfiles import read_mesh, write_mesh
+from morphlib.online.morph import morph
 from morphlib.synthetic import bent_cylinder_database, random_rotation
 
 
@@ -106,7 +106,7 @@ def test_cli_morph_bad_arguments(tmp_path, moved_db, capsys):
 
 def test_cli_morph_of_meshes_outside_the_database(tmp_path, capsys):
     """A pose with its own connectivity is remeshed to the database's and morphed (Sec. 3.5)."""
-    from morphlib.meshing import isotropic_remesh
+    from morphlib.geometry.meshing import isotropic_remesh
     from scipy.spatial import cKDTree
 
     vertices, faces = bent_cylinder_database(angles=np.linspace(0, 1.2, 8))
@@ -167,15 +167,15 @@ def test_cli_replaces_only_its_own_files_and_checks_the_output_first(tmp_path, m
     assert len(list(out.glob("frame_*.obj"))) == 4 and not list(tmp_path.glob(".*"))
     # an output under a regular file fails at once, before any work
     (tmp_path / "file").write_text("x")
-    import morphlib.database
+    import morphlib.io.database
 
-    monkeypatch.setattr(morphlib.database, "load_database", lambda *a, **k: pytest.fail("computed first"))
+    monkeypatch.setattr(morphlib.io.database, "load_database", lambda *a, **k: pytest.fail("computed first"))
     assert main(args[:-1] + [str(tmp_path / "file" / "sub"), "--frames", "3"]) == 2
     assert "cannot write here" in capsys.readouterr().err
 
 
 def test_an_interrupted_write_leaves_nothing_behind(tmp_path, moved_db, monkeypatch):
-    import morphlib.io
+    import morphlib.io.meshfiles
     from morphlib.cli import Terminated, _terminate
 
     db_path = tmp_path / "db.npz"
@@ -188,8 +188,8 @@ def test_an_interrupted_write_leaves_nothing_behind(tmp_path, moved_db, monkeypa
             _terminate(15, None)  # what SIGTERM does while frames are written
         return original(path, *args)
 
-    original = morphlib.io._write_obj
-    monkeypatch.setattr(morphlib.io, "_write_obj", interrupted)
+    original = morphlib.io.meshfiles._write_obj
+    monkeypatch.setattr(morphlib.io.meshfiles, "_write_obj", interrupted)
     out = tmp_path / "out"
     assert main(["morph", "--database", str(db_path), "--source", "0", "--target", "5", "--method", "linear",
                  "--frames", "4", "--out", str(out), "--quiet"]) == 143

@@ -5,11 +5,17 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from morphlib import pipeline, realism, synthetic
-from morphlib.baselines.arap import ARAPInterpolator
-from morphlib.database import MeshDatabase
-from morphlib.follow import FOLLOW_DEFAULTS, data_covers_route, database_spacing, follow_references, geometric_route
-from morphlib.metrics import ShapePool
+from morphlib import synthetic
+from morphlib.evaluation.baselines.run import baseline
+from morphlib.offline.prepare import variant_spaces
+from morphlib.online.morph import guided_morph, interpolate
+from morphlib.online.plan import plan_path
+
+from morphlib.evaluation import realism
+from morphlib.evaluation.baselines.arap import ARAPInterpolator
+from morphlib.io.database import MeshDatabase
+from morphlib.online.follow import FOLLOW_DEFAULTS, data_covers_route, database_spacing, follow_references, geometric_route
+from morphlib.evaluation.metrics import ShapePool
 
 
 @pytest.fixture(scope="module")
@@ -71,7 +77,7 @@ def test_cross_protocol_searches_the_other_recording_only(bending):
 def test_sparse_protocol_keeps_every_fourth_frame_and_holds_out_the_rest(bending):
     V, F = bending
     db = sequence_database(V, F)
-    from morphlib.distance import distance_matrix
+    from morphlib.offline.distance import distance_matrix
 
     setup = realism.sparse_protocol(db, {"sequence": [0, 40]}, distance_matrix(V), per_class=2)
     kept = np.setdiff1d(np.arange(41), setup["exclude"])
@@ -86,7 +92,7 @@ def test_other_recording_is_brought_to_this_scale_and_frame(bending):
     other = 2.5 * V[::4] @ R.T + np.array([3.0, -1.0, 7.0])
     moved = realism.other_recording(V, V[0], other)
     # the scale and placement undone: the models as this recording's, each aligned onto model 0
-    from morphlib.align import align_to
+    from morphlib.geometry.align import align_to
 
     np.testing.assert_allclose(moved, align_to(V[::4], V[0]), atol=1e-9)
 
@@ -178,11 +184,11 @@ def test_follow_without_poses_near_the_route_is_the_geometric_morph(bending):
     V, F = bending
     S, T = V[0], V[16]
     far, _ = synthetic.bent_cylinder_database(angles=np.full(6, 0.4), twist=np.linspace(0.9, 1.6, 6))
-    space_db = pipeline.variant_spaces(far, F, "follow")
-    plan = pipeline.plan_path(space_db, S, T, F, "follow", n_frames=9)
+    space_db = variant_spaces(far, F, "follow")
+    plan = plan_path(space_db, S, T, F, "follow", n_frames=9)
     assert plan.followed and plan.path.n_references == 0
-    result = pipeline.guided_morph(space_db, S, T, F, 9, "follow")
-    arap = pipeline.baseline("arap", S, T, F, 9)
+    result = guided_morph(space_db, S, T, F, 9, "follow")
+    arap = baseline("arap", S, T, F, 9)
     np.testing.assert_array_equal(result.frames[1:-1], arap.frames[1:-1])
     np.testing.assert_array_equal(result.frames[0], S)
     np.testing.assert_array_equal(result.frames[-1], T)
@@ -190,12 +196,12 @@ def test_follow_without_poses_near_the_route_is_the_geometric_morph(bending):
 
 def test_follow_is_the_chain_path_when_the_data_covers_the_route_from_the_ends(bending):
     V, F = bending
-    space_db = pipeline.variant_spaces(V[::2], F, "follow")
+    space_db = variant_spaces(V[::2], F, "follow")
     S, T = V[4], V[30]
-    plan = pipeline.plan_path(space_db, S, T, F, "follow", n_frames=9)
+    plan = plan_path(space_db, S, T, F, "follow", n_frames=9)
     assert not plan.followed
-    chain = pipeline.guided_morph(pipeline.variant_spaces(V[::2], F, "chain"), S, T, F, 9, "chain")
-    follow = pipeline.guided_morph(space_db, S, T, F, 9, "follow")
+    chain = guided_morph(variant_spaces(V[::2], F, "chain"), S, T, F, 9, "chain")
+    follow = guided_morph(space_db, S, T, F, 9, "follow")
     np.testing.assert_allclose(follow.frames, chain.frames, atol=1e-12)
 
 
@@ -212,10 +218,10 @@ def test_follow_never_detours_where_chain_does(bending):
     truth = V[8:25]
     scores = {}
     for variant in ("chain", "follow"):
-        space_db = pipeline.variant_spaces(database, F, variant)
-        frames = pipeline.guided_morph(space_db, S, T, F, 9, variant).frames
+        space_db = variant_spaces(database, F, variant)
+        frames = guided_morph(space_db, S, T, F, 9, variant).frames
         scores[variant] = realism.motion_measures(frames, truth, truth[::2], 1.0)["set"]
-    scores["arap"] = realism.motion_measures(pipeline.baseline("arap", S, T, F, 9).frames, truth, truth[::2],
+    scores["arap"] = realism.motion_measures(baseline("arap", S, T, F, 9).frames, truth, truth[::2],
                                              1.0)["set"]
     assert scores["chain"] > 2 * scores["arap"]
     assert scores["follow"] <= 1.05 * scores["arap"]
@@ -224,14 +230,14 @@ def test_follow_never_detours_where_chain_does(bending):
 def test_interpolate_from_the_geometric_morph_keeps_the_ends_and_takes_given_times(bending):
     V, F = bending
     refs = V[[0, 6, 16]]
-    result = pipeline.interpolate(refs, F, 9, {"start": "geometric", "weights": "bspline"},
-                                  times=np.array([0.0, 0.25, 1.0]))
+    result = interpolate(refs, F, 9, {"start": "geometric", "weights": "bspline"},
+                         times=np.array([0.0, 0.25, 1.0]))
     np.testing.assert_array_equal(result.reference_times, [0.0, 0.25, 1.0])
     np.testing.assert_array_equal(result.frames[0], refs[0])
     np.testing.assert_array_equal(result.frames[-1], refs[-1])
     # the frame at the middle reference's time comes close to it (B-spline weights peak there)
-    at = pipeline.interpolate(refs, F, 5, {"start": "geometric", "weights": "bspline"},
-                              times=np.array([0.0, 0.25, 1.0])).frames[1]
+    at = interpolate(refs, F, 5, {"start": "geometric", "weights": "bspline"},
+                     times=np.array([0.0, 0.25, 1.0])).frames[1]
     assert np.sqrt(((at - refs[1]) ** 2).sum(1).mean()) < 0.5 * np.sqrt(((refs[0] - refs[1]) ** 2).sum(1).mean())
 
 

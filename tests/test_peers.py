@@ -3,9 +3,10 @@
 import numpy as np
 import pytest
 
-from morphlib import pipeline
-from morphlib.align import procrustes
-from morphlib.baselines import morphomatics as mm
+from morphlib.evaluation.baselines.run import baseline
+from morphlib.online.result import METHODS, PEER_METHODS
+from morphlib.geometry.align import procrustes
+from morphlib.evaluation.baselines import morphomatics as mm
 from morphlib.errors import MorphlibError
 from morphlib.synthetic import bent_cylinder_database
 
@@ -23,7 +24,7 @@ def rotation(angle):
 
 
 def test_methods_are_offered():
-    assert set(pipeline.PEER_METHODS) <= set(pipeline.METHODS)
+    assert set(PEER_METHODS) <= set(METHODS)
 
 
 def test_missing_extra_is_a_one_line_error(monkeypatch):
@@ -43,10 +44,10 @@ def test_missing_extra_is_a_one_line_error(monkeypatch):
 
 
 @needs_peers
-@pytest.mark.parametrize("method", pipeline.PEER_METHODS)
+@pytest.mark.parametrize("method", PEER_METHODS)
 def test_geodesic_ends_at_source_and_target(method):
     source, target, F = cylinder_pair()
-    result = pipeline.baseline(method, source, target, F, n_frames=5)
+    result = baseline(method, source, target, F, n_frames=5)
     assert result.frames.shape == (5,) + source.shape and result.method == method
     scale = np.ptp(source, axis=0).max()
     np.testing.assert_allclose(result.frames[0], source, atol=1e-6 * scale)
@@ -63,12 +64,12 @@ def test_fcm_geodesic_of_a_rigid_rotation_stays_rigid():
     would shrink it: the check fails for linear interpolation)."""
     source, _, F = cylinder_pair()
     target = (source - source.mean(axis=0)) @ rotation(np.pi / 2).T + source.mean(axis=0) + [0.3, 0, 0]
-    frames = pipeline.baseline("morphomatics-fcm", source, target, F, n_frames=3).frames
+    frames = baseline("morphomatics-fcm", source, target, F, n_frames=3).frames
     R, t = procrustes(source, frames[1])
     scale = np.ptp(source, axis=0).max()
     np.testing.assert_allclose(source @ R.T + t, frames[1], atol=1e-6 * scale)
     np.testing.assert_allclose(np.rad2deg(np.arccos((np.trace(R) - 1) / 2)), 45.0, atol=1e-3)
-    linear = pipeline.baseline("linear", source, target, F, n_frames=3).frames[1]
+    linear = baseline("linear", source, target, F, n_frames=3).frames[1]
     R, t = procrustes(source, linear)
     assert np.abs(source @ R.T + t - linear).max() > 1e-2 * scale
 
@@ -97,7 +98,7 @@ def test_compiled_kernels_are_cached_on_disk(tmp_path, monkeypatch):
 
     cache = tmp_path / "jax"
     script = ("import numpy as np; from morphlib.synthetic import bent_cylinder_database; "
-              "from morphlib.baselines.morphomatics import morphomatics_interpolate; "
+              "from morphlib.evaluation.baselines.morphomatics import morphomatics_interpolate; "
               "V, F = bent_cylinder_database(angles=np.linspace(0, 1.0, 2), n_around=8, n_along=6); "
               "morphomatics_interpolate(V[0], V[1], F, [0.0, 0.5, 1.0], method='morphomatics-dcm')")
     env = {**os.environ, "MORPHLIB_JAX_CACHE": str(cache), "JAX_PLATFORMS": "cpu"}

@@ -1,6 +1,6 @@
-"""The landmark picking page (``morphlib landmarks``, :mod:`morphlib.picker`): the page's data,
-the similarity-fit residuals against :func:`morphlib.align.similarity_transform`, the file the page
-downloads read back by :func:`morphlib.landmarks.read_landmarks`, one-line errors, and the page's
+"""The landmark picking page (``morphlib landmarks``, :mod:`morphlib.output.picker`): the page's data,
+the similarity-fit residuals against :func:`morphlib.geometry.align.similarity_transform`, the file the page
+downloads read back by :func:`morphlib.foreign.landmarks.read_landmarks`, one-line errors, and the page's
 pure JavaScript run by node where it is installed (the page itself: tests/browser)."""
 
 import base64
@@ -13,11 +13,11 @@ import sys
 import numpy as np
 import pytest
 
-from morphlib.align import similarity_transform
+from morphlib.geometry.align import similarity_transform
 from morphlib.cli import main
-from morphlib.io import write_mesh
-from morphlib.landmarks import read_landmarks
-from morphlib.picker import math_js, mirror_name, pair_residuals, similarity_fit
+from morphlib.io.meshfiles import write_mesh
+from morphlib.foreign.landmarks import read_landmarks
+from morphlib.output.picker import math_js, mirror_name, pair_residuals, similarity_fit
 from morphlib.synthetic import icosphere, random_rotation
 
 

@@ -7,12 +7,15 @@ import json
 import numpy as np
 import pytest
 
-from morphlib import pipeline
-from morphlib.align import (align_database, interpolate_similarity, inverse_rigid, rigid_matrix, rotation_angle,
+from morphlib import defaults
+from morphlib.foreign.inputs import remesh_inputs
+from morphlib.foreign.morph import morph_foreign
+from morphlib.online.morph import morph, morph_pair
+from morphlib.geometry.align import (align_database, interpolate_similarity, inverse_rigid, rigid_matrix, rotation_angle,
                             split_similarity, transform_points)
-from morphlib.database import MeshDatabase
+from morphlib.io.database import MeshDatabase
 from morphlib.errors import MorphlibError
-from morphlib.io import read_mesh, write_mesh
+from morphlib.io.meshfiles import read_mesh, write_mesh
 from morphlib.synthetic import bent_cylinder_database, random_rotation
 
 BASELINES = ("arap", "poisson", "linear", "spacetime")
@@ -71,7 +74,7 @@ def keyframe_db():
 @pytest.mark.parametrize("method", ("datadriven",) + BASELINES)
 def test_keyframes_hit_the_given_source_and_target(keyframe_db, method):
     db = keyframe_db
-    result, _ = pipeline.morph(db, 0, 7, n_frames=6, method=method, show_progress=False, max_size=10)
+    result, _ = morph(db, 0, 7, n_frames=6, method=method, show_progress=False, max_size=10)
     for frame, given in ((result.frames[0], db.vertices[0]), (result.frames[-1], db.vertices[7])):
         assert np.abs(frame - given).max() <= 1e-9 * diag(given)
     if method == "datadriven":  # the references' ends are placed at their times 0 and 1 too
@@ -82,7 +85,7 @@ def test_keyframes_hit_the_given_source_and_target(keyframe_db, method):
 def test_keyframe_placement_has_no_jump_and_no_swing(keyframe_db):
     db = keyframe_db
     K = 9
-    result, _ = pipeline.morph(db, 0, 7, n_frames=K, show_progress=False)
+    result, _ = morph(db, 0, 7, n_frames=K, show_progress=False)
     P = result.placement
     assert P.shape == (K, 4, 4)
     R = np.stack([split_similarity(M)[1] for M in P])
@@ -109,11 +112,11 @@ def test_source_placement_is_the_old_behaviour(keyframe_db, method):
     """``placement="source"``: the aligned-frame morph moved by the inverse of the source's
     alignment, bit for bit (the formula of the earlier releases)."""
     db = keyframe_db
-    result, space_db = pipeline.morph(db, 0, 7, n_frames=5, method=method, show_progress=False,
-                                      placement="source")
+    result, space_db = morph(db, 0, 7, n_frames=5, method=method, show_progress=False,
+                             placement="source")
     aligned, R, t = align_database(db.vertices)
-    plain = pipeline.morph_pair(method, space_db, aligned[0], aligned[7], db.faces, 5,
-                                variant=pipeline.defaults.PATH_VARIANT)
+    plain = morph_pair(method, space_db, aligned[0], aligned[7], db.faces, 5,
+                       variant=defaults.PATH_VARIANT)
     assert np.array_equal(result.frames, (plain.frames - t[0]) @ R[0])
     assert np.array_equal(result.placement, np.tile(inverse_rigid(R[0], t[0]), (5, 1, 1)))
     # the target's own motion is removed: the last frame is the target in the source's placement
@@ -122,7 +125,7 @@ def test_source_placement_is_the_old_behaviour(keyframe_db, method):
 
 def test_unknown_placement_is_refused(keyframe_db):
     with pytest.raises(MorphlibError, match="unknown placement 'target'"):
-        pipeline.morph(keyframe_db, 0, 7, method="linear", placement="target")
+        morph(keyframe_db, 0, 7, method="linear", placement="target")
 
 
 def test_cli_placement_option(tmp_path, keyframe_db, capsys):
@@ -143,7 +146,7 @@ def test_cli_placement_option(tmp_path, keyframe_db, capsys):
         np.testing.assert_allclose(V, frames[placement][-1], atol=1e-9 * diag(V))
     assert np.array_equal(frames[None], frames["keyframes"])
     np.testing.assert_allclose(frames["keyframes"][-1], keyframe_db.vertices[7], atol=1e-9 * 20)
-    api, _ = pipeline.morph(keyframe_db, 0, 7, n_frames=4, method="linear", placement="source")
+    api, _ = morph(keyframe_db, 0, 7, n_frames=4, method="linear", placement="source")
     assert np.array_equal(frames["source"], api.frames)
     with pytest.raises(SystemExit) as exit_info:
         main(["morph", "--database", str(db_path), "--source", "0", "--target", "7",
@@ -177,7 +180,7 @@ def quiet(*_):
 def expected_ends(database, inputs, lm):
     """The remeshed inputs moved by their own similarity (``to_input``): (len(inputs), n, 3)."""
     aligned = align_database(database.vertices)[0]
-    remeshed, quality = pipeline.remesh_inputs(aligned, database.faces, inputs, [lm] * len(inputs), say=quiet)
+    remeshed, quality = remesh_inputs(aligned, database.faces, inputs, [lm] * len(inputs), say=quiet)
     return np.stack([transform_points(V, np.asarray(q["to_input"])) for V, q in zip(remeshed, quality)])
 
 
@@ -186,11 +189,11 @@ def test_foreign_keyframes_are_the_remeshed_inputs_in_their_own_scale_and_placem
     """After remeshing to the database connectivity the target is not the input mesh: the last
     frame is compared with the remeshed target moved by the target's own similarity (its scale,
     rotation and translation), the first with the remeshed source moved by the source's."""
-    from morphlib.remesh import _closest_points
+    from morphlib.foreign.remesh import _closest_points
 
     database, paths, lm_file, lm = foreign_pair
-    result, summary = pipeline.morph_foreign(database, paths[0], paths[1], landmarks=lm_file, n_frames=4,
-                                             method=method, say=quiet, show_progress=False, max_size=10)
+    result, summary = morph_foreign(database, paths[0], paths[1], landmarks=lm_file, n_frames=4,
+                                    method=method, say=quiet, show_progress=False, max_size=10)
     inputs = [read_mesh(p) for p in paths]
     expected = expected_ends(database, inputs, lm)
     for frame, want in zip((result.frames[0], result.frames[-1]), expected):
@@ -208,7 +211,7 @@ def test_foreign_keyframes_are_the_remeshed_inputs_in_their_own_scale_and_placem
 def test_foreign_target_with_a_database_source_and_the_source_placement(foreign_pair):
     database, paths, lm_file, lm = foreign_pair
     options = dict(landmarks=lm_file, n_frames=4, method="linear", say=quiet, show_progress=False)
-    result, _ = pipeline.morph_foreign(database, 1, paths[1], **options)
+    result, _ = morph_foreign(database, 1, paths[1], **options)
     want = expected_ends(database, [read_mesh(paths[1])], lm)[0]
     assert np.abs(result.frames[-1] - want).max() <= 1e-9 * diag(want)
     assert np.abs(result.frames[0] - database.vertices[1]).max() <= 1e-9 * diag(database.vertices[1])
@@ -217,7 +220,7 @@ def test_foreign_target_with_a_database_source_and_the_source_placement(foreign_
     assert s[0] == pytest.approx(1.0, abs=1e-12) and s[-1] > 2.0
     np.testing.assert_allclose(np.diff(np.log(s)), np.log(s[-1] / s[0]) / 3, rtol=1e-9)
     # placement="source": every frame moved by the source's motion only (first placement everywhere)
-    old, _ = pipeline.morph_foreign(database, 1, paths[1], placement="source", **options)
+    old, _ = morph_foreign(database, 1, paths[1], placement="source", **options)
     assert np.abs(old.frames[0] - result.frames[0]).max() <= 1e-12 * diag(want)
     back = transform_points(transform_points(result.frames, np.linalg.inv(result.placement)), old.placement[0])
     np.testing.assert_allclose(old.frames, back, atol=1e-9 * diag(want))
@@ -226,5 +229,5 @@ def test_foreign_target_with_a_database_source_and_the_source_placement(foreign_
 
 def test_database_models_are_placed_rigidly(keyframe_db):
     """Database models have no scale: every placement is a rigid motion (scale 1)."""
-    result, _ = pipeline.morph(keyframe_db, 0, 7, n_frames=5, method="poisson")
+    result, _ = morph(keyframe_db, 0, 7, n_frames=5, method="poisson")
     np.testing.assert_allclose([split_similarity(M)[0] for M in result.placement], 1.0, atol=1e-12)

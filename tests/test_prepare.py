@@ -6,13 +6,18 @@ from itertools import combinations
 import numpy as np
 import pytest
 
-from morphlib import defaults, pipeline, results
+from morphlib import defaults
+from morphlib.foreign.morph import morph_foreign
+from morphlib.offline.prepare import content_hash, prepare
+from morphlib.online.morph import morph
+
+from morphlib.io import results
 from morphlib.cli import main
-from morphlib.database import load_database
+from morphlib.io.database import load_database
 from morphlib.errors import MorphlibError
-from morphlib.interpolate import PairInterpolator, arap_interpolate_pair
+from morphlib.online.interpolate import PairInterpolator, arap_interpolate_pair
 from morphlib.synthetic import bent_cylinder_database
-from morphlib.upsample import pair_tiles, upsample_database
+from morphlib.offline.upsample import pair_tiles, upsample_database
 
 
 # ------------------------------------------------------------------------------ pair interpolation
@@ -65,7 +70,7 @@ def database():
                       [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
                       [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
         moved.append(model @ R.T + rng.normal(size=3))
-    from morphlib.database import MeshDatabase
+    from morphlib.io.database import MeshDatabase
 
     return MeshDatabase(np.stack(moved), F, [f"bend{k}" for k in range(len(V))], path="bend.npz")
 
@@ -73,26 +78,26 @@ def database():
 @pytest.mark.parametrize("variant", ["chain", "paper", "neighbourhood"])
 @pytest.mark.parametrize("mmap", [False, True])
 def test_prepared_spaces_round_trip_and_give_the_same_morph(tmp_path, database, variant, mmap):
-    prepared = pipeline.prepare(database, variant=variant, show_progress=False, exclude=[3])
+    prepared = prepare(database, variant=variant, show_progress=False, exclude=[3])
     path = results.save_spaces(tmp_path / "spaces.npz", prepared)
     back = results.load_spaces(path, mmap=mmap)
     for name in ("vertices", "provenance", "labels", "exemplars"):
         assert np.array_equal(getattr(back.space_db, name), getattr(prepared.space_db, name)), name
     assert np.array_equal(back.kept, [0, 1, 2, 4, 5, 6])
     assert back.meta["variant"] == variant and back.meta["config"]["exclude"] == [3]
-    assert back.meta["content_hash"] == pipeline.content_hash(database)
-    fresh, _ = pipeline.morph(database, 0, 6, n_frames=6, variant=variant, exclude=[3], show_progress=False)
-    reused, _ = pipeline.morph(database, 0, 6, n_frames=6, variant=variant, prepared=back, show_progress=False)
+    assert back.meta["content_hash"] == content_hash(database)
+    fresh, _ = morph(database, 0, 6, n_frames=6, variant=variant, exclude=[3], show_progress=False)
+    reused, _ = morph(database, 0, 6, n_frames=6, variant=variant, prepared=back, show_progress=False)
     assert np.array_equal(fresh.frames, reused.frames)
     assert np.allclose(reused.frames[0], database.vertices[0], atol=1e-9)
 
 
 def test_paper_spaces_serve_the_variants_of_the_original_models(database):
-    prepared = pipeline.prepare(database, variant="paper", show_progress=False)
+    prepared = prepare(database, variant="paper", show_progress=False)
     chain = prepared.spaces_for("chain")
     assert chain.n_models == database.n_models and len(chain.exemplars) == database.n_models
     with pytest.raises(MorphlibError, match="prepare --path-variant paper"):
-        pipeline.prepare(database, variant="chain", show_progress=False).spaces_for("paper")
+        prepare(database, variant="chain", show_progress=False).spaces_for("paper")
 
 
 def test_a_file_that_is_not_prepared_spaces_is_a_one_line_error(tmp_path):
@@ -106,7 +111,7 @@ def test_a_file_that_is_not_prepared_spaces_is_a_one_line_error(tmp_path):
 
 
 def test_another_format_version_is_refused(tmp_path, database):
-    path = results.save_spaces(tmp_path / "spaces.npz", pipeline.prepare(database, show_progress=False))
+    path = results.save_spaces(tmp_path / "spaces.npz", prepare(database, show_progress=False))
     with np.load(path) as data:
         arrays = {k: data[k] for k in data.files}
     meta = json.loads(str(arrays["meta"]))
@@ -172,25 +177,25 @@ def test_database_loader_reads_the_spaces_database_by_name(tmp_path, tiny_databa
 
 # ------------------------------------------------------------------------------ scalable spaces
 def test_scalable_prepared_spaces_round_trip_and_find_the_dense_chain(tmp_path, database):
-    prepared = pipeline.prepare(database, variant="chain", show_progress=False, scalable=True)
+    prepared = prepare(database, variant="chain", show_progress=False, scalable=True)
     assert prepared.space_db.graph is not None and prepared.meta["config"]["scalable"]
     path = results.save_spaces(tmp_path / "scalable.npz", prepared)
     back = results.load_spaces(path, mmap=True)
     assert (back.space_db.graph != prepared.space_db.graph).nnz == 0
     assert back.space_db.finder.reduction is not None
-    a, _ = pipeline.morph(database, 0, 6, n_frames=5, prepared=prepared, show_progress=False)
-    b, _ = pipeline.morph(database, 0, 6, n_frames=5, prepared=back, show_progress=False)
+    a, _ = morph(database, 0, 6, n_frames=5, prepared=prepared, show_progress=False)
+    b, _ = morph(database, 0, 6, n_frames=5, prepared=back, show_progress=False)
     assert np.array_equal(a.frames, b.frames)
     # seven models, ten neighbours each: the graph is complete, and the path is the dense one
-    dense, _ = pipeline.morph(database, 0, 6, n_frames=5, show_progress=False)
+    dense, _ = morph(database, 0, 6, n_frames=5, show_progress=False)
     assert [r["members"] for r in a.summary()["references"]] == [r["members"] for r in dense.summary()["references"]]
     diag = np.linalg.norm(np.ptp(database.vertices[0], axis=0))
     assert np.abs(a.frames - dense.frames).max() < 1e-4 * diag  # float32 storage of the models
 
 
 def test_scalable_paper_spaces_upsample_as_the_dense_ones_and_round_trip(tmp_path, database):
-    dense = pipeline.prepare(database, variant="paper", show_progress=False, exclude=[3])
-    prepared = pipeline.prepare(database, variant="paper", show_progress=False, exclude=[3], scalable=True)
+    dense = prepare(database, variant="paper", show_progress=False, exclude=[3])
+    prepared = prepare(database, variant="paper", show_progress=False, exclude=[3], scalable=True)
     space_db = prepared.space_db
     assert prepared.meta["config"]["scalable"] and space_db.graph is not None
     # the small database is upsampled as by the dense stage: same models, provenance, clusters
@@ -205,19 +210,19 @@ def test_scalable_paper_spaces_upsample_as_the_dense_ones_and_round_trip(tmp_pat
     for name in ("vertices", "provenance", "upsample_labels", "labels", "exemplars"):
         assert np.array_equal(getattr(back.space_db, name), getattr(space_db, name)), name
     assert (back.space_db.graph != space_db.graph).nnz == 0
-    a, _ = pipeline.morph(database, 0, 6, n_frames=5, variant="paper", prepared=prepared, show_progress=False)
-    b, _ = pipeline.morph(database, 0, 6, n_frames=5, variant="paper", prepared=back, show_progress=False)
+    a, _ = morph(database, 0, 6, n_frames=5, variant="paper", prepared=prepared, show_progress=False)
+    b, _ = morph(database, 0, 6, n_frames=5, variant="paper", prepared=back, show_progress=False)
     assert np.array_equal(a.frames, b.frames)
     # the path through the local spaces is the dense one (interpolated members included)
-    c, _ = pipeline.morph(database, 0, 6, n_frames=5, variant="paper", prepared=dense, show_progress=False)
+    c, _ = morph(database, 0, 6, n_frames=5, variant="paper", prepared=dense, show_progress=False)
     refs, expected = a.summary(space_db)["references"], c.summary(dense.space_db)["references"]
     assert [r["members"] for r in refs] == [r["members"] for r in expected]
     assert [r["provenance"] for r in refs] == [r["provenance"] for r in expected]
     diag = np.linalg.norm(np.ptp(database.vertices[0], axis=0))
     assert np.abs(a.frames - c.frames).max() < 1e-4 * diag
     # the variants of the original models come from them too (the dense finder of the originals)
-    chain, _ = pipeline.morph(database, 0, 6, n_frames=5, prepared=back, show_progress=False)
-    fresh, _ = pipeline.morph(database, 0, 6, n_frames=5, exclude=[3], show_progress=False)
+    chain, _ = morph(database, 0, 6, n_frames=5, prepared=back, show_progress=False)
+    fresh, _ = morph(database, 0, 6, n_frames=5, exclude=[3], show_progress=False)
     assert np.abs(chain.frames - fresh.frames).max() < 1e-4 * diag
 
 
@@ -235,8 +240,8 @@ def test_foreign_inputs_morph_the_same_from_prepared_spaces(tmp_path):
     database, ends, H, lm = tubes.__wrapped__()
     paths, lm_file = write_inputs(tmp_path, ends, H, lm, 2.0, np.eye(3), np.zeros(3))
     options = dict(landmarks=lm_file, n_frames=4, say=quiet, show_progress=False, max_size=10)
-    fresh, summary = pipeline.morph_foreign(database, paths[0], paths[1], **options)
-    prepared = pipeline.prepare(database, max_size=10, show_progress=False)
-    reused, reused_summary = pipeline.morph_foreign(database, paths[0], paths[1], prepared=prepared, **options)
+    fresh, summary = morph_foreign(database, paths[0], paths[1], **options)
+    prepared = prepare(database, max_size=10, show_progress=False)
+    reused, reused_summary = morph_foreign(database, paths[0], paths[1], prepared=prepared, **options)
     assert reused_summary["closest_models"] == summary["closest_models"]
     assert np.array_equal(reused.frames, fresh.frames)

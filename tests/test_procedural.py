@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from morphlib.errors import MorphlibError
-from morphlib.geometry import mesh_volume
+from morphlib.geometry.mesh import mesh_volume
 from morphlib.procedural import (
     character_landmarks,
     experiment_poses,

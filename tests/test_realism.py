@@ -4,10 +4,16 @@ visible plausibility protocol."""
 import numpy as np
 import pytest
 
-from morphlib import pipeline, realism, synthetic
-from morphlib.align import place_chain, procrustes
-from morphlib.interpolate import ReferenceGuidedInterpolator, reference_weights
-from morphlib.shape_space import neighbourhood_shapes
+from morphlib import synthetic
+from morphlib.offline.prepare import variant_space_db, variant_spaces
+from morphlib.online.morph import interpolate, morph
+from morphlib.online.plan import find_path, rigid_references
+from morphlib.online.variants import PATH_VARIANTS, variant_options, variant_spec
+
+from morphlib.evaluation import realism
+from morphlib.geometry.align import place_chain, procrustes
+from morphlib.online.interpolate import ReferenceGuidedInterpolator, reference_weights
+from morphlib.offline.shape_space import neighbourhood_shapes
 
 
 @pytest.fixture(scope="module")
@@ -145,15 +151,15 @@ def test_neighbourhood_groups_hold_only_mutually_near_models(sequence):
 
 
 def test_rigid_references_keep_edge_lengths_of_the_main_member(sequence):
-    from morphlib.geometry import edges
+    from morphlib.geometry.mesh import edges
 
     V, F = sequence
-    space_db = pipeline.variant_spaces(V[::3], F, "neighbourhood")
-    path = pipeline.find_path(space_db, V[0], V[12], local_spaces=True)
+    space_db = variant_spaces(V[::3], F, "neighbourhood")
+    path = find_path(space_db, V[0], V[12], local_spaces=True)
     blended = [k for k, w in enumerate(path.weights) if np.count_nonzero(np.asarray(w) > 1e-9) > 1]
     if not blended:
         pytest.skip("the path blended no references on this database")
-    rigid = pipeline.rigid_references(path, space_db, F)
+    rigid = rigid_references(path, space_db, F)
     E = edges(F)
     length = lambda X: np.linalg.norm(X[E[:, 0]] - X[E[:, 1]], axis=1)  # noqa: E731
     for k in blended:
@@ -164,34 +170,34 @@ def test_rigid_references_keep_edge_lengths_of_the_main_member(sequence):
 
 
 # -------------------------------------------------------------------------------- path variants
-@pytest.mark.parametrize("variant", sorted(pipeline.PATH_VARIANTS))
+@pytest.mark.parametrize("variant", sorted(PATH_VARIANTS))
 def test_every_path_variant_morphs_end_to_end(sequence, variant):
-    from morphlib.database import MeshDatabase
+    from morphlib.io.database import MeshDatabase
 
     V, F = sequence
     database = MeshDatabase(V[::2], F, [f"bend{i}" for i in range(0, 13, 2)])
-    result, space_db = pipeline.morph(database, 0, 6, n_frames=7, variant=variant, show_progress=False)
+    result, space_db = morph(database, 0, 6, n_frames=7, variant=variant, show_progress=False)
     np.testing.assert_allclose(result.frames[0], database.vertices[0], atol=1e-7)
     assert result.summary(space_db)["n_references"] == result.path.n_references
     with pytest.raises(Exception, match="unknown path variant"):
-        pipeline.variant_spec("shortcut")
+        variant_spec("shortcut")
 
 
 def test_chain_reference_times_give_short_steps_more_time_than_their_length(sequence):
     """The chain variant gives every step between consecutive references the same time (the
     paper's uniform t_k): a short step lasts longer than its share of the path length, a long one
     shorter; an explicit ``time_spacing`` still overrides it."""
-    from morphlib.interpolate import reference_times
+    from morphlib.online.interpolate import reference_times
 
     V, F = sequence
     refs = V[[0, 1, 2, 6, 7]]  # short steps around one long jump
-    _, interp = pipeline.variant_options("chain")
-    times = pipeline.interpolate(refs, F, 5, interp).reference_times
+    _, interp = variant_options("chain")
+    times = interpolate(refs, F, 5, interp).reference_times
     np.testing.assert_allclose(times, np.linspace(0.0, 1.0, 5))
     plain = reference_times(refs, "distance")
     assert np.diff(times)[0] > np.diff(plain)[0] and np.diff(times)[2] < np.diff(plain)[2]
-    _, by_distance = pipeline.variant_options("chain", interpolation={"time_spacing": "distance"})
-    np.testing.assert_allclose(pipeline.interpolate(refs, F, 5, by_distance).reference_times, plain)
+    _, by_distance = variant_options("chain", interpolation={"time_spacing": "distance"})
+    np.testing.assert_allclose(interpolate(refs, F, 5, by_distance).reference_times, plain)
 
 
 # ------------------------------------------------------------------------------------- protocol
@@ -225,7 +231,7 @@ def test_protocol_on_a_bending_sequence_data_driven_beats_linear(sequence):
     V, F = sequence
     split = realism.split_sequence(0, 12)
     pairs = [(0, 12, "long"), (2, 10, "medium")]
-    space = pipeline.variant_space_db(pipeline.variant_spaces(V[split.database], F, "discrete"), "discrete")
+    space = variant_space_db(variant_spaces(V[split.database], F, "discrete"), "discrete")
     methods = realism.protocol_methods(V, F, {"discrete": space}, ["discrete"], ["linear"], n_frames=7)
     table = realism.run_pairs(V, F, pairs, V[split.heldout], methods, n_frames=7, say=lambda *_: None)
     ours = table[table["method"] == "discrete"]

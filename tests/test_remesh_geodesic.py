@@ -4,9 +4,9 @@ restricted by geodesic consistency with the landmarks do not jump to the other p
 import numpy as np
 import pytest
 
-from morphlib.correspondence import CompatibleClosestPoints, GeodesicConsistency, landmark_geodesics
-from morphlib.geometry import vertex_normals
-from morphlib.remesh import CorrespondenceRemesher, _closest_points, remesh_to_template
+from morphlib.foreign.correspondence import CompatibleClosestPoints, GeodesicConsistency, landmark_geodesics
+from morphlib.geometry.mesh import vertex_normals
+from morphlib.foreign.remesh import CorrespondenceRemesher, _closest_points, remesh_to_template
 from morphlib.synthetic import cylinder, rotation_matrix
 
 N_AROUND, N_ALONG = 12, 30

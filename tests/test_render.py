@@ -4,7 +4,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from morphlib import render, synthetic
+from morphlib import synthetic
+
+from morphlib.output import render
 from morphlib.errors import MorphlibError
 from tests.conftest import real_dataset
 

@@ -5,15 +5,17 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from morphlib import pipeline
-from morphlib.align import align_database
-from morphlib.distance import distance_matrix
+from morphlib.offline.prepare import ShapeSpaceDatabase, scalable_spaces, variant_spaces
+from morphlib.online.plan import find_path
+from morphlib.online.variants import variant_options
+from morphlib.geometry.align import align_database
+from morphlib.offline.distance import distance_matrix
 from morphlib.errors import MorphlibError
-from morphlib.graph import dijkstra_dense, dijkstra_sparse
-from morphlib.path import ReferencePathFinder, SparseReferencePathFinder
-from morphlib.scalable import (align_chunked, connect_components, exact_sq_distances, knn_graph, knn_recall,
+from morphlib.solvers.graph import dijkstra_dense, dijkstra_sparse
+from morphlib.online.path import ReferencePathFinder, SparseReferencePathFinder
+from morphlib.offline.scalable import (align_chunked, connect_components, exact_sq_distances, knn_graph, knn_recall,
                                prepare_scalable, randomized_pca, reduced_candidates, rerank)
-from morphlib.shape_space import cluster_shapes, sparse_affinity_propagation
+from morphlib.offline.shape_space import cluster_shapes, sparse_affinity_propagation
 from morphlib.synthetic import bent_cylinder_database
 
 
@@ -179,17 +181,17 @@ def test_sparse_path_equals_dense_on_complete_graph(edge_power):
 
 def test_pipeline_uses_the_sparse_graph():
     V = align_database(database(30, seed=8))[0]
-    dense = pipeline.variant_spaces(V, None, "chain")
-    space_db = pipeline.scalable_spaces(V, "chain", k=29, n_candidates=29, n_components=6)
+    dense = variant_spaces(V, None, "chain")
+    space_db = scalable_spaces(V, "chain", k=29, n_candidates=29, n_components=6)
     assert isinstance(space_db.finder, SparseReferencePathFinder) and space_db.graph.shape == (30, 30)
-    options = pipeline.variant_options("chain")[0]
-    a = pipeline.find_path(dense, V[0], V[17], **options)
-    b = pipeline.find_path(space_db, V[0], V[17], **options)
+    options = variant_options("chain")[0]
+    a = find_path(dense, V[0], V[17], **options)
+    b = find_path(space_db, V[0], V[17], **options)
     assert [int(m[0]) for m in b.members] == [int(m[0]) for m in a.members] and a.n_references > 0
     # a ShapeSpaceDatabase built from arrays alone (as loaded from a file) picks the sparse finder
-    bare = pipeline.ShapeSpaceDatabase(space_db.vertices, space_db.provenance, space_db.labels,
-                                       space_db.exemplars, graph=space_db.graph)
-    c = pipeline.find_path(bare, V[0], V[17], **options)
+    bare = ShapeSpaceDatabase(space_db.vertices, space_db.provenance, space_db.labels,
+                              space_db.exemplars, graph=space_db.graph)
+    c = find_path(bare, V[0], V[17], **options)
     assert [int(m[0]) for m in c.members] == [int(m[0]) for m in a.members]
 
 
@@ -204,9 +206,9 @@ def test_sparse_finder_errors(monkeypatch):
     # local spaces go to the dense finder on small databases, and are refused on large ones
     dense = ReferencePathFinder(V, np.arange(12) // 3).find(V[0], V[11])
     assert np.isclose(finder.find(V[0], V[11], local_spaces=True).length, dense.length)
-    import morphlib.path
+    import morphlib.online.path
 
-    monkeypatch.setattr(morphlib.path, "DENSE_LIMIT", 5)
+    monkeypatch.setattr(morphlib.online.path, "DENSE_LIMIT", 5)
     with pytest.raises(MorphlibError, match="local spaces"):
         SparseReferencePathFinder(V, G).find(V[0], V[11], local_spaces=True)
 
@@ -214,8 +216,8 @@ def test_sparse_finder_errors(monkeypatch):
 def test_max_references_thins_the_path_evenly():
     # a dense chain of models along one bend: the path walks through all of them
     V = align_database(bent_cylinder_database(np.linspace(0.0, np.pi / 2, 60))[0])[0]
-    space_db = pipeline.scalable_spaces(V, "chain", k=6, n_candidates=12, n_components=4)
-    full = pipeline.find_path(space_db, V[0], V[59], local_spaces=False, edge_power=2.0)
+    space_db = scalable_spaces(V, "chain", k=6, n_candidates=12, n_components=4)
+    full = find_path(space_db, V[0], V[59], local_spaces=False, edge_power=2.0)
     assert [int(m[0]) for m in full.members] == list(range(1, 59))
     thin = space_db.finder.find(V[0], V[59], edge_power=2.0, max_references=5)
     kept = [int(m[0]) for m in thin.members]
@@ -298,8 +300,8 @@ def small_database(N=30, seed=0):
 
 def test_scalable_paper_spaces_upsample_and_cluster_as_the_dense_ones():
     V, F = small_database()
-    dense = pipeline.variant_spaces(V, F, "paper", show_progress=False)
-    space_db = pipeline.scalable_spaces(V, "paper", F=F, show_progress=False)
+    dense = variant_spaces(V, F, "paper", show_progress=False)
+    space_db = scalable_spaces(V, "paper", F=F, show_progress=False)
     M = dense.n_models
     assert M > len(V) + 10  # upsampled, beyond the k = 10 neighbours of a kNN graph
     # the dense stage's upsampled models, provenance and clusters (complete graph, dense AP settings)
@@ -311,18 +313,18 @@ def test_scalable_paper_spaces_upsample_and_cluster_as_the_dense_ones():
     assert np.array_equal(space_db.labels, dense.labels) and np.array_equal(space_db.exemplars, dense.exemplars)
     assert space_db.finder.k == M - 1
     # so the paths through the local spaces are the dense ones
-    options = pipeline.variant_options("paper")[0]
+    options = variant_options("paper")[0]
     inner = 0
     for a, b in ((0, 17), (3, 25), (11, 4)):
-        expected = pipeline.find_path(dense, V[a], V[b], **options)
-        found = pipeline.find_path(space_db, V[a], V[b], **options)
+        expected = find_path(dense, V[a], V[b], **options)
+        found = find_path(space_db, V[a], V[b], **options)
         assert np.array_equal(found.clusters, expected.clusters)
         assert np.isclose(found.length, expected.length, rtol=1e-9)
         assert np.allclose(found.references, expected.references, atol=1e-9)
         inner += expected.n_references
     assert inner >= 3
     # on the kNN graph (complete_max=0) the same upsampled models, other clusters
-    knn = pipeline.scalable_spaces(V, "paper", F=F, show_progress=False, complete_max=0)
+    knn = scalable_spaces(V, "paper", F=F, show_progress=False, complete_max=0)
     assert np.array_equal(knn.provenance, dense.provenance) and knn.graph.nnz < M * (M - 1)
     assert knn.finder.k == 10
 
@@ -330,19 +332,19 @@ def test_scalable_paper_spaces_upsample_and_cluster_as_the_dense_ones():
 def test_scalable_paper_spaces_upsample_only_small_databases():
     V, F = small_database(12, seed=1)
     # at max_size models or more, nothing is upsampled (the originals, as the dense stage)
-    big = pipeline.scalable_spaces(V, "paper", F=F, max_size=12, show_progress=False)
-    dense = pipeline.variant_spaces(V, F, "paper", max_size=12)
+    big = scalable_spaces(V, "paper", F=F, max_size=12, show_progress=False)
+    dense = variant_spaces(V, F, "paper", max_size=12)
     assert big.n_models == dense.n_models == 12 and big.upsample_labels is None
     assert np.array_equal(big.provenance, dense.provenance) and np.array_equal(big.labels, dense.labels)
     # the variants of the original models are never upsampled
-    assert pipeline.scalable_spaces(V, "chain").n_models == 12
+    assert scalable_spaces(V, "chain").n_models == 12
     with pytest.raises(MorphlibError, match="faces"):
-        pipeline.scalable_spaces(V, "paper")
+        scalable_spaces(V, "paper")
     # models not aligned yet: aligned (float32) before upsampling, as by prepare(scalable=True)
     rng = np.random.default_rng(2)
     Q, _ = np.linalg.qr(rng.standard_normal((3, 3)))
     moved = np.concatenate([V[:1], V[1:] @ (Q * np.sign(np.linalg.det(Q))).T + 1.0])
-    here = pipeline.scalable_spaces(moved, "paper", F=F, aligned=False, show_progress=False)
-    small = pipeline.variant_spaces(V, F, "paper", show_progress=False)
+    here = scalable_spaces(moved, "paper", F=F, aligned=False, show_progress=False)
+    small = variant_spaces(V, F, "paper", show_progress=False)
     assert np.array_equal(here.provenance, small.provenance)
     assert np.allclose(here.vertices, small.vertices, atol=1e-4)

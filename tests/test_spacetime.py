@@ -3,15 +3,15 @@
 import numpy as np
 import pytest
 
-from morphlib.arap import ARAP_WEIGHT_CLAMP
-from morphlib.baselines import (ARAPInterpolator, LinearInterpolator, PoissonInterpolator,
+from morphlib.solvers.arap import ARAP_WEIGHT_CLAMP
+from morphlib.evaluation.baselines import (ARAPInterpolator, LinearInterpolator, PoissonInterpolator,
                                 SpacetimeInterpolator, make_interpolator)
 from morphlib.errors import MorphlibError
-from morphlib.factorization import SparseCholesky
-from morphlib.fit import relative_closeness_scale
-from morphlib.geometry import edge_weights, edges
-from morphlib.metrics import DistortionMetrics
-from morphlib.rotations import best_rotations
+from morphlib.solvers.factorization import SparseCholesky
+from morphlib.solvers.fit import relative_closeness_scale
+from morphlib.geometry.mesh import edge_weights, edges
+from morphlib.evaluation.metrics import DistortionMetrics
+from morphlib.solvers.rotations import best_rotations
 from morphlib.synthetic import bent_cylinder_database, cylinder, icosphere, rotation_matrix
 
 
@@ -221,8 +221,8 @@ def test_bad_options(bend):
 
 # --------------------------------------------------------------------------- ARAP baseline start
 def test_arap_poisson_start_ends_and_difference():
-    pytest.importorskip("morphlib.interpolate", reason="morphlib.interpolate not present")
-    from morphlib.interpolate import arap_interpolate_pair
+    pytest.importorskip("morphlib.online.interpolate", reason="morphlib.online.interpolate not present")
+    from morphlib.online.interpolate import arap_interpolate_pair
 
     V, F = cylinder(n_around=10, n_along=16)
     W = V @ rotation_matrix([0.0, 1.0, 0.2], 2.6).T + [1.0, 0.0, 0.0]
@@ -297,16 +297,16 @@ def test_compiled_kernels_match_the_numpy_operators(bend):
 
 # --------------------------------------------------------------------------- shared Poisson start
 def test_baselines_of_one_pair_share_the_poisson_frames(bend, monkeypatch):
-    from morphlib import pipeline
-    from morphlib.baselines._common import MemoizedFrames
+    from morphlib.evaluation.baselines.run import baseline, baselines
+    from morphlib.evaluation.baselines._common import MemoizedFrames
 
     V, W, F = bend
     methods = ["linear", "poisson", "arap", "spacetime"]
-    alone = {m: pipeline.baseline(m, V, W, F, n_frames=6).frames for m in methods}
+    alone = {m: baseline(m, V, W, F, n_frames=6).frames for m in methods}
     calls = []
     frame = PoissonInterpolator.frame
     monkeypatch.setattr(PoissonInterpolator, "frame", lambda self, t: calls.append(t) or frame(self, t))
-    together = pipeline.baselines(methods, V, W, F, n_frames=6)
+    together = baselines(methods, V, W, F, n_frames=6)
     assert list(together) == methods
     for m in methods:  # the same frames, bit for bit, as each method run alone
         np.testing.assert_array_equal(together[m].frames, alone[m])

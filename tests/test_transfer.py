@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 
 from morphlib.errors import TransferError
-from morphlib.gradients import face_frames
+from morphlib.geometry.gradients import face_frames
 from morphlib.synthetic import (bent_cylinder_database, icosphere, random_rotation,
                                 single_triangle, unit_cube)
-from morphlib.transfer import (DeformationTransfer, closest_model, deformation_transfer,
+from morphlib.foreign.transfer import (DeformationTransfer, closest_model, deformation_transfer,
                                fit_closest_model)
 
 METHODS = ["poisson", "sumner"]

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from morphlib.errors import MorphlibError
-from morphlib.shape_space import affinity_propagation, cluster_shapes, squared_distances
+from morphlib.offline.shape_space import affinity_propagation, cluster_shapes, squared_distances
 from morphlib.synthetic import bent_cylinder_database
-from morphlib.upsample import upsample_database, upsampled_count
+from morphlib.offline.upsample import upsample_database, upsampled_count
 
 
 def linear(V0, V1, F, t):
@@ -83,8 +83,8 @@ def test_compiled_affinity_propagation_is_scikit_learns(N, damping, quantile, mo
     # iteration count, through affinity_propagation's compiled branch
     from sklearn.cluster import AffinityPropagation
 
-    import morphlib.shape_space as shape_space
-    from morphlib import kernels
+    import morphlib.offline.shape_space as shape_space
+    from morphlib.solvers import kernels
 
     if not kernels.AVAILABLE:
         pytest.skip("numba is not installed")
@@ -155,10 +155,10 @@ def test_similarity_choice_changes_the_clusters_predictably():
         up = upsample_database(V, F, interpolate=linear, similarity=similarity, preference=preference)
         assert up.clusters.sizes.tolist() == sizes
         assert len(up.vertices) == upsampled_count(sizes) == 4 + sum(comb(s, 2) for s in sizes)
-        from morphlib import pipeline
+        from morphlib.offline.prepare import cluster
 
-        spaces = pipeline.cluster(upsample_database(V, F, interpolate=linear, max_size=0), preference=preference,
-                                  similarity=similarity)
+        spaces = cluster(upsample_database(V, F, interpolate=linear, max_size=0), preference=preference,
+                         similarity=similarity)
         assert np.array_equal(spaces.labels, up.labels)
 
 
@@ -178,7 +178,7 @@ def test_damping_is_passed_through(monkeypatch):
         labels[damping] = ours.labels
     assert not np.array_equal(labels[0.5], labels[0.9])
     # the upsampling hands its settings to the clustering
-    import morphlib.upsample as upsample
+    import morphlib.offline.upsample as upsample
 
     seen = []
 
@@ -235,10 +235,10 @@ def test_upsample_deterministic():
 
 
 def test_upsample_with_real_arap_interpolation():
-    interpolate = pytest.importorskip("morphlib.interpolate",
-                                      reason="morphlib.interpolate not written yet")
+    interpolate = pytest.importorskip("morphlib.online.interpolate",
+                                      reason="morphlib.online.interpolate not written yet")
     if not hasattr(interpolate, "arap_interpolate_pair"):
-        pytest.skip("morphlib.interpolate has no arap_interpolate_pair yet")
+        pytest.skip("morphlib.online.interpolate has no arap_interpolate_pair yet")
     V, F = bent_cylinder_database(angles=[0.0, 0.05, 1.5, 1.55], n_around=6, n_along=8)
     up = upsample_database(V, F, show_progress=False)
     assert len(up.vertices) == len(V) + sum(comb(int(s), 2) for s in np.bincount(up.labels))
@@ -255,7 +255,7 @@ def _die(task):
 def test_dead_worker_is_an_error_not_a_hang(monkeypatch):
     """A worker killed mid-task (e.g. by the kernel's out-of-memory killer) must end the
     upsampling with a clear error; multiprocessing.Pool.imap would wait for its task forever."""
-    import morphlib.upsample as upsample
+    import morphlib.offline.upsample as upsample
 
     if "fork" not in __import__("multiprocessing").get_all_start_methods():
         pytest.skip("needs the fork start method (the patched task is inherited)")
@@ -266,8 +266,9 @@ def test_dead_worker_is_an_error_not_a_hang(monkeypatch):
 
 
 def test_prior_upsampling_gives_the_same_models_and_skips_shared_clusters(tmp_path, monkeypatch):
-    from morphlib import results, upsample
-    from morphlib.upsample import PriorUpsampling
+    from morphlib.io import results
+    from morphlib.offline import upsample
+    from morphlib.offline.upsample import PriorUpsampling
 
     V, F = bent_cylinder_database(angles=[0.0, 0.05, 0.1, 1.2, 1.25, 1.3, 2.4, 2.45], n_around=6, n_along=8)
     # -d̄² similarities: three clusters, the one losing model 6 keeps a pair to interpolate

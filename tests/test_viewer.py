@@ -8,7 +8,7 @@ import pytest
 
 from morphlib.errors import MorphlibError
 from morphlib.synthetic import icosphere
-from morphlib.viewer import LEVELS, MAX_REFERENCES, Quantiser, intersection_masks, viewer_figure, write_viewer
+from morphlib.output.viewer import LEVELS, MAX_REFERENCES, Quantiser, intersection_masks, viewer_figure, write_viewer
 
 pytest.importorskip("plotly")
 

@@ -43,7 +43,7 @@ def test_missing_real_dataset_is_reported_and_skipped(tmp_path):
 
 
 def test_peer_methods_are_compared_on_the_showcase_experiments_only():
-    from morphlib.baselines.morphomatics import available
+    from morphlib.evaluation.baselines.morphomatics import available
 
     result = run_snakemake("-n", "--cores", "2", "--config", "datasets=[default]",
                            "evaluation={optional_methods: [morphomatics-dcm]}")
@@ -104,9 +104,9 @@ def test_whole_workflow_end_to_end_on_a_tiny_database(tmp_path):
     # The CLI runs the same orchestration: its frames are the workflow's (aligned frame) placed by
     # the same function, the motion from the source's alignment undone to the target's
     # (keyframes, the default), or all moved by the inverse of the source's alignment (source).
-    from morphlib.align import inverse_rigid
+    from morphlib.geometry.align import inverse_rigid
     from morphlib.cli import main
-    from morphlib.pipeline import place_keyframes
+    from morphlib.online.placement import place_keyframes
 
     cli_frames = {}
     for placement in ("keyframes", "source"):

@@ -28,7 +28,7 @@ Public API
     22 landmark correspondences between the rest meshes (head top, nose, chin, chest, upper back,
     pelvis front/back; per side shoulder top, elbow, hand tip, hip side, knee, heel, toe), each the
     vertex nearest to a joint-relative point. ``np.array(list(d.values()))`` is an ``(L, 2)``
-    landmark array for :mod:`morphlib.landmarks`.
+    landmark array for :mod:`morphlib.foreign.landmarks`.
 ``posed_models(angles, character="stocky")`` -> ``(vertices, faces, rest)``;
 ``experiment_poses(data, name, character="stocky")``
     Source and target poses of a default experiment on another character (deformation transfer).

@@ -14,7 +14,7 @@ import numpy as np
 from scipy.special import logsumexp
 
 from morphlib.errors import MorphlibError
-from morphlib.geometry import face_areas, mesh_volume
+from morphlib.geometry.mesh import face_areas, mesh_volume
 from morphlib.procedural import skeleton as sk
 
 
@@ -316,7 +316,7 @@ def mesh_implicit(prims, blend, torso_blend, spacing, target_vertices):
     """
     from skimage.measure import marching_cubes
 
-    from morphlib.meshing import isotropic_remesh
+    from morphlib.geometry.meshing import isotropic_remesh
 
     lo = np.minimum(prims.cones[:, 0:3].min(0), prims.cones[:, 3:6].min(0)) - 0.12
     hi = np.maximum(prims.cones[:, 0:3].max(0), prims.cones[:, 3:6].max(0)) + 0.12

@@ -24,7 +24,7 @@ def plot_database_grid(data, path, n=24, columns=8, size=(220, 150), azimuth=25.
     -------
     image : (H, W, 3) uint8
     """
-    from morphlib.render import Camera, render_grid, save_png
+    from morphlib.output.render import Camera, render_grid, save_png
 
     V = np.asarray(data["vertices"])
     if V.ndim != 3 or len(V) == 0:

@@ -262,7 +262,7 @@ def character_landmarks(source="default", target="stocky"):
     dict name -> [index on ``source``, index on ``target``] (22 landmarks: head top, nose, chin,
     chest, upper back, pelvis front/back, and per side shoulder top, elbow, hand tip, hip side,
     knee, heel, toe). ``np.array(list(d.values()))`` is the ``(L, 2)`` array of
-    :mod:`morphlib.landmarks`.
+    :mod:`morphlib.foreign.landmarks`.
     """
     a, b = skeleton_landmarks(source), skeleton_landmarks(target)
     return {name: [a[name], b[name]] for name in a}
@@ -270,7 +270,7 @@ def character_landmarks(source="default", target="stocky"):
 
 def save_database_npz(path, data):
     """Write a database dict with ``np.savez_compressed`` atomically (temporary file + rename)."""
-    from morphlib.io import atomic_output
+    from morphlib.io.meshfiles import atomic_output
 
     path = Path(path)
     with atomic_output(path) as tmp:

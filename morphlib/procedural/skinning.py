@@ -18,7 +18,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
-from morphlib.geometry import face_areas
+from morphlib.geometry.mesh import face_areas
 
 
 def _cotangent_laplacian(V, F):

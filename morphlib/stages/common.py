@@ -1,4 +1,4 @@
-"""Shared helpers of the workflow stages: logging and the script wrapper (files: :mod:`morphlib.results`)."""
+"""Shared helpers of the workflow stages: logging and the script wrapper (files: :mod:`morphlib.io.results`)."""
 
 import sys
 from pathlib import Path
@@ -13,8 +13,8 @@ class logged:
     """Context manager for Snakemake scripts: stderr (and stdout) go to the rule's log, and a
     :class:`~morphlib.errors.MorphlibError` ends the script with its one-line message (also
     printed to the console's stderr) and exit status 2 (the error contract of the CLI); so does a
-    MemoryError (:func:`morphlib.faults.memory_message`, naming the job's first output). Every
-    output is written atomically (:mod:`morphlib.results`): a failed job leaves none."""
+    MemoryError (:func:`morphlib.io.faults.memory_message`, naming the job's first output). Every
+    output is written atomically (:mod:`morphlib.io.results`): a failed job leaves none."""
 
     def __init__(self, snakemake):
         self.log_path = snakemake.log[0] if len(snakemake.log) else None
@@ -39,7 +39,7 @@ class logged:
             except OSError:  # the disk that failed the job may refuse the log too
                 pass
         if exc_type is not None and issubclass(exc_type, MemoryError):
-            from morphlib.faults import out_of_memory
+            from morphlib.io.faults import out_of_memory
 
             exc_type, exc = MorphlibError, out_of_memory(self.output, exc)
         if exc_type is not None and issubclass(exc_type, MorphlibError):

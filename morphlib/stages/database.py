@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from morphlib import results
+from morphlib.io import results
 from morphlib.stages.common import log
 
 
@@ -18,7 +18,7 @@ def generate_database(output, character="default", seed=0, n_models=80, n_heldou
 
 def build_database(source, output):
     """Read and validate a database (folder, .npz, procedural:NAME); write it as float64 .npz."""
-    from morphlib.database import load_database
+    from morphlib.io.database import load_database
 
     database = load_database(source)
     log(f"{source}: {database.n_models} models, {database.n_vertices} vertices, {len(database.faces)} faces")
@@ -27,8 +27,8 @@ def build_database(source, output):
 
 def align_database(source, output, reference=0):
     """Rigidly align every model to model ``reference`` (Procrustes, no scale, no reflection)."""
-    from morphlib.align import align_database as align, align_to
-    from morphlib.database import MeshDatabase, load_database
+    from morphlib.geometry.align import align_database as align, align_to
+    from morphlib.io.database import MeshDatabase, load_database
 
     from morphlib.errors import MorphlibError
 
@@ -48,8 +48,8 @@ def align_database(source, output, reference=0):
 
 def distance_matrix(source, output):
     """d̄ and d = d̄² of Eq. 1 for all pairs of the aligned database."""
-    from morphlib.database import load_database
-    from morphlib.distance import distance_matrix as distances
+    from morphlib.io.database import load_database
+    from morphlib.offline.distance import distance_matrix as distances
 
     database = load_database(source, validate=False)
     dbar = distances(database.vertices)
@@ -61,7 +61,7 @@ def plot_rank_fit(inputs, datasets, figure, table, fit_fraction=0.5):
     """Figure 1: rank function of d̄ and its quadratic fit, one curve pair per dataset, plus a TSV."""
     import pandas as pd
 
-    from morphlib.distance import rank_fit
+    from morphlib.offline.distance import rank_fit
 
     curves, rows = {}, []
     for name, path in zip(datasets, inputs):
@@ -69,7 +69,7 @@ def plot_rank_fit(inputs, datasets, figure, table, fit_fraction=0.5):
         curves[name] = dbar
         fit = rank_fit(dbar, fit_fraction=fit_fraction)
         rows.append({"dataset": name, "models": len(dbar), **fit, "fit_fraction": fit_fraction})
-    from morphlib.figures import plot_rank_fit as plot
+    from morphlib.output.figures import plot_rank_fit as plot
 
     plot(curves, figure)
     results.save_table(table, pd.DataFrame(rows))

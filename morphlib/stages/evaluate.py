@@ -2,8 +2,8 @@
 
 import numpy as np
 
-from morphlib import results
-from morphlib.results import load_experiment, load_morph as load_frames
+from morphlib.io import results
+from morphlib.io.results import load_experiment, load_morph as load_frames
 from morphlib.stages.common import log
 
 
@@ -19,12 +19,12 @@ def plausible_pool(database, experiment):
 
 def evaluate_morphs(morphs, methods, aligned, upsampled, experiments_json, dataset, experiment, outputs,
                     frame_tables):
-    """Every metric (see :mod:`morphlib.metrics`) of the morphs of one experiment, one per method:
+    """Every metric (see :mod:`morphlib.evaluation.metrics`) of the morphs of one experiment, one per method:
     per morph (JSON, ``outputs``) and per frame (TSV, ``frame_tables``), in the order of
     ``methods``. The source, the pools and the end shapes' self-intersections are prepared once
-    for all of them (:class:`morphlib.metrics.MorphMetrics`)."""
-    from morphlib.database import load_database
-    from morphlib.metrics import MorphMetrics, sequence_distance
+    for all of them (:class:`morphlib.evaluation.metrics.MorphMetrics`)."""
+    from morphlib.io.database import load_database
+    from morphlib.evaluation.metrics import MorphMetrics, sequence_distance
 
     if not len(morphs) == len(methods) == len(outputs) == len(frame_tables):
         raise ValueError(f"{len(morphs)} morphs, {len(methods)} methods, {len(outputs)} metric files and "
@@ -67,9 +67,9 @@ def plot_experiment(morphs, methods, experiments_json, experiment, figure, gifs,
 
     ``frame_tables`` (optional, in the order of ``methods``): the metrics' ``.frames.tsv`` of each
     morph, whose ``self_intersections`` counts spare the exact search in frames without any."""
-    from morphlib.figures import column_indices, plot_method_comparison, plot_morph_strip, save_morph_gif
-    from morphlib.metrics import self_intersecting_faces
-    from morphlib.render import Camera
+    from morphlib.output.figures import column_indices, plot_method_comparison, plot_morph_strip, save_morph_gif
+    from morphlib.evaluation.metrics import self_intersecting_faces
+    from morphlib.output.render import Camera
 
     e = load_experiment(experiments_json, experiment)
     rows, highlight, counts, F = {}, {}, {}, None
@@ -103,7 +103,7 @@ def plot_experiment(morphs, methods, experiments_json, experiment, figure, gifs,
 def plot_upsampling_cluster(upsampled, figure, up="y", azimuth=30.0, elevation=15.0, max_models=5):
     """Figure 2: the upsampling cluster with most members (at most ``max_models`` corners) and the
     models interpolated between them."""
-    from morphlib.figures import plot_cluster
+    from morphlib.output.figures import plot_cluster
 
     data = results.load_upsampled(upsampled)
     vertices, provenance, F = data.vertices, data.provenance, data.faces
@@ -129,8 +129,8 @@ def plot_path_figures(path_npz, morph_summary, faces_from, experiment, reference
                       up="y", azimuth=30.0, elevation=15.0):
     """Figure 3 (references without and with local shape spaces) and Figure 5 (average vertex
     displacement per iteration) for one experiment."""
-    from morphlib.figures import plot_displacement, plot_references
-    from morphlib.render import Camera
+    from morphlib.output.figures import plot_displacement, plot_references
+    from morphlib.output.render import Camera
 
     path = results.load_path(path_npz)
     references, discrete = path["references"], path["discrete_references"]

@@ -1,8 +1,13 @@
-"""The visible plausibility protocol as a workflow stage (:mod:`morphlib.realism`)."""
+"""The visible plausibility protocol as a workflow stage (:mod:`morphlib.evaluation.realism`)."""
 
 import numpy as np
 
-from morphlib import pipeline, realism, results
+from morphlib.offline.prepare import variant_space_db
+from morphlib.online.variants import PATH_VARIANTS, split_path_config
+
+from morphlib.evaluation import realism
+
+from morphlib.io import results
 from morphlib.errors import MorphlibError
 from morphlib.stages.common import log
 
@@ -10,7 +15,7 @@ from morphlib.stages.common import log
 def evaluate_realism(aligned, experiments_json, spaces, dataset, method, output, n_frames=9,
                      interpolation=None, path_options=None):
     """One method (a path variant or a geometric baseline) on every pair of the dataset's
-    protocol: rows of :func:`morphlib.realism.run_pairs` without the ratios."""
+    protocol: rows of :func:`morphlib.evaluation.realism.run_pairs` without the ratios."""
     evaluate_realism_methods(aligned, experiments_json, spaces, dataset, [method], [output], n_frames,
                              interpolation, path_options)
 
@@ -19,8 +24,8 @@ def evaluate_realism_methods(aligned, experiments_json, spaces, dataset, methods
                              interpolation=None, path_options=None):
     """:func:`evaluate_realism` of several methods in one pass over the pairs, one table per
     method (``outputs`` in the order of ``methods``): the pools are prepared once, and the
-    geometric baselines of a pair share their Poisson frames (:func:`morphlib.pipeline.baselines`)."""
-    from morphlib.database import load_database
+    geometric baselines of a pair share their Poisson frames (:func:`morphlib.evaluation.baselines.run.baselines`)."""
+    from morphlib.io.database import load_database
 
     if len(methods) != len(outputs):
         raise ValueError(f"{len(methods)} methods and {len(outputs)} tables: one of each per method")
@@ -28,16 +33,16 @@ def evaluate_realism_methods(aligned, experiments_json, spaces, dataset, methods
     setup = results.load_realism(experiments_json)
     heldout = (np.asarray(database.extras["heldout_vertices"], dtype=np.float64) if setup["heldout"] is None
                else database.vertices[setup["heldout"]])
-    variants = [m for m in methods if m in pipeline.PATH_VARIANTS]
+    variants = [m for m in methods if m in PATH_VARIANTS]
     space_dbs = {}
     if variants:
         space_db = results.load_spaces(spaces).space_db
         for variant in variants:
-            space_dbs[variant] = pipeline.variant_space_db(space_db, variant)
+            space_dbs[variant] = variant_space_db(space_db, variant)
             log(f"{variant}: {space_dbs[variant].n_models} models in {len(space_dbs[variant].exemplars)} spaces")
     protocol = realism.protocol_methods(database.vertices, database.faces, space_dbs, variants,
                                         [m for m in methods if m not in variants], n_frames, interpolation,
-                                        pipeline.split_path_config(path_options)[1], setup.get("sequence"))
+                                        split_path_config(path_options)[1], setup.get("sequence"))
     if realism.CAPTURED in methods and realism.CAPTURED not in protocol:
         log(f"{dataset}: no captured motion (the held-out poses are not a sequence): its table has no rows")
     table = realism.run_pairs(database.vertices, database.faces, [tuple(p) for p in setup["pairs"]], heldout,
@@ -61,7 +66,7 @@ def summarise_realism(tables, dataset, output, summary):
 
 def plot_realism(tables, figure):
     """Box plots of the per-pair ratios to the best geometric baseline, per method and dataset."""
-    from morphlib.figures import plot_realism_boxes
+    from morphlib.output.figures import plot_realism_boxes
 
     plot_realism_boxes(realism.read_tables(tables), figure)
     log(f"wrote {figure}")
@@ -69,12 +74,12 @@ def plot_realism(tables, figure):
 
 def evaluate_protocol(aligned, dataset, spec, protocol, output, variants, baselines, other=None, n_frames=9,
                       count=21, per_class=7, interpolation=None, path_options=None):
-    """One motion-aware protocol (``sparse``, ``gap``, ``cross``: :class:`morphlib.realism.ProtocolRunner`)
+    """One motion-aware protocol (``sparse``, ``gap``, ``cross``: :class:`morphlib.evaluation.realism.ProtocolRunner`)
     of a dataset, every path variant and geometric baseline: rows without the ratios."""
     runner = realism.ProtocolRunner.from_files(dataset, aligned, spec, other=other, n_frames=n_frames,
                                                per_class=per_class, count=count, say=log,
                                                interpolation=interpolation,
-                                               path_options=pipeline.split_path_config(path_options)[1])
+                                               path_options=split_path_config(path_options)[1])
     try:
         runner.setup(protocol)
     except MorphlibError as error:  # e.g. a sequence too short for the protocol's pairs

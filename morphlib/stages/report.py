@@ -6,8 +6,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from morphlib import results
-from morphlib.results import load_json as read_json, save_text
+from morphlib.io import results
+from morphlib.io.results import load_json as read_json, save_text
+from morphlib.output.markdown import to_markdown
 from morphlib.stages.common import log
 
 _PAPER_COLUMNS = ("paper_dataset", "paper_vertices", "paper_models", "paper_models_after_interp",
@@ -81,15 +82,6 @@ def metrics_table(metric_files):
     return frame[first + [c for c in frame.columns if c not in first]]
 
 
-def to_markdown(frame, float_format="{:.4g}"):
-    """A pandas DataFrame as a GitHub markdown table (no extra dependency)."""
-    cells = [[("" if (isinstance(v, float) and np.isnan(v)) else float_format.format(v)) if isinstance(v, float)
-              else str(v) for v in row] for row in frame.itertuples(index=False)]
-    header = "| " + " | ".join(map(str, frame.columns)) + " |"
-    rule = "|" + "|".join("---" for _ in frame.columns) + "|"
-    return "\n".join([header, rule] + ["| " + " | ".join(row) + " |" for row in cells]) + "\n"
-
-
 def verdicts(metrics):
     """Plain-words comparison of the data-driven method with every baseline, from the numbers.
 
@@ -140,11 +132,11 @@ def realism_tables(tables, default_variant):
     Parameters
     ----------
     tables : list of str
-        ``results/realism/{dataset}.csv`` files (:func:`morphlib.realism.run_pairs` rows).
+        ``results/realism/{dataset}.csv`` files (:func:`morphlib.evaluation.realism.run_pairs` rows).
     default_variant : str
         The configured path variant, judged against the targets.
     """
-    from morphlib.realism import CAPTURED, GEOMETRIC, read_tables
+    from morphlib.evaluation.realism import CAPTURED, GEOMETRIC, read_tables
 
     table = read_tables(tables)
     pair = ["dataset", "source", "target"]

@@ -4,14 +4,21 @@ import json
 
 import numpy as np
 
-from morphlib import defaults, pipeline, results
+from morphlib import defaults
+from morphlib.foreign import inputs as foreign_inputs
+from morphlib.foreign import morph as foreign_morph
+from morphlib.foreign.inputs import fit_inputs
+from morphlib.foreign.morph import morph_transferred
+from morphlib.io import results
+from morphlib.offline.prepare import variant_space_db
+from morphlib.online.variants import split_path_config
 from morphlib.stages.common import log
 
 
 def input_landmarks(spec, input_npz, template_n, input_n):
     """Landmark pairs (template vertex, input vertex) of a transfer experiment: a JSON/CSV file,
     or ``procedural`` for the generator's own anatomical landmarks between its characters."""
-    from morphlib.landmarks import read_landmarks, validate_landmarks
+    from morphlib.foreign.landmarks import read_landmarks, validate_landmarks
 
     if spec["landmarks"] == "procedural":
         from morphlib.procedural import character_landmarks
@@ -45,7 +52,7 @@ def resolve_input_pose(data, key, path):
 
 def remesh_inputs(aligned, input_npz, name, spec, output, summary):
     """Remesh the input's source and target poses to the guiding database's connectivity."""
-    from morphlib.database import load_database
+    from morphlib.io.database import load_database
 
     database = load_database(aligned, validate=False)
     template = database.vertices[0]
@@ -55,11 +62,11 @@ def remesh_inputs(aligned, input_npz, name, spec, output, summary):
     target = resolve_input_pose(arrays, spec["target"], input_npz)
     V_in, F_in = arrays["vertices"].astype(np.float64), arrays["faces"].astype(np.int64)
     landmarks, names = input_landmarks(spec, input_npz, len(template), V_in.shape[1])
-    remeshed, quality = pipeline.remesh_inputs(database.vertices, database.faces,
-                                               [(V_in[source], F_in), (V_in[target], F_in)], [landmarks, landmarks],
-                                               template=0, say=log,
-                                               names=[f"source mesh (pose {source} of {input_npz})",
-                                                      f"target mesh (pose {target} of {input_npz})"])
+    remeshed, quality = foreign_inputs.remesh_inputs(database.vertices, database.faces,
+                                                     [(V_in[source], F_in), (V_in[target], F_in)], [landmarks, landmarks],
+                                                     template=0, say=log,
+                                                     names=[f"source mesh (pose {source} of {input_npz})",
+                                                            f"target mesh (pose {target} of {input_npz})"])
     results.save_remeshed(output, remeshed, database.faces, V_in[source], V_in[target], F_in, landmarks)
     results.save_json(summary, {"experiment": name, "source": source, "target": target,
                                 "input_vertices": int(V_in.shape[1]), "template_vertices": int(len(template)),
@@ -69,11 +76,11 @@ def remesh_inputs(aligned, input_npz, name, spec, output, summary):
 
 def fit_closest_models(aligned, remeshed, name, output, summary, lam=defaults.FIT_LAMBDA):
     """Closest database models of the remeshed source and target, deformed by Eq. 8."""
-    from morphlib.database import load_database
+    from morphlib.io.database import load_database
 
     database = load_database(aligned, validate=False)
     R = results.load_remeshed(remeshed)
-    fits = pipeline.fit_inputs(R, database.vertices, database.faces, lam=lam)
+    fits = fit_inputs(R, database.vertices, database.faces, lam=lam)
     indices = fits.closest.tolist()
     rms = np.sqrt(((fits.fitted - R) ** 2).sum(-1).mean(-1))
     log(f"closest models {database.names[indices].tolist()}; Eq. 8 fit (lambda {lam}) RMS to the input "
@@ -88,9 +95,9 @@ def transfer_references(spaces, remeshed, fitted, name, output, summary, path_op
     """Path between the fitted models (Sec. 3.3), references transferred onto the input [SP04]."""
     prepared = results.load_spaces(spaces)
     space_db, faces = prepared.space_db, prepared.aligned.faces
-    variant, options = pipeline.split_path_config(path_options)
-    refs = pipeline.transfer_references(pipeline.variant_space_db(space_db, variant), results.load_remeshed(remeshed),
-                                        results.load_fitted(fitted), faces, options, transfer_method, variant)
+    variant, options = split_path_config(path_options)
+    refs = foreign_morph.transfer_references(variant_space_db(space_db, variant), results.load_remeshed(remeshed),
+                                             results.load_fitted(fitted), faces, options, transfer_method, variant)
     path = refs.path
     log(f"{len(refs.transfer_from)} references in the database, transferred from {refs.transfer_from}; "
         f"path length {path.length:.5g}")
@@ -110,13 +117,13 @@ def morph_foreign(references, name, method, output, summary, n_frames=defaults.N
     """Morph the remeshed input: guided by the transferred references, or a baseline."""
     import time
 
-    from morphlib.metrics import morph_metrics
+    from morphlib.evaluation.metrics import morph_metrics
 
     data = results.load_transferred(references)
     transferred, F = data["transferred"], data["faces"]
     start = time.perf_counter()
-    result = pipeline.morph_transferred(method, transferred, F, n_frames, interpolation, variant=variant,
-                                        times=data["reference_times"], plan_interpolation=data["interpolation"])
+    result = morph_transferred(method, transferred, F, n_frames, interpolation, variant=variant,
+                               times=data["reference_times"], plan_interpolation=data["interpolation"])
     seconds = time.perf_counter() - start
     metrics = morph_metrics(result.frames, F, transferred[0])
     log(f"{method}: {len(result.frames)} frames in {seconds:.2f} s; worst excess self-intersections "
@@ -130,8 +137,8 @@ def morph_foreign(references, name, method, output, summary, n_frames=defaults.N
 def plot_transfer(references, morphs, methods, figure, gifs, title, up="y", azimuth=30.0, elevation=15.0):
     """Figure 9/10 analogue: database references on the first row, the transferred morph on the
     second, the baselines below; one camera. Plus one GIF per method."""
-    from morphlib.figures import column_indices, plot_method_comparison, save_morph_gif
-    from morphlib.render import Camera
+    from morphlib.output.figures import column_indices, plot_method_comparison, save_morph_gif
+    from morphlib.output.render import Camera
 
     data = results.load_transferred(references)
     database_refs, F = data["database_references"], data["faces"]

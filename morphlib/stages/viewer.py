@@ -4,14 +4,14 @@ from pathlib import Path
 
 import numpy as np
 
-from morphlib import results
-from morphlib.results import load_experiment, load_json
+from morphlib.io import results
+from morphlib.io.results import load_experiment, load_json
 from morphlib.stages.common import log
 
 
 def render_viewer(morphs, methods, frame_tables, experiments_json, dataset, experiment, output, up="y",
                   azimuth=30.0, elevation=15.0, fps=8.0):
-    """One viewer page (:func:`morphlib.viewer.write_viewer`) of an experiment: every method, the
+    """One viewer page (:func:`morphlib.output.viewer.write_viewer`) of an experiment: every method, the
     references of the data-driven path, the self-intersecting faces of every frame.
 
     Parameters
@@ -27,7 +27,7 @@ def render_viewer(morphs, methods, frame_tables, experiments_json, dataset, expe
     output : str
         ``results/viewer/{dataset}/{experiment}.html``.
     """
-    from morphlib.viewer import intersection_masks, write_viewer
+    from morphlib.output.viewer import intersection_masks, write_viewer
 
     e = load_experiment(experiments_json, experiment)
     names = load_json(experiments_json)["names"]
@@ -51,8 +51,8 @@ def render_viewer(morphs, methods, frame_tables, experiments_json, dataset, expe
 
 
 def export_glb(morph, output, fps=24.0):
-    """The animated glTF binary (:func:`morphlib.gltf.write_morph_glb`) of a morph artifact."""
-    from morphlib.gltf import write_morph_glb
+    """The animated glTF binary (:func:`morphlib.output.gltf.write_morph_glb`) of a morph artifact."""
+    from morphlib.output.gltf import write_morph_glb
 
     frames, F = results.load_morph(morph)
     write_morph_glb(output, frames, F, fps=fps, name=Path(morph).parent.name)

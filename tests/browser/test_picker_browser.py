@@ -3,7 +3,7 @@
 Runs with ``make test-browser`` (``MORPHLIB_BROWSER=1``); skipped otherwise, and where chromium is
 absent. Real clicks (mouse events through the input pipeline) at the screen positions of known
 vertices, computed from each scene's camera by the page's ``morphlibPicker.project``; the JSON is
-really downloaded and read back with :func:`morphlib.landmarks.read_landmarks`. The screenshot after
+really downloaded and read back with :func:`morphlib.foreign.landmarks.read_landmarks`. The screenshot after
 the picks is saved as ``results/report/figures/landmarks.png``.
 """
 
@@ -41,7 +41,7 @@ def meshes():
 
 def front_vertices(V, F, eye, count=4):
     """``count`` well separated vertices facing the eye direction most (visible on a convex mesh)."""
-    from morphlib.geometry import vertex_normals
+    from morphlib.geometry.mesh import vertex_normals
 
     N = vertex_normals(V, F)
     eye = np.asarray(eye) / np.linalg.norm(eye)
@@ -102,8 +102,8 @@ def browser():
 
 
 def test_pick_move_delete_name_download(browser, tmp_path):
-    from morphlib.landmarks import read_landmarks
-    from morphlib.picker import pair_residuals, write_picker
+    from morphlib.foreign.landmarks import read_landmarks
+    from morphlib.output.picker import pair_residuals, write_picker
 
     V, F, W, G = meshes()
     page = write_picker(tmp_path / "picker.html", V, F, W, G, template_name="sphere", input_name="ellipsoid.obj")
@@ -221,7 +221,7 @@ def test_pick_move_delete_name_download(browser, tmp_path):
 
 def test_loaded_landmarks_show_their_dots(browser, tmp_path):
     from morphlib.cli import main
-    from morphlib.io import write_mesh
+    from morphlib.io.meshfiles import write_mesh
 
     V, F, W, G = meshes()
     np.savez(tmp_path / "db.npz", vertices=np.stack([V, 1.1 * V]), faces=F, names=np.array(["sphere", "big"]))
@@ -253,8 +253,8 @@ def test_loaded_landmarks_show_their_dots(browser, tmp_path):
 def test_lion_to_cat_page(browser, tmp_path):
     """The lion → cat case with the project's landmark file: its 12 pairs shown, each with a residual;
     this screenshot replaces the synthetic one as ``landmarks.png``."""
-    from morphlib.database import load_database
-    from morphlib.io import write_mesh
+    from morphlib.io.database import load_database
+    from morphlib.io.meshfiles import write_mesh
     from tests.conftest import DATASETS
 
     cat = DATASETS / "sumner_cat_poses" / "sumner_cat_poses.npz"

@@ -23,8 +23,8 @@ from pathlib import Path
 
 def load(spec, root):
     """``(name, first, aligned (N, n, 3) float64, faces (m, 3))`` of ``NAME[:K]``."""
-    from morphlib.align import align_database
-    from morphlib.database import load_database
+    from morphlib.geometry.align import align_database
+    from morphlib.io.database import load_database
 
     name, _, first = spec.partition(":")
     path = Path(name) if name.endswith(".npz") else Path(root) / name / f"{name}.npz"
@@ -47,8 +47,8 @@ def candidates(d, similarities, preferences, dampings, seed=0):
     list of dict
     """
     from morphlib.errors import MorphlibError
-    from morphlib.shape_space import affinity_propagation
-    from morphlib.upsample import upsampled_count
+    from morphlib.offline.shape_space import affinity_propagation
+    from morphlib.offline.upsample import upsampled_count
 
     rows = []
     for similarity, preference, damping in product(similarities, preferences, dampings):
@@ -82,10 +82,11 @@ def main(argv=None):
     import numpy as np
     import pandas as pd
 
-    from morphlib import defaults, pipeline
-    from morphlib.distance import distance_matrix
+    from morphlib import defaults
+    from morphlib.offline.prepare import cluster, upsample
+    from morphlib.offline.distance import distance_matrix
     from morphlib.stages.report import PAPER_TABLE1
-    from morphlib.upsample import upsampled_count
+    from morphlib.offline.upsample import upsampled_count
 
     rows, real = [], []
     for spec in args.datasets:
@@ -98,9 +99,9 @@ def main(argv=None):
             rows.append({"dataset": name, "models": len(aligned), **row, "paper_after": paper, "ratio": ratio})
         if args.interpolate:
             start = time.perf_counter()
-            up = pipeline.upsample(aligned, faces, show_progress=False, workers=args.workers)
+            up = upsample(aligned, faces, show_progress=False, workers=args.workers)
             upsample_s = time.perf_counter() - start
-            space_db = pipeline.cluster(up, upsample_s=upsample_s)
+            space_db = cluster(up, upsample_s=upsample_s)
             sizes = up.clusters.sizes
             if len(up.vertices) != upsampled_count(sizes):
                 raise SystemExit(f"{name}: {len(up.vertices)} upsampled models, sum s(s-1)/2 gives "

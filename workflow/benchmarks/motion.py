@@ -6,7 +6,7 @@
 The dataset is a catalogue name of ``config/config.yaml`` (its realism sequence and cross
 recording are taken from there) or ``procedural:NAME``. The geometric baselines of every pair are
 cached under ``--cache`` (they do not depend on the database), so that variants can be compared
-quickly; every pair's rows give the measures of :mod:`morphlib.realism` and the ratios to the best
+quickly; every pair's rows give the measures of :mod:`morphlib.evaluation.realism` and the ratios to the best
 geometric method of the pair.
 """
 
@@ -32,7 +32,9 @@ def main(argv=None):
 
     import pandas as pd
 
-    from morphlib import realism, results
+    from morphlib.evaluation import realism
+
+    from morphlib.io import results
 
     def say(message):
         print(message, file=sys.stderr, flush=True)

@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from morphlib.path import ReferencePathFinder
+from morphlib.online.path import ReferencePathFinder
 
 
 def benchmark_path(vertices, labels, pairs, repeats=5, peer_repeats=1, mesh="", **find_kwargs):
@@ -91,8 +91,8 @@ def main(argv=None):
     parser.add_argument("--arap", action="store_true", help="upsample with ARAP interpolation")
     args = parser.parse_args(argv)
 
-    from morphlib.shape_space import cluster_shapes
-    from morphlib.upsample import upsample_database
+    from morphlib.offline.shape_space import cluster_shapes
+    from morphlib.offline.upsample import upsample_database
 
     data = np.load(args.database)
     V = data["vertices"].astype(np.float64)

@@ -8,7 +8,7 @@ Run ``python workflow/benchmarks/prepared.py --database DB.npz [--source I --tar
   ``python -m morphlib morph --spaces SPACES ...``, process start included (median of
   ``repeats``), against the same command with ``--database`` (the offline stage on every call);
 * ``prepare[{variant}]``: ``morphlib prepare`` (one run);
-* ``upsampling``: :func:`morphlib.upsample.upsample_database` with one factorisation per cluster
+* ``upsampling``: :func:`morphlib.offline.upsample.upsample_database` with one factorisation per cluster
   and ``--cores`` workers, against one ARAP interpolation (own factorisation) per pair, the
   implementation before (``--compare-upsampling``; one run each).
 
@@ -52,10 +52,10 @@ def cli_rows(spaces, database, source, target, variant, mesh, vertices, frames=2
 def upsampling_rows(database, mesh, workers):
     """Rows: the shared-factorisation upsampling (``workers`` processes) against one ARAP
     interpolation with its own factorisation per pair."""
-    from morphlib.align import align_database
-    from morphlib.database import load_database
-    from morphlib.interpolate import arap_interpolate_pair
-    from morphlib.upsample import upsample_database
+    from morphlib.geometry.align import align_database
+    from morphlib.io.database import load_database
+    from morphlib.online.interpolate import arap_interpolate_pair
+    from morphlib.offline.upsample import upsample_database
 
     db = load_database(database)
     aligned = align_database(db.vertices)[0]
@@ -85,7 +85,7 @@ def main(argv=None):
     parser.add_argument("--compare-upsampling", action="store_true")
     parser.add_argument("--out", default="results/benchmarks/prepared.csv")
     args = parser.parse_args(argv)
-    from morphlib.database import load_database
+    from morphlib.io.database import load_database
 
     db = load_database(args.database)
     mesh = Path(str(args.database)).stem

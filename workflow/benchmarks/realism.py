@@ -3,10 +3,10 @@
     python workflow/benchmarks/realism.py DATASET.npz --first 0 --last 174 --out samba.csv
     python workflow/benchmarks/realism.py procedural:default --out default.csv
 
-The workflow runs the same protocol (rule ``evaluate_realism``, :mod:`morphlib.realism`); this
+The workflow runs the same protocol (rule ``evaluate_realism``, :mod:`morphlib.evaluation.realism`); this
 script adds switches to try other interpolation options or path variants on it. ``--scalable``
-takes the spaces from the scalable preparation (:func:`morphlib.pipeline.scalable_spaces`, as
-``morphlib prepare --scalable``) instead of the dense one (:func:`morphlib.pipeline.variant_spaces`);
+takes the spaces from the scalable preparation (:func:`morphlib.offline.prepare.scalable_spaces`, as
+``morphlib prepare --scalable``) instead of the dense one (:func:`morphlib.offline.prepare.variant_spaces`);
 ``--scalable both`` runs both, the scalable variants named ``<variant>_scalable``::
 
     python workflow/benchmarks/realism.py DATASET.npz --first 0 --last 174 --variants paper,chain \
@@ -42,10 +42,14 @@ def main(argv=None):
 
     import numpy as np
 
-    from morphlib import pipeline, realism, results
-    from morphlib.align import align_database
-    from morphlib.database import load_database
-    from morphlib.distance import distance_matrix
+    from morphlib.offline.prepare import scalable_spaces, variant_spaces
+
+    from morphlib.evaluation import realism
+
+    from morphlib.io import results
+    from morphlib.geometry.align import align_database
+    from morphlib.io.database import load_database
+    from morphlib.offline.distance import distance_matrix
 
     def say(message):
         print(message, file=sys.stderr, flush=True)
@@ -55,7 +59,7 @@ def main(argv=None):
     database = database.__class__(aligned, database.faces, database.names, database.extras, database.path)
     spec = {"sequence": [args.first, args.last]} if args.first is not None else {}
     if "heldout_vertices" in database.extras:
-        from morphlib.align import align_to
+        from morphlib.geometry.align import align_to
 
         database.extras["heldout_vertices"] = align_to(database.extras["heldout_vertices"], aligned[0])
     setup = realism.protocol(database, spec, distance_matrix(aligned), args.per_class)
@@ -72,12 +76,12 @@ def main(argv=None):
             start = time.perf_counter()
             sizes = {} if args.max_size is None else {"max_size": args.max_size}
             if kind == "dense":
-                spaces[variant] = pipeline.variant_spaces(aligned[keep], database.faces, variant, show_progress=False,
-                                                          **sizes)
+                spaces[variant] = variant_spaces(aligned[keep], database.faces, variant, show_progress=False,
+                                                 **sizes)
             else:
-                spaces[variant] = pipeline.scalable_spaces(aligned[keep], variant, F=database.faces,
-                                                           show_progress=False, complete_max=args.complete_max,
-                                                           **sizes)
+                spaces[variant] = scalable_spaces(aligned[keep], variant, F=database.faces,
+                                                  show_progress=False, complete_max=args.complete_max,
+                                                  **sizes)
             space_db = spaces[variant]
             say(f"{kind} variant {variant}: {space_db.n_models} models, {len(space_db.exemplars)} spaces "
                 f"({time.perf_counter() - start:.1f} s: upsampling {space_db.upsample_s:.1f} s, "

@@ -3,9 +3,9 @@
     python workflow/benchmarks/roughness_tradeoff.py DATASET.npz --first 0 --last 174 \
         --tables results/realism/vlasic_samba.csv --out samba_tradeoff.csv
 
-For every pair of the visible plausibility protocol (:mod:`morphlib.realism`) the frames of a path
+For every pair of the visible plausibility protocol (:mod:`morphlib.evaluation.realism`) the frames of a path
 variant (default ``chain``) are aligned one onto the previous, as the roughness metric does
-(:func:`morphlib.metrics.align_consecutive`), and smoothed with a weight ``lam``::
+(:func:`morphlib.evaluation.metrics.align_consecutive`), and smoothed with a weight ``lam``::
 
     min_Y  sum_k ||Y_k - X_k||^2 + lam * sum_k ||Y_{k+1} - 2 Y_k + Y_{k-1}||^2,   ends fixed
 
@@ -55,12 +55,16 @@ def main(argv=None):
     import numpy as np
     import pandas as pd
 
-    from morphlib import pipeline, realism, results
-    from morphlib.align import align_database
-    from morphlib.database import load_database
-    from morphlib.distance import distance_matrix
-    from morphlib.geometry import bounding_box_diagonal
-    from morphlib.metrics import ShapePool, align_consecutive, normalised_roughness
+    from morphlib.offline.prepare import variant_space_db, variant_spaces
+
+    from morphlib.evaluation import realism
+
+    from morphlib.io import results
+    from morphlib.geometry.align import align_database
+    from morphlib.io.database import load_database
+    from morphlib.offline.distance import distance_matrix
+    from morphlib.geometry.mesh import bounding_box_diagonal
+    from morphlib.evaluation.metrics import ShapePool, align_consecutive, normalised_roughness
 
     def say(message):
         print(message, file=sys.stderr, flush=True)
@@ -71,8 +75,8 @@ def main(argv=None):
     setup = realism.protocol(database, {"sequence": [args.first, args.last]}, distance_matrix(V), args.per_class)
     pairs = [tuple(p) for p in setup["pairs"]]
     keep = np.setdiff1d(np.arange(len(V)), setup["exclude"])
-    spaces = pipeline.variant_spaces(V[keep], F, args.variant, show_progress=False)
-    methods = realism.protocol_methods(V, F, {args.variant: pipeline.variant_space_db(spaces, args.variant)},
+    spaces = variant_spaces(V[keep], F, args.variant, show_progress=False)
+    methods = realism.protocol_methods(V, F, {args.variant: variant_space_db(spaces, args.variant)},
                                        [args.variant], [], args.frames)
     pool = ShapePool(V[setup["heldout"]])
     if args.tables:

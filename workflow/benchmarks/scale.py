@@ -6,12 +6,12 @@
 Test data: the procedural database (``morphlib.procedural``, about 3.5k vertices) generated in
 chunks straight into a float32 memory map under ``--data`` (data creation, timed apart in
 ``generate.csv``). Every size then runs in its own subprocess, stage by stage, through
-:func:`morphlib.scalable.prepare_scalable`; peak RSS is the process's VmHWM after each stage, so it
+:func:`morphlib.offline.scalable.prepare_scalable`; peak RSS is the process's VmHWM after each stage, so it
 is cumulative (the peak of that stage and every stage before it in the same process). The
 morph query (stage ``query``) is path + placement + interpolation of ``--frames`` frames, warm
 (the second of two calls). Stage ``cluster`` is sparse Affinity Propagation on the kNN graph
 (``--ap-damping``, ``--ap-max-iter``; its detail says whether it converged or took the majority
-fallback of :func:`morphlib.shape_space.sparse_affinity_propagation`). ``--threads`` sets the
+fallback of :func:`morphlib.offline.shape_space.sparse_affinity_propagation`). ``--threads`` sets the
 BLAS threads and the threads measuring the candidates' distances. ``--quality DATASETS`` runs
 the dense-vs-scalable plausibility comparison instead (:func:`quality`).
 """
@@ -90,13 +90,16 @@ def run_one(n_models, folder, args):
     """Every stage on one size (run in its own process): list of CSV rows."""
     import numpy as np
 
-    from morphlib import pipeline
+    from morphlib.offline.prepare import ShapeSpaceDatabase
+    from morphlib.online.morph import interpolate
+    from morphlib.online.plan import find_path, variant_references
+    from morphlib.online.variants import variant_options
     from morphlib.errors import MorphlibError
-    from morphlib.path import SparseReferencePathFinder
+    from morphlib.online.path import SparseReferencePathFinder
     from morphlib.procedural.generate import default_experiments
-    from morphlib.scalable import knn_recall, prepare_scalable, sampled_median_sq_distance
-    from morphlib.shape_space import sparse_affinity_propagation
-    from morphlib.upsample import original_provenance
+    from morphlib.offline.scalable import knn_recall, prepare_scalable, sampled_median_sq_distance
+    from morphlib.offline.shape_space import sparse_affinity_propagation
+    from morphlib.offline.upsample import original_provenance
 
     folder = Path(folder)
     vertices = np.load(folder / "vertices.npy", mmap_mode="r")
@@ -134,22 +137,22 @@ def run_one(n_models, folder, args):
         f"k={args.k} of {args.candidates} candidates (k-d tree on {args.search_dims} of {args.components} "
         f"components); "
         f"graph {prep.graph.nnz} entries, degree {degree.min()}..{degree.max()}")
-    space_db = pipeline.ShapeSpaceDatabase(prep.aligned, original_provenance(N), np.arange(N), np.arange(N),
-                                           graph=prep.graph)
+    space_db = ShapeSpaceDatabase(prep.aligned, original_provenance(N), np.arange(N), np.arange(N),
+                                  graph=prep.graph)
     space_db._finder = SparseReferencePathFinder(prep.aligned, prep.graph, reduction=prep.reduction, k=args.k,
                                                  n_candidates=args.candidates)
     action, frame = procedural_labels(N)
     experiment = next(e for e in default_experiments(action, frame) if e["name"] == args.experiment)
     S = np.asarray(prep.aligned[experiment["source"]], dtype=np.float64)
     T = np.asarray(prep.aligned[experiment["target"]], dtype=np.float64)
-    options, interp = pipeline.variant_options("chain", {"max_references": args.max_references})
+    options, interp = variant_options("chain", {"max_references": args.max_references})
     for attempt in ("cold", "warm"):
         start = time.perf_counter()
-        path = pipeline.find_path(space_db, S, T, **options)
+        path = find_path(space_db, S, T, **options)
         path_s = time.perf_counter() - start
-        refs = pipeline.variant_references(path, space_db, F, "chain")
+        refs = variant_references(path, space_db, F, "chain")
         place_s = time.perf_counter() - start - path_s
-        pipeline.interpolate(refs, F, args.frames, interp, path=path)
+        interpolate(refs, F, args.frames, interp, path=path)
         total = time.perf_counter() - start
         print(f"N={N} query ({attempt}): {total:.2f} s (path {path_s:.3f}, place {place_s:.2f}, "
               f"interpolate {total - path_s - place_s:.2f}), {path.n_references} references",
@@ -176,7 +179,7 @@ def exact_knn(X, sample, k, chunk=2048):
     """
     import numpy as np
 
-    from morphlib.scalable import exact_sq_distances
+    from morphlib.offline.scalable import exact_sq_distances
 
     N = len(X)
     mean = np.asarray(X[:chunk], dtype=np.float64).mean(axis=0)
@@ -220,9 +223,9 @@ def plot(table, path):
 
 
 def quality(args):
-    """The visible plausibility protocol (:mod:`morphlib.realism`) with dense and scalable spaces.
+    """The visible plausibility protocol (:mod:`morphlib.evaluation.realism`) with dense and scalable spaces.
 
-    ``chain``: dense Dijkstra over all originals vs :func:`morphlib.pipeline.scalable_spaces` (kNN
+    ``chain``: dense Dijkstra over all originals vs :func:`morphlib.offline.prepare.scalable_spaces` (kNN
     graph). ``paper``: the same upsampled database, clustered by dense Affinity Propagation vs
     sparse Affinity Propagation on its kNN graph (paths through the local spaces by the dense
     finder in both). Writes the per-pair table and the medians per dataset and method.
@@ -232,11 +235,15 @@ def quality(args):
     import yaml
     from sklearn.metrics import adjusted_rand_score
 
-    from morphlib import pipeline, realism, results
-    from morphlib.align import align_database
-    from morphlib.database import load_database
-    from morphlib.distance import distance_matrix
-    from morphlib.scalable import prepare_scalable
+    from morphlib.offline.prepare import ShapeSpaceDatabase, scalable_spaces, variant_spaces
+
+    from morphlib.evaluation import realism
+
+    from morphlib.io import results
+    from morphlib.geometry.align import align_database
+    from morphlib.io.database import load_database
+    from morphlib.offline.distance import distance_matrix
+    from morphlib.offline.scalable import prepare_scalable
 
     def say(message):
         print(message, file=sys.stderr, flush=True)
@@ -257,18 +264,18 @@ def quality(args):
         k = min(args.k, len(db) - 1)
         components = min(args.components, len(db) - 1)
         start = time.perf_counter()
-        dense = {"chain": pipeline.variant_spaces(db, F, "chain"),
-                 "paper": pipeline.variant_spaces(db, F, "paper", show_progress=False)}
+        dense = {"chain": variant_spaces(db, F, "chain"),
+                 "paper": variant_spaces(db, F, "paper", show_progress=False)}
         say(f"{name}: dense spaces {time.perf_counter() - start:.1f} s")
         up = dense["paper"]
         ku = min(args.k, up.n_models - 1)
         prep = prepare_scalable(up.vertices, k=ku, n_candidates=min(args.candidates, up.n_models - 1),
                                 n_components=min(args.components, up.n_models - 1), cluster=True, align=False)
         scalable = {
-            "chain": pipeline.scalable_spaces(db, "chain", k=k, n_candidates=min(args.candidates, len(db) - 1),
-                                              n_components=components),
-            "paper": pipeline.ShapeSpaceDatabase(up.vertices, up.provenance, prep.spaces.labels,
-                                                 prep.spaces.exemplars, graph=prep.graph),
+            "chain": scalable_spaces(db, "chain", k=k, n_candidates=min(args.candidates, len(db) - 1),
+                                     n_components=components),
+            "paper": ShapeSpaceDatabase(up.vertices, up.provenance, prep.spaces.labels,
+                                        prep.spaces.exemplars, graph=prep.graph),
         }
         clusters.append({"dataset": name, "models": int(len(db)), "upsampled": int(up.n_models),
                          "k": int(k), "graph_edges_chain": int(scalable["chain"].graph.nnz // 2),
@@ -294,7 +301,7 @@ def quality(args):
 
 
 def main(argv=None):
-    from morphlib.scalable import SCALABLE_AP_DAMPING, SCALABLE_AP_MAX_ITER
+    from morphlib.offline.scalable import SCALABLE_AP_DAMPING, SCALABLE_AP_MAX_ITER
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", default="100,1000,10000,100000")

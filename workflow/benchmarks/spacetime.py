@@ -1,6 +1,6 @@
-"""Speed of the space-time ARAP baseline (:class:`morphlib.baselines.SpacetimeInterpolator`).
+"""Speed of the space-time ARAP baseline (:class:`morphlib.evaluation.baselines.SpacetimeInterpolator`).
 
-Times the joint solve the realism protocol runs (``pipeline.baseline("spacetime", ...)`` with
+Times the joint solve the realism protocol runs (``baseline("spacetime", ...)`` of :mod:`morphlib.evaluation.baselines.run` with
 ``n_frames`` 9) on source/target pairs of one database, and prints seconds, iterations and the
 final Eq. ST energy per pair. ``--compare MODULE_PATH`` also runs another copy of the module (e.g.
 the previous implementation saved to a file), alternating the two on every repeat so that a busy
@@ -22,10 +22,10 @@ import time
 
 import numpy as np
 
-from morphlib.align import align_database
-from morphlib.baselines.spacetime import SpacetimeInterpolator
-from morphlib.database import load_database
-from morphlib.realism import sequence_pairs
+from morphlib.geometry.align import align_database
+from morphlib.evaluation.baselines.spacetime import SpacetimeInterpolator
+from morphlib.io.database import load_database
+from morphlib.evaluation.realism import sequence_pairs
 
 
 def load_module(path):

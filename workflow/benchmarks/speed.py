@@ -5,7 +5,7 @@ Run ``python workflow/benchmarks/speed.py --out results/benchmarks/speed.csv [--
 ``speed_stage.py``). Each row is the median wall-clock time of ``repeats`` (>= 5) runs of our
 step and of the peer step on the same mesh and matrix:
 
-* ``factorisation``: :class:`morphlib.factorization.SparseCholesky` of ``2 L + gamma I`` vs
+* ``factorisation``: :class:`morphlib.solvers.factorization.SparseCholesky` of ``2 L + gamma I`` vs
   ``scipy.sparse.linalg.splu`` of the same matrix;
 * ``iteration_5refs``: one local/global iteration of reference-guided interpolation with 5
   references of non-negligible weight vs one iteration of libigl's ARAP
@@ -32,9 +32,9 @@ import numpy as np
 import scipy.sparse as sp
 
 from morphlib import synthetic
-from morphlib.arap import ARAPSystem
-from morphlib.factorization import SparseCholesky
-from morphlib.interpolate import ReferenceGuidedInterpolator
+from morphlib.solvers.arap import ARAPSystem
+from morphlib.solvers.factorization import SparseCholesky
+from morphlib.online.interpolate import ReferenceGuidedInterpolator
 
 COLUMNS = ["step", "mesh", "vertices", "ours_s", "peer", "peer_s", "ratio"]
 
@@ -145,10 +145,12 @@ def bench_mesh(name, refs, F, rows, repeats=5, frames=20, iterations=3):
 
     # (d) the same morph with the default path variant's interpolation (C² weights, started from
     # the weighted blend and iterated to its tolerance): what `morphlib morph` runs
-    from morphlib import defaults, pipeline
+    from morphlib import defaults
+    from morphlib.online.morph import interpolate
+    from morphlib.online.variants import variant_options
 
-    options = pipeline.variant_options(defaults.PATH_VARIANT)[1]
-    ours, peer = side_by_side(lambda: pipeline.interpolate(refs, F, frames, options), peer_morph, morph_repeats)
+    options = variant_options(defaults.PATH_VARIANT)[1]
+    ours, peer = side_by_side(lambda: interpolate(refs, F, frames, options), peer_morph, morph_repeats)
     rows.append(make_row(f"morph_{frames}_frames[{defaults.PATH_VARIANT}]", name, n, ours,
                          f"igl ARAP {frames} frames x {iterations} iter", peer))
 

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pandas as pd
 
-from morphlib.io import atomic_output
+from morphlib.io.meshfiles import atomic_output
 from morphlib.stages.common import log
 
 

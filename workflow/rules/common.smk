@@ -2,9 +2,9 @@
 import sys
 from pathlib import Path
 
-from morphlib.experiments import experiment_names, variant_names
-from morphlib.pipeline import METHODS
-from morphlib.realism import CAPTURED, GEOMETRIC
+from morphlib.evaluation.experiments import experiment_names, variant_names
+from morphlib.online.result import METHODS
+from morphlib.evaluation.realism import CAPTURED, GEOMETRIC
 
 
 def _resolve_datasets():
@@ -45,7 +45,7 @@ def _optional_methods():
     """Peer-library methods of the config's optional lists, when their extra is installed (else
     reported once and skipped). The realism protocol's join its baselines; the evaluation's are
     compared on the showcase experiments (:func:`methods_of`), being slow (10-80 s a morph)."""
-    from morphlib.baselines.morphomatics import available
+    from morphlib.evaluation.baselines.morphomatics import available
 
     enabled = {}
     for section, listed, optional in (("evaluation", "methods", "optional_methods"),
@@ -206,7 +206,7 @@ def upsample_max_size(dataset, variant):
     """Upsampling (Sec. 3.2) of a database variant: always for the full database (Figures 2-3,
     the paper variant of the realism protocol) and the realism variant; for the protocol
     variants only when the configured path variant searches upsampled spaces."""
-    from morphlib.pipeline import variant_spec
+    from morphlib.online.variants import variant_spec
 
     needed = variant in ("full", realism_variant(dataset)) or variant_spec(config["path"]["variant"])["spaces"] == "upsampled"
     return config["upsample"]["max_size"] if needed else 0

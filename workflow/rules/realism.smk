@@ -1,5 +1,5 @@
 # The visible plausibility protocol: in-between frames against held-out real poses, every path
-# variant and geometric baseline, many pairs per dataset (morphlib.realism).
+# variant and geometric baseline, many pairs per dataset (morphlib.evaluation.realism).
 
 
 # one job per dataset for the geometric baselines: each pair's Poisson frames are solved once,

@@ -1,0 +1,3 @@
+"""Inputs outside the database (Sec. 3.5): landmarks, correspondence remeshing to the database
+connectivity, deformation transfer of the references, and the foreign morph.
+"""
