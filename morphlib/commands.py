@@ -245,10 +245,9 @@ def is_mesh_file(text):
 
 
 def cmd_morph(args):
+    from morphlib import defaults
     from morphlib.foreign.morph import morph_foreign
     from morphlib.online.morph import morph
-
-    from morphlib import defaults
 
     out = Path(args.out)
     check_output_folder(out)
@@ -412,9 +411,9 @@ def add_landmarks_subcommand(sub):
 
 
 def cmd_landmarks(args):
+    from morphlib.foreign.landmarks import read_landmarks
     from morphlib.io.database import load_database
     from morphlib.io.meshfiles import read_mesh
-    from morphlib.foreign.landmarks import read_landmarks
     from morphlib.output.picker import write_picker
 
     out = Path(args.out)

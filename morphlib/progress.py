@@ -42,3 +42,8 @@ def progress(iterable, desc="", total=None, stream=None, min_interval=0.5):
     with tqdm(iterable, desc=desc or None, total=total, file=stream, mininterval=min_interval,
               dynamic_ncols=True, leave=True) as bar:
         yield from bar
+
+
+def say(message, stream=None):
+    """One line of progress on standard error (or ``stream``), flushed at once."""
+    print(message, file=stream or sys.stderr, flush=True)

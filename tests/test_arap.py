@@ -3,11 +3,9 @@ import pytest
 import scipy.sparse as sp
 
 from morphlib import synthetic
-
-from morphlib.solvers import arap, factorization, fit, rotations
-
-from morphlib.geometry import mesh as geometry, operators
 from morphlib.errors import MorphlibError
+from morphlib.geometry import mesh as geometry, operators
+from morphlib.solvers import arap, factorization, fit, rotations
 
 METHODS = ["svd", "igl"]
 

@@ -8,9 +8,9 @@ from morphlib.evaluation.baselines import (LinearInterpolator, PoissonInterpolat
 from morphlib.evaluation.baselines.poisson import (consistent_rotation_logs, deformation_gradients,
                                         face_adjacency, polar_decomposition)
 from morphlib.errors import MorphlibError
-from morphlib.geometry.mesh import face_normals
-from morphlib.geometry.gradients import gradient_operator
 from morphlib.evaluation.metrics import DistortionMetrics
+from morphlib.geometry.gradients import gradient_operator
+from morphlib.geometry.mesh import face_normals
 from morphlib.synthetic import (cylinder, icosphere, random_rotation, rotation_matrix,
                                 single_triangle, unit_cube)
 from tests.conftest import real_dataset

@@ -1,11 +1,11 @@
 import numpy as np
 import pytest
 
-from morphlib.io.database import MeshDatabase, load_database
 from morphlib.errors import DatabaseError
+from morphlib.io.database import MeshDatabase, load_database
 from morphlib.io.meshfiles import write_mesh
-from morphlib.synthetic import bent_cylinder_database, unit_cube
 from morphlib.io.validate import check_database, drop_unreferenced
+from morphlib.synthetic import bent_cylinder_database, unit_cube
 
 
 def make_db(n_models=3):

@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
+from morphlib.errors import MorphlibError
 from morphlib.io.database import MeshDatabase
 from morphlib.offline.distance import distance_matrix
-from morphlib.errors import MorphlibError
 from morphlib.evaluation.experiments import (experiment_names, farthest_pairs, resolve_experiments, sequences,
                                   variant_exclusion, variant_names)
 from morphlib.synthetic import bent_cylinder_database

@@ -442,9 +442,9 @@ MEMORY = [
 def test_out_of_memory_names_the_step_and_the_size(case, tmp_path):
     name, target, margin, named, phrase = case
     import morphlib.evaluation.baselines  # noqa: F401 - shared libraries cannot be mapped under the limit
-    import morphlib.online.morph  # noqa: F401
     import morphlib.foreign.morph  # noqa: F401
     import morphlib.offline.upsample  # noqa: F401
+    import morphlib.online.morph  # noqa: F401
 
     target = target(tmp_path)
     before = snapshot(tmp_path)

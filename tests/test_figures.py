@@ -5,11 +5,9 @@ import pytest
 from PIL import Image
 
 from morphlib import synthetic
-
-from morphlib.offline import distance
-
-from morphlib.output import figures
 from morphlib.errors import MorphlibError
+from morphlib.offline import distance
+from morphlib.output import figures
 
 
 @pytest.fixture(scope="module")
@@ -140,10 +138,10 @@ def test_comparison_searches_intersections_only_in_frames_the_metrics_count(tmp_
     shown frames that have a pair, and the figure is the same as with the search on every frame."""
     import pandas as pd
 
-    import morphlib.evaluation.metrics
-    from morphlib.io import results
     from morphlib.evaluation.experiments import Experiment
+    from morphlib.io import results
     from morphlib.stages.evaluate import plot_experiment
+    import morphlib.evaluation.metrics
 
     V, F = synthetic.icosphere(2)
     frames = np.stack([V * (1.0 + 0.05 * k) for k in range(6)])

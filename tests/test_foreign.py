@@ -7,14 +7,14 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from morphlib.geometry.align import rigid_align
 from morphlib.foreign.correspondence import carry, correspondence, mesh_boundary
-from morphlib.io.database import MeshDatabase
-from morphlib.io.meshfiles import write_mesh
-from morphlib.geometry.meshing import isotropic_remesh
 from morphlib.foreign.inputs import remesh_inputs
 from morphlib.foreign.morph import morph_foreign
 from morphlib.foreign.remesh import _closest_points
+from morphlib.geometry.align import rigid_align
+from morphlib.geometry.meshing import isotropic_remesh
+from morphlib.io.database import MeshDatabase
+from morphlib.io.meshfiles import write_mesh
 from morphlib.synthetic import bend_cylinder, bent_cylinder_database, cylinder, random_rotation
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "datasets"

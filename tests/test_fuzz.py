@@ -15,8 +15,8 @@ hypothesis = pytest.importorskip("hypothesis")
 from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
-from morphlib.io.database import load_database  # noqa: E402
 from morphlib.errors import MorphlibError  # noqa: E402
+from morphlib.io.database import load_database  # noqa: E402
 from morphlib.io.meshfiles import read_mesh, write_mesh  # noqa: E402
 from morphlib.synthetic import bent_cylinder_database, icosphere, unit_cube  # noqa: E402
 

@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from morphlib.geometry import mesh as g
 from morphlib import synthetic
 from morphlib.errors import MorphlibError
+from morphlib.geometry import mesh as g
 
 
 def flat_grid(k=5):

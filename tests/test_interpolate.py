@@ -2,9 +2,8 @@ import numpy as np
 import pytest
 
 from morphlib import synthetic
-
-from morphlib.geometry import mesh as geometry
 from morphlib.errors import MorphlibError
+from morphlib.geometry import mesh as geometry
 from morphlib.online.interpolate import (ReferenceGuidedInterpolator, arap_interpolate_pair,
                                   arap_interpolate_pairs, interpolate_references,
                                   reference_times, reference_weights)

@@ -3,8 +3,8 @@ import warnings
 import numpy as np
 import pytest
 
-from morphlib.io import library as io_library
 from morphlib.errors import MeshFormatError
+from morphlib.io import library as io_library
 from morphlib.io.meshfiles import read_mesh, write_mesh
 from morphlib.synthetic import icosphere, unit_cube
 

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from morphlib import synthetic
-from morphlib.solvers.arap import ARAPSystem
 from morphlib.geometry.operators import ReferenceOperators
+from morphlib.solvers.arap import ARAPSystem
 from morphlib.solvers.rotations import best_rotations_stacked
 
 kernels = pytest.importorskip("morphlib.solvers.kernels")

@@ -1,8 +1,8 @@
 import numpy as np
 
 from morphlib.geometry.meshing import isotropic_remesh
-from morphlib.synthetic import icosphere
 from morphlib.io.validate import check_database
+from morphlib.synthetic import icosphere
 
 
 def test_remeshing_does_not_depend_on_earlier_calls():

@@ -3,8 +3,8 @@ import json
 import numpy as np
 import pytest
 
-from morphlib.geometry.align import procrustes
 from morphlib.cli import main
+from morphlib.geometry.align import procrustes
 from morphlib.io.database import MeshDatabase
 from morphlib.io.meshfiles import read_mesh, write_mesh
 from morphlib.online.morph import morph
@@ -175,8 +175,8 @@ def test_cli_replaces_only_its_own_files_and_checks_the_output_first(tmp_path, m
 
 
 def test_an_interrupted_write_leaves_nothing_behind(tmp_path, moved_db, monkeypatch):
-    import morphlib.io.meshfiles
     from morphlib.cli import Terminated, _terminate
+    import morphlib.io.meshfiles
 
     db_path = tmp_path / "db.npz"
     moved_db.save_npz(db_path)

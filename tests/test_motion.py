@@ -6,16 +6,15 @@ import pandas as pd
 import pytest
 
 from morphlib import synthetic
-from morphlib.evaluation.baselines.run import baseline
-from morphlib.offline.prepare import variant_spaces
-from morphlib.online.morph import guided_morph, interpolate
-from morphlib.online.plan import plan_path
-
 from morphlib.evaluation import realism
 from morphlib.evaluation.baselines.arap import ARAPInterpolator
-from morphlib.io.database import MeshDatabase
-from morphlib.online.follow import FOLLOW_DEFAULTS, data_covers_route, database_spacing, follow_references, geometric_route
+from morphlib.evaluation.baselines.run import baseline
 from morphlib.evaluation.metrics import ShapePool
+from morphlib.io.database import MeshDatabase
+from morphlib.offline.prepare import variant_spaces
+from morphlib.online.follow import FOLLOW_DEFAULTS, data_covers_route, database_spacing, follow_references, geometric_route
+from morphlib.online.morph import guided_morph, interpolate
+from morphlib.online.plan import plan_path
 
 
 @pytest.fixture(scope="module")

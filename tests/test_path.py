@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 
 from morphlib.errors import MorphlibError
-from morphlib.solvers.graph import dijkstra_dense
-from morphlib.online.path import ReferencePathFinder, find_reference_path
-from morphlib.solvers.qp import kkt_residual, simplex_qp
 from morphlib.offline.shape_space import cluster_shapes
-from morphlib.synthetic import bent_cylinder_database
 from morphlib.offline.upsample import upsample_database
+from morphlib.online.path import ReferencePathFinder, find_reference_path
+from morphlib.solvers.graph import dijkstra_dense
+from morphlib.solvers.qp import kkt_residual, simplex_qp
+from morphlib.synthetic import bent_cylinder_database
 from tests.conftest import real_dataset
 
 

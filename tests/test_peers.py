@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from morphlib.evaluation.baselines.run import baseline
-from morphlib.online.result import METHODS, PEER_METHODS
-from morphlib.geometry.align import procrustes
-from morphlib.evaluation.baselines import morphomatics as mm
 from morphlib.errors import MorphlibError
+from morphlib.evaluation.baselines import morphomatics as mm
+from morphlib.evaluation.baselines.run import baseline
+from morphlib.geometry.align import procrustes
+from morphlib.online.result import METHODS, PEER_METHODS
 from morphlib.synthetic import bent_cylinder_database
 
 needs_peers = pytest.mark.skipif(not mm.available(), reason="morphomatics not installed (extra [peers])")

@@ -13,10 +13,10 @@ import sys
 import numpy as np
 import pytest
 
-from morphlib.geometry.align import similarity_transform
 from morphlib.cli import main
-from morphlib.io.meshfiles import write_mesh
 from morphlib.foreign.landmarks import read_landmarks
+from morphlib.geometry.align import similarity_transform
+from morphlib.io.meshfiles import write_mesh
 from morphlib.output.picker import math_js, mirror_name, pair_residuals, similarity_fit
 from morphlib.synthetic import icosphere, random_rotation
 

@@ -13,8 +13,8 @@ from morphlib.foreign.morph import morph_foreign
 from morphlib.online.morph import morph, morph_pair
 from morphlib.geometry.align import (align_database, interpolate_similarity, inverse_rigid, rigid_matrix, rotation_angle,
                             split_similarity, transform_points)
-from morphlib.io.database import MeshDatabase
 from morphlib.errors import MorphlibError
+from morphlib.io.database import MeshDatabase
 from morphlib.io.meshfiles import read_mesh, write_mesh
 from morphlib.synthetic import bent_cylinder_database, random_rotation
 

@@ -7,17 +7,16 @@ import numpy as np
 import pytest
 
 from morphlib import defaults
-from morphlib.foreign.morph import morph_foreign
-from morphlib.offline.prepare import content_hash, prepare
-from morphlib.online.morph import morph
-
-from morphlib.io import results
 from morphlib.cli import main
-from morphlib.io.database import load_database
 from morphlib.errors import MorphlibError
-from morphlib.online.interpolate import PairInterpolator, arap_interpolate_pair
-from morphlib.synthetic import bent_cylinder_database
+from morphlib.foreign.morph import morph_foreign
+from morphlib.io import results
+from morphlib.io.database import load_database
+from morphlib.offline.prepare import content_hash, prepare
 from morphlib.offline.upsample import pair_tiles, upsample_database
+from morphlib.online.interpolate import PairInterpolator, arap_interpolate_pair
+from morphlib.online.morph import morph
+from morphlib.synthetic import bent_cylinder_database
 
 
 # ------------------------------------------------------------------------------ pair interpolation

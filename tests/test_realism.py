@@ -5,15 +5,14 @@ import numpy as np
 import pytest
 
 from morphlib import synthetic
+from morphlib.evaluation import realism
+from morphlib.geometry.align import place_chain, procrustes
 from morphlib.offline.prepare import variant_space_db, variant_spaces
+from morphlib.offline.shape_space import neighbourhood_shapes
+from morphlib.online.interpolate import ReferenceGuidedInterpolator, reference_weights
 from morphlib.online.morph import interpolate, morph
 from morphlib.online.plan import find_path, rigid_references
 from morphlib.online.variants import PATH_VARIANTS, variant_options, variant_spec
-
-from morphlib.evaluation import realism
-from morphlib.geometry.align import place_chain, procrustes
-from morphlib.online.interpolate import ReferenceGuidedInterpolator, reference_weights
-from morphlib.offline.shape_space import neighbourhood_shapes
 
 
 @pytest.fixture(scope="module")

@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from morphlib.geometry.align import similarity_transform
 from morphlib.errors import LandmarkError, MeshTopologyError, MorphlibError, RegistrationError
-from morphlib.geometry.meshing import isotropic_remesh
 from morphlib.foreign.landmarks import read_landmarks, validate_landmarks
 from morphlib.foreign.remesh import mesh_topology, remesh_to_template
+from morphlib.geometry.align import similarity_transform
+from morphlib.geometry.meshing import isotropic_remesh
 from morphlib.synthetic import bent_cylinder_database, icosphere, random_rotation, unit_cube
 
 
@@ -234,8 +234,8 @@ def test_closest_pose_by_landmarks_picks_the_matching_pose():
 def test_flip_repair_unfolds_folded_faces_on_the_surface():
     """A few vertices of a sphere remeshing pushed across their 1-ring (folded faces, still on
     the sphere) come out of the local flip repair with no flipped face, on the surface."""
-    from morphlib.foreign.correspondence import CompatibleClosestPoints
     from morphlib.evaluation.metrics import self_intersections
+    from morphlib.foreign.correspondence import CompatibleClosestPoints
     from morphlib.foreign.remesh import CorrespondenceRemesher, _closest_points, faces_against_surface
 
     V, F = icosphere(3)
@@ -259,8 +259,8 @@ def test_flip_repair_unfolds_folded_faces_on_the_surface():
 def test_flipped_faces_on_an_edge_use_the_pseudo_normal():
     """A face above an edge of a cube (its centroid's closest point on the edge) is judged by the
     edge's pseudo-normal, not by whichever of the two cube faces the search returns."""
-    from morphlib.geometry.mesh import face_normals
     from morphlib.foreign.remesh import faces_against_surface
+    from morphlib.geometry.mesh import face_normals
 
     V, F = unit_cube()
     lo, hi = V.min(0), V.max(0)

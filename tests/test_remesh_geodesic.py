@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from morphlib.foreign.correspondence import CompatibleClosestPoints, GeodesicConsistency, landmark_geodesics
-from morphlib.geometry.mesh import vertex_normals
 from morphlib.foreign.remesh import CorrespondenceRemesher, _closest_points, remesh_to_template
+from morphlib.geometry.mesh import vertex_normals
 from morphlib.synthetic import cylinder, rotation_matrix
 
 N_AROUND, N_ALONG = 12, 30

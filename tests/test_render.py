@@ -5,9 +5,8 @@ import pytest
 from PIL import Image
 
 from morphlib import synthetic
-
-from morphlib.output import render
 from morphlib.errors import MorphlibError
+from morphlib.output import render
 from tests.conftest import real_dataset
 
 WHITE = (255, 255, 255)

@@ -5,14 +5,14 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from morphlib.offline.prepare import ShapeSpaceDatabase, scalable_spaces, variant_spaces
-from morphlib.online.plan import find_path
-from morphlib.online.variants import variant_options
+from morphlib.errors import MorphlibError
 from morphlib.geometry.align import align_database
 from morphlib.offline.distance import distance_matrix
-from morphlib.errors import MorphlibError
-from morphlib.solvers.graph import dijkstra_dense, dijkstra_sparse
+from morphlib.offline.prepare import ShapeSpaceDatabase, scalable_spaces, variant_spaces
 from morphlib.online.path import ReferencePathFinder, SparseReferencePathFinder
+from morphlib.online.plan import find_path
+from morphlib.online.variants import variant_options
+from morphlib.solvers.graph import dijkstra_dense, dijkstra_sparse
 from morphlib.offline.scalable import (align_chunked, connect_components, exact_sq_distances, knn_graph, knn_recall,
                                prepare_scalable, randomized_pca, reduced_candidates, rerank)
 from morphlib.offline.shape_space import cluster_shapes, sparse_affinity_propagation

@@ -7,10 +7,10 @@ from morphlib.solvers.arap import ARAP_WEIGHT_CLAMP
 from morphlib.evaluation.baselines import (ARAPInterpolator, LinearInterpolator, PoissonInterpolator,
                                 SpacetimeInterpolator, make_interpolator)
 from morphlib.errors import MorphlibError
+from morphlib.evaluation.metrics import DistortionMetrics
+from morphlib.geometry.mesh import edge_weights, edges
 from morphlib.solvers.factorization import SparseCholesky
 from morphlib.solvers.fit import relative_closeness_scale
-from morphlib.geometry.mesh import edge_weights, edges
-from morphlib.evaluation.metrics import DistortionMetrics
 from morphlib.solvers.rotations import best_rotations
 from morphlib.synthetic import bent_cylinder_database, cylinder, icosphere, rotation_matrix
 
@@ -297,8 +297,8 @@ def test_compiled_kernels_match_the_numpy_operators(bend):
 
 # --------------------------------------------------------------------------- shared Poisson start
 def test_baselines_of_one_pair_share_the_poisson_frames(bend, monkeypatch):
-    from morphlib.evaluation.baselines.run import baseline, baselines
     from morphlib.evaluation.baselines._common import MemoizedFrames
+    from morphlib.evaluation.baselines.run import baseline, baselines
 
     V, W, F = bend
     methods = ["linear", "poisson", "arap", "spacetime"]

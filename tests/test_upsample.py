@@ -8,8 +8,8 @@ import pytest
 
 from morphlib.errors import MorphlibError
 from morphlib.offline.shape_space import affinity_propagation, cluster_shapes, squared_distances
-from morphlib.synthetic import bent_cylinder_database
 from morphlib.offline.upsample import upsample_database, upsampled_count
+from morphlib.synthetic import bent_cylinder_database
 
 
 def linear(V0, V1, F, t):
@@ -83,8 +83,8 @@ def test_compiled_affinity_propagation_is_scikit_learns(N, damping, quantile, mo
     # iteration count, through affinity_propagation's compiled branch
     from sklearn.cluster import AffinityPropagation
 
-    import morphlib.offline.shape_space as shape_space
     from morphlib.solvers import kernels
+    import morphlib.offline.shape_space as shape_space
 
     if not kernels.AVAILABLE:
         pytest.skip("numba is not installed")

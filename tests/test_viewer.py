@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from morphlib.errors import MorphlibError
-from morphlib.synthetic import icosphere
 from morphlib.output.viewer import LEVELS, MAX_REFERENCES, Quantiser, intersection_masks, viewer_figure, write_viewer
+from morphlib.synthetic import icosphere
 
 pytest.importorskip("plotly")
 

@@ -104,8 +104,8 @@ def test_whole_workflow_end_to_end_on_a_tiny_database(tmp_path):
     # The CLI runs the same orchestration: its frames are the workflow's (aligned frame) placed by
     # the same function, the motion from the source's alignment undone to the target's
     # (keyframes, the default), or all moved by the inverse of the source's alignment (source).
-    from morphlib.geometry.align import inverse_rigid
     from morphlib.cli import main
+    from morphlib.geometry.align import inverse_rigid
     from morphlib.online.placement import place_keyframes
 
     cli_frames = {}

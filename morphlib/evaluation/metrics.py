@@ -125,8 +125,8 @@ class DistortionMetrics:
 
     def _prepare_edges(self):
         """The edges, their cotangent weights and rest vectors (on the first edge metric)."""
-        from morphlib.solvers import kernels
         from morphlib.geometry.mesh import edge_weights
+        from morphlib.solvers import kernels
 
         if hasattr(self, "E"):
             return

@@ -272,9 +272,8 @@ def run_pairs(vertices, F, pairs, heldout, methods, n_frames=9, say=print, ratio
     """
     import pandas as pd
 
-    from morphlib.geometry.mesh import bounding_box_diagonal
-
     from morphlib.evaluation.metrics import ShapePool
+    from morphlib.geometry.mesh import bounding_box_diagonal
 
     heldout = heldout if isinstance(heldout, ShapePool) else ShapePool(heldout)  # shared by every pair
     rows = []
@@ -696,9 +695,9 @@ class ProtocolRunner:
         ``n_references``, ``reversed``, ``seconds``), without the ratios (:func:`add_protocol_ratios`)."""
         import pandas as pd
 
-        from morphlib.offline.prepare import variant_spaces
-        from morphlib.geometry.mesh import bounding_box_diagonal
         from morphlib.evaluation.metrics import ShapePool, normalised_roughness
+        from morphlib.geometry.mesh import bounding_box_diagonal
+        from morphlib.offline.prepare import variant_spaces
 
         setup = self.setup(kind)
         motion = kind in MOTION_PROTOCOLS

@@ -122,9 +122,9 @@ def remesh_inputs(templates, F, inputs, landmarks, template=0, say=print, names=
         and ``to_input`` (4, 4): the similarity taking the remeshed input back onto the input's
         own scale and placement, ``[V_input, 1]^T ≈ to_input @ [remeshed, 1]^T``.
     """
-    from morphlib.geometry.align import procrustes, similarity_transform
     from morphlib.foreign.remesh import CorrespondenceRemesher, remeshing_quality
     from morphlib.foreign.transfer import DeformationTransfer
+    from morphlib.geometry.align import procrustes, similarity_transform
 
     names = names or [f"input mesh {k + 1}" for k in range(len(inputs))]
     remeshers = {}

@@ -5,7 +5,6 @@ each reference transferred onto the input [SP04], then the guided interpolation.
 from dataclasses import dataclass, field
 import numpy as np
 from morphlib import defaults
-
 from morphlib.errors import MorphlibError
 from morphlib.evaluation.baselines.run import baseline
 from morphlib.foreign.inputs import fit_inputs, remesh_inputs
@@ -57,9 +56,9 @@ def transfer_references(space_db, remeshed, fitted, F, path_options=None, transf
     -------
     TransferredReferences
     """
+    from morphlib.foreign.transfer import DeformationTransfer
     from morphlib.geometry.align import rigid_align
     from morphlib.offline.distance import pairwise_sq_distance
-    from morphlib.foreign.transfer import DeformationTransfer
 
     N_s, N_t = remeshed
     S_s, S_t = fitted
@@ -115,10 +114,10 @@ def morph_foreign(database, source, target, landmarks=None, target_landmarks=Non
     summary : dict
         JSON-ready description (closest models, remeshing quality, transfer sides) and ``faces``.
     """
-    from morphlib.geometry.align import align_database, inverse_rigid, procrustes, rigid_align
     from morphlib.errors import LandmarkError
-    from morphlib.io.meshfiles import MESH_SUFFIXES, read_mesh
     from morphlib.foreign.landmarks import read_landmarks
+    from morphlib.geometry.align import align_database, inverse_rigid, procrustes, rigid_align
+    from morphlib.io.meshfiles import MESH_SUFFIXES, read_mesh
 
     check_method(method)
     check_frames(n_frames)

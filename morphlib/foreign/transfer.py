@@ -33,8 +33,8 @@ import scipy.sparse as sp
 
 from morphlib import defaults
 from morphlib.errors import MorphlibError, TransferError
-from morphlib.geometry.mesh import as_mesh_arrays, face_areas
 from morphlib.geometry.gradients import face_frames, gradient_operator
+from morphlib.geometry.mesh import as_mesh_arrays, face_areas
 
 
 

@@ -384,8 +384,8 @@ def load_spaces(path, mmap=False):
     if "graph_data" in arrays:
         import scipy.sparse as sp
 
-        from morphlib.online.path import SparseReferencePathFinder
         from morphlib.offline.scalable import Reduction
+        from morphlib.online.path import SparseReferencePathFinder
 
         space_db.graph = sp.csr_matrix((np.asarray(arrays["graph_data"]), np.asarray(arrays["graph_indices"]),
                                         np.asarray(arrays["graph_indptr"])), shape=tuple(arrays["graph_shape"]))

@@ -303,9 +303,9 @@ def scalable_spaces(vertices, variant=defaults.PATH_VARIANT, k=10, n_candidates=
         ``upsample_labels`` as :func:`upsample` gives them; ``graph`` (M, M) set, its finder holding
         the reduction (none on a complete graph).
     """
-    from morphlib.online.path import SparseReferencePathFinder
     from morphlib.offline.scalable import COMPLETE_GRAPH_MAX, align_chunked, prepare_scalable
     from morphlib.offline.upsample import original_provenance
+    from morphlib.online.path import SparseReferencePathFinder
 
     spec = variant_spec(variant)
     start = time.perf_counter()

@@ -29,8 +29,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from morphlib.geometry.align import kabsch_rotations
 from morphlib.errors import MorphlibError
+from morphlib.geometry.align import kabsch_rotations
 
 
 def _as_rows(vertices):

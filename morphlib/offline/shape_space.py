@@ -10,9 +10,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from morphlib import defaults
-
-from morphlib.solvers import kernels
 from morphlib.errors import MorphlibError
+from morphlib.solvers import kernels
 
 
 @dataclass
@@ -455,14 +454,8 @@ def sparse_affinity_propagation(graph, preference=None, damping=None, max_iter=A
         Filled with ``converged`` (bool), ``n_iter``, ``unstable`` (models whose decision changed
         within the last window), ``damping``.
 
-    Returns
-    -------
-    ShapeSpaces
-
-    Raises
-    ------
-    MorphlibError
-        When the messages do not converge (and ``fallback`` is False).
+    Returns a :class:`ShapeSpaces`; raises MorphlibError when the messages do not converge (and
+    ``fallback`` is False).
     """
     import scipy.sparse as sp
     from scipy.sparse.csgraph import dijkstra

@@ -15,8 +15,8 @@ import numpy as np
 
 from morphlib import defaults
 from morphlib.errors import MorphlibError
-from morphlib.progress import progress
 from morphlib.offline.shape_space import ShapeSpaces, cluster_shapes, squared_distances
+from morphlib.progress import progress
 
 
 @dataclass

@@ -153,9 +153,8 @@ def follow_references(route, pool, spacing, source, target, radius=FOLLOW_DEFAUL
     -------
     FollowedReferences
     """
-    from morphlib.geometry.align import procrustes
-
     from morphlib.evaluation.metrics import nearest_distance
+    from morphlib.geometry.align import procrustes
 
     source = np.asarray(source, dtype=np.float64)
     target = np.asarray(target, dtype=np.float64)

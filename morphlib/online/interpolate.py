@@ -28,11 +28,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from morphlib import defaults
-
-from morphlib.solvers import kernels
-from morphlib.solvers.arap import ARAP_WEIGHT_CLAMP, ARAPSystem, rms_displacement
 from morphlib.errors import MorphlibError
 from morphlib.geometry.operators import ReferenceOperators
+from morphlib.solvers import kernels
+from morphlib.solvers.arap import ARAP_WEIGHT_CLAMP, ARAPSystem, rms_displacement
 from morphlib.solvers.rotations import ROTATION_TOL, best_rotations_stacked, refine_rotations_stacked
 
 #: references whose normalised weight is below this are skipped (and the rest renormalised)

@@ -14,7 +14,6 @@ Every step works in the aligned database frame (:mod:`morphlib.online.placement`
 import time
 import numpy as np
 from morphlib import defaults
-
 from morphlib.evaluation.baselines.run import baseline
 from morphlib.offline.prepare import kept_models, variant_spaces
 from morphlib.online.placement import check_placement, place_in_source_frame, place_result

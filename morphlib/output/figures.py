@@ -11,10 +11,10 @@ import os
 
 import numpy as np
 
-from morphlib.output import render
-from morphlib.offline.distance import rank_fit, rank_function
 from morphlib.errors import MorphlibError
 from morphlib.io.meshfiles import atomic_output
+from morphlib.offline.distance import rank_fit, rank_function
+from morphlib.output import render
 
 __all__ = [
     "column_indices",
@@ -383,16 +383,10 @@ def save_morph_gif(frames, F, path, fps=10, size=(320, 320), azimuth=30.0, eleva
                    up="y", camera=None, supersample=2, **render_kw):
     """An animated GIF of a morph sequence, one camera for all frames.
 
-    Parameters
-    ----------
-    frames : (K, n, 3) array
-    F : (m, 3) array
-    path : str
-    fps : float
-
-    Returns
-    -------
-    path : str
+    ``frames (K, n, 3)`` with faces ``F (m, 3)`` at ``fps`` frames per second, written atomically
+    to ``path`` (:func:`morphlib.output.render.save_gif`); the camera frames all of them (unless a
+    :class:`morphlib.output.render.Camera` is given) and ``render_kw`` go to the renderer. Returns
+    ``path``.
     """
     frames = _stack(frames, "frames")
     cam = _camera([frames], camera, azimuth, elevation, up)

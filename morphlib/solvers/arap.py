@@ -24,8 +24,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from morphlib.errors import MorphlibError
-from morphlib.solvers.factorization import SparseCholesky
 from morphlib.geometry.mesh import edge_difference_operator, edge_weights
+from morphlib.solvers.factorization import SparseCholesky
 
 #: default lower bound on cotangent weights inside the ARAP system (see :class:`ARAPSystem`)
 ARAP_WEIGHT_CLAMP = 1e-3

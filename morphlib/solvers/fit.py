@@ -13,9 +13,9 @@ by local/global iterations (rotations: :mod:`morphlib.solvers.rotations`, system
 import numpy as np
 
 from morphlib import defaults
-from morphlib.solvers.arap import ARAP_WEIGHT_CLAMP, ARAPSystem, rms_displacement
 from morphlib.errors import MorphlibError
 from morphlib.geometry.operators import ReferenceOperators
+from morphlib.solvers.arap import ARAP_WEIGHT_CLAMP, ARAPSystem, rms_displacement
 from morphlib.solvers.rotations import best_rotations_stacked, refine_rotations_stacked
 
 

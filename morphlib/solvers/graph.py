@@ -31,10 +31,7 @@ def dijkstra_dense(W, source, target):
     """
     W = np.asarray(W, dtype=np.float64)
     V = len(W)
-    if W.shape != (V, V):
-        raise MorphlibError(f"dijkstra: weight matrix must be square, got {W.shape}")
-    if np.any(W < 0):
-        raise MorphlibError("dijkstra: negative edge weight")
+    _check_costs(W.shape, W, "weight")
     dist = np.full(V, np.inf)
     prev = np.full(V, -1, dtype=np.int64)
     done = np.zeros(V, dtype=bool)
@@ -50,12 +47,7 @@ def dijkstra_dense(W, source, target):
         better = (~done) & (cand < dist)
         dist[better] = cand[better]
         prev[better] = u
-    if not np.isfinite(dist[target]):
-        raise MorphlibError("dijkstra: target not reachable")
-    path = [int(target)]
-    while path[-1] != source:
-        path.append(int(prev[path[-1]]))
-    return path[::-1], float(dist[target])
+    return _path_back(prev, dist, source, target)
 
 
 def dijkstra_sparse(C, source, target):
@@ -70,23 +62,32 @@ def dijkstra_sparse(C, source, target):
 
     Returns
     -------
-    path : list of int
-        Node sequence from ``source`` to ``target``.
-    length : float
-        Sum of its edge costs.
+    path, length
+        As :func:`dijkstra_dense` (``length``: the sum of the edge costs).
     """
     import scipy.sparse as sp
     from scipy.sparse.csgraph import dijkstra
 
     C = sp.csr_matrix(C)
     V = C.shape[0]
-    if C.shape != (V, V):
-        raise MorphlibError(f"dijkstra: cost matrix must be square, got {C.shape}")
-    if C.nnz and np.any(C.data < 0):
-        raise MorphlibError("dijkstra: negative edge weight")
+    _check_costs(C.shape, C.data, "cost")
     if not (0 <= source < V and 0 <= target < V):
         raise MorphlibError(f"dijkstra: source {source} or target {target} is not a node (0..{V - 1})")
     dist, prev = dijkstra(C, directed=True, indices=int(source), return_predecessors=True)
+    return _path_back(prev, dist, source, target)
+
+
+def _check_costs(shape, values, what):
+    """A square matrix of non-negative edge costs, or MorphlibError."""
+    if len(shape) != 2 or shape[0] != shape[1]:
+        raise MorphlibError(f"dijkstra: {what} matrix must be square, got {shape}")
+    if np.size(values) and np.any(np.asarray(values) < 0):
+        raise MorphlibError("dijkstra: negative edge weight")
+
+
+def _path_back(prev, dist, source, target):
+    """The node sequence ``source`` ... ``target`` of a predecessor array ``prev (V,)`` and its
+    length ``dist[target]``; MorphlibError when the target was not reached."""
     if not np.isfinite(dist[target]):
         raise MorphlibError("dijkstra: target not reachable")
     path = [int(target)]

@@ -27,10 +27,9 @@ def build_database(source, output):
 
 def align_database(source, output, reference=0):
     """Rigidly align every model to model ``reference`` (Procrustes, no scale, no reflection)."""
+    from morphlib.errors import MorphlibError
     from morphlib.geometry.align import align_database as align, align_to
     from morphlib.io.database import MeshDatabase, load_database
-
-    from morphlib.errors import MorphlibError
 
     database = load_database(source)
     if not 0 <= int(reference) < database.n_models:

@@ -25,9 +25,9 @@ from morphlib.stages.common import log
 def resolve_experiments(aligned, distances, output, spec, evaluation, realism=None):
     """Resolve every experiment of a dataset to model indices (and, when ``realism`` options are
     given and the dataset lists the protocol, the realism pairs); write them as JSON."""
-    from morphlib.io.database import load_database
     from morphlib.evaluation.experiments import resolve_experiments as resolve
     from morphlib.evaluation.realism import protocol
+    from morphlib.io.database import load_database
 
     database = load_database(aligned, validate=False)
     dbar = results.load_distances(distances)

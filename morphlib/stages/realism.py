@@ -2,13 +2,11 @@
 
 import numpy as np
 
+from morphlib.errors import MorphlibError
+from morphlib.evaluation import realism
+from morphlib.io import results
 from morphlib.offline.prepare import variant_space_db
 from morphlib.online.variants import PATH_VARIANTS, split_path_config
-
-from morphlib.evaluation import realism
-
-from morphlib.io import results
-from morphlib.errors import MorphlibError
 from morphlib.stages.common import log
 
 

@@ -28,8 +28,8 @@ pytestmark = [
 
 def synthetic_page(path):
     """Four methods bending a sphere differently, with faces marked as self-intersecting in some frames."""
-    from morphlib.synthetic import icosphere
     from morphlib.output.viewer import write_viewer
+    from morphlib.synthetic import icosphere
 
     V, F = icosphere(3)
     K = 12

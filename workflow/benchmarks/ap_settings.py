@@ -83,10 +83,10 @@ def main(argv=None):
     import pandas as pd
 
     from morphlib import defaults
-    from morphlib.offline.prepare import cluster, upsample
     from morphlib.offline.distance import distance_matrix
-    from morphlib.stages.report import PAPER_TABLE1
+    from morphlib.offline.prepare import cluster, upsample
     from morphlib.offline.upsample import upsampled_count
+    from morphlib.stages.report import PAPER_TABLE1
 
     rows, real = [], []
     for spec in args.datasets:

@@ -11,7 +11,6 @@ geometric method of the pair.
 """
 
 import argparse
-import sys
 import time
 from pathlib import Path
 
@@ -33,11 +32,8 @@ def main(argv=None):
     import pandas as pd
 
     from morphlib.evaluation import realism
-
     from morphlib.io import results
-
-    def say(message):
-        print(message, file=sys.stderr, flush=True)
+    from morphlib.progress import say
 
     runner = realism.ProtocolRunner.from_catalogue(args.dataset, args.config, n_frames=args.frames,
                                                    per_class=args.per_class, count=args.pairs,

@@ -54,8 +54,8 @@ def upsampling_rows(database, mesh, workers):
     interpolation with its own factorisation per pair."""
     from morphlib.geometry.align import align_database
     from morphlib.io.database import load_database
-    from morphlib.online.interpolate import arap_interpolate_pair
     from morphlib.offline.upsample import upsample_database
+    from morphlib.online.interpolate import arap_interpolate_pair
 
     db = load_database(database)
     aligned = align_database(db.vertices)[0]

@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from morphlib.io.meshfiles import read_mesh, write_mesh
 from morphlib.io.library import library_read
+from morphlib.io.meshfiles import read_mesh, write_mesh
 
 DEFAULT = Path(__file__).resolve().parents[3] / "shared/datasets/vlasic_samba/vlasic_samba.npz"
 

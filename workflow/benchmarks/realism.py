@@ -15,7 +15,6 @@ takes the spaces from the scalable preparation (:func:`morphlib.offline.prepare.
 
 import argparse
 import json
-import sys
 import time
 
 
@@ -42,17 +41,13 @@ def main(argv=None):
 
     import numpy as np
 
-    from morphlib.offline.prepare import scalable_spaces, variant_spaces
-
     from morphlib.evaluation import realism
-
-    from morphlib.io import results
     from morphlib.geometry.align import align_database
+    from morphlib.io import results
     from morphlib.io.database import load_database
     from morphlib.offline.distance import distance_matrix
-
-    def say(message):
-        print(message, file=sys.stderr, flush=True)
+    from morphlib.offline.prepare import scalable_spaces, variant_spaces
+    from morphlib.progress import say
 
     database = load_database(args.database)
     aligned, _, _ = align_database(database.vertices)

@@ -19,7 +19,6 @@ library: it works on vertex positions and does not keep the frames rigid.
 """
 
 import argparse
-import sys
 
 
 def smooth_in_time(Y, lam):
@@ -55,19 +54,15 @@ def main(argv=None):
     import numpy as np
     import pandas as pd
 
-    from morphlib.offline.prepare import variant_space_db, variant_spaces
-
     from morphlib.evaluation import realism
-
-    from morphlib.io import results
+    from morphlib.evaluation.metrics import ShapePool, align_consecutive, normalised_roughness
     from morphlib.geometry.align import align_database
+    from morphlib.geometry.mesh import bounding_box_diagonal
+    from morphlib.io import results
     from morphlib.io.database import load_database
     from morphlib.offline.distance import distance_matrix
-    from morphlib.geometry.mesh import bounding_box_diagonal
-    from morphlib.evaluation.metrics import ShapePool, align_consecutive, normalised_roughness
-
-    def say(message):
-        print(message, file=sys.stderr, flush=True)
+    from morphlib.offline.prepare import variant_space_db, variant_spaces
+    from morphlib.progress import say
 
     database = load_database(args.database)
     V, _, _ = align_database(database.vertices)

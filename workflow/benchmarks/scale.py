@@ -90,16 +90,16 @@ def run_one(n_models, folder, args):
     """Every stage on one size (run in its own process): list of CSV rows."""
     import numpy as np
 
-    from morphlib.offline.prepare import ShapeSpaceDatabase
-    from morphlib.online.morph import interpolate
-    from morphlib.online.plan import find_path, variant_references
-    from morphlib.online.variants import variant_options
     from morphlib.errors import MorphlibError
-    from morphlib.online.path import SparseReferencePathFinder
-    from morphlib.procedural.generate import default_experiments
+    from morphlib.offline.prepare import ShapeSpaceDatabase
     from morphlib.offline.scalable import knn_recall, prepare_scalable, sampled_median_sq_distance
     from morphlib.offline.shape_space import sparse_affinity_propagation
     from morphlib.offline.upsample import original_provenance
+    from morphlib.online.morph import interpolate
+    from morphlib.online.path import SparseReferencePathFinder
+    from morphlib.online.plan import find_path, variant_references
+    from morphlib.online.variants import variant_options
+    from morphlib.procedural.generate import default_experiments
 
     folder = Path(folder)
     vertices = np.load(folder / "vertices.npy", mmap_mode="r")
@@ -235,18 +235,14 @@ def quality(args):
     import yaml
     from sklearn.metrics import adjusted_rand_score
 
-    from morphlib.offline.prepare import ShapeSpaceDatabase, scalable_spaces, variant_spaces
-
     from morphlib.evaluation import realism
-
-    from morphlib.io import results
     from morphlib.geometry.align import align_database
+    from morphlib.io import results
     from morphlib.io.database import load_database
     from morphlib.offline.distance import distance_matrix
+    from morphlib.offline.prepare import ShapeSpaceDatabase, scalable_spaces, variant_spaces
     from morphlib.offline.scalable import prepare_scalable
-
-    def say(message):
-        print(message, file=sys.stderr, flush=True)
+    from morphlib.progress import say
 
     root = Path(__file__).resolve().parents[2]
     config = yaml.safe_load((root / "config" / "config.yaml").read_text())

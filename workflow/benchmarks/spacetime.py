@@ -22,10 +22,10 @@ import time
 
 import numpy as np
 
-from morphlib.geometry.align import align_database
 from morphlib.evaluation.baselines.spacetime import SpacetimeInterpolator
-from morphlib.io.database import load_database
 from morphlib.evaluation.realism import sequence_pairs
+from morphlib.geometry.align import align_database
+from morphlib.io.database import load_database
 
 
 def load_module(path):

@@ -32,9 +32,9 @@ import numpy as np
 import scipy.sparse as sp
 
 from morphlib import synthetic
+from morphlib.online.interpolate import ReferenceGuidedInterpolator
 from morphlib.solvers.arap import ARAPSystem
 from morphlib.solvers.factorization import SparseCholesky
-from morphlib.online.interpolate import ReferenceGuidedInterpolator
 
 COLUMNS = ["step", "mesh", "vertices", "ours_s", "peer", "peer_s", "ratio"]
 

@@ -11,11 +11,11 @@ source and ``frame(1)`` the aligned target (``.target``).
 
 import numpy as np
 
+from morphlib.errors import MorphlibError
 from morphlib.evaluation.baselines.arap import ARAPInterpolator, arap_interpolate
 from morphlib.evaluation.baselines.linear import LinearInterpolator, linear_interpolate
 from morphlib.evaluation.baselines.poisson import PoissonInterpolator, poisson_interpolate
 from morphlib.evaluation.baselines.spacetime import SpacetimeInterpolator, spacetime_interpolate
-from morphlib.errors import MorphlibError
 
 METHODS = {
     "linear": LinearInterpolator,

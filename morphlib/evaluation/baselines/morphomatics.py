@@ -18,8 +18,8 @@ import time
 
 import numpy as np
 
-from morphlib.evaluation.baselines._common import PairInterpolator
 from morphlib.errors import MorphlibError
+from morphlib.evaluation.baselines._common import PairInterpolator
 
 #: shape-space class of each method
 SPACES = {"morphomatics-dcm": "DifferentialCoords", "morphomatics-fcm": "FundamentalCoords"}

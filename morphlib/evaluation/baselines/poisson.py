@@ -17,11 +17,11 @@ import scipy.sparse as sp
 import scipy.sparse.csgraph as csgraph
 from scipy.spatial.transform import Rotation
 
-from morphlib.evaluation.baselines._common import PairInterpolator
 from morphlib.errors import MorphlibError
-from morphlib.solvers.factorization import SparseCholesky
-from morphlib.geometry.mesh import _unique_pairs, face_areas
+from morphlib.evaluation.baselines._common import PairInterpolator
 from morphlib.geometry.gradients import face_frames, gradient_operator
+from morphlib.geometry.mesh import _unique_pairs, face_areas
+from morphlib.solvers.factorization import SparseCholesky
 
 
 def deformation_gradients(V0, V1, F, degenerate=None):

@@ -65,11 +65,11 @@ quantities with sparse products.
 import numpy as np
 import scipy.sparse as sp
 
-from morphlib.solvers import kernels
-from morphlib.solvers.arap import ARAP_WEIGHT_CLAMP, ARAPSystem
+from morphlib.errors import MorphlibError
 from morphlib.evaluation.baselines._common import PairInterpolator
 from morphlib.evaluation.baselines.poisson import start_interpolator
-from morphlib.errors import MorphlibError
+from morphlib.solvers import kernels
+from morphlib.solvers.arap import ARAP_WEIGHT_CLAMP, ARAPSystem
 from morphlib.solvers.fit import relative_closeness_scale
 from morphlib.solvers.rotations import ROTATION_TOL, best_rotations_stacked, refine_rotations_stacked
 
