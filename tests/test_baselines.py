@@ -8,7 +8,7 @@ from morphlib.evaluation.baselines import (LinearInterpolator, PoissonInterpolat
 from morphlib.evaluation.baselines.poisson import (consistent_rotation_logs, deformation_gradients,
                                         face_adjacency, polar_decomposition)
 from morphlib.errors import MorphlibError
-from morphlib.evaluation.metrics import DistortionMetrics
+from morphlib.evaluation.distortion import DistortionMetrics
 from morphlib.geometry.gradients import gradient_operator
 from morphlib.geometry.mesh import face_normals
 from morphlib.synthetic import (cylinder, icosphere, random_rotation, rotation_matrix,

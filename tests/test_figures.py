@@ -141,27 +141,27 @@ def test_comparison_searches_intersections_only_in_frames_the_metrics_count(tmp_
     from morphlib.evaluation.experiments import Experiment
     from morphlib.io import results
     from morphlib.stages.evaluate import plot_experiment
-    import morphlib.evaluation.metrics
+    import morphlib.evaluation.intersections
 
     V, F = synthetic.icosphere(2)
     frames = np.stack([V * (1.0 + 0.05 * k) for k in range(6)])
     frames[3, :40] *= -0.2  # pushes a patch through the sphere: intersections in frame 3 only
     morph = tmp_path / "m.npz"
     results.save_morph(morph, frames, F, np.linspace(0, 1, 6))
-    counts = [morphlib.evaluation.metrics.self_intersections(X, F) for X in frames]
+    counts = [morphlib.evaluation.intersections.self_intersections(X, F) for X in frames]
     assert counts[3] > 0 and counts.count(0) == 5
     table = tmp_path / "m.frames.tsv"
     results.save_table(table, pd.DataFrame({"frame": range(6), "self_intersections": counts}))
     experiments = tmp_path / "e.json"
     results.save_experiments(experiments, {"x": Experiment("x", "showcase", 0, 1)}, ["a", "b"])
     searched = []
-    real = morphlib.evaluation.metrics.self_intersecting_faces
+    real = morphlib.evaluation.intersections.self_intersecting_faces
 
     def spy(X, G, **kw):
         searched.append(X.copy())
         return real(X, G, **kw)
 
-    monkeypatch.setattr(morphlib.evaluation.metrics, "self_intersecting_faces", spy)
+    monkeypatch.setattr(morphlib.evaluation.intersections, "self_intersecting_faces", spy)
     out = {}
     for name, tables in (("all", None), ("counted", [table])):
         searched.clear()

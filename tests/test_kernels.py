@@ -6,6 +6,7 @@ import pytest
 from morphlib import synthetic
 from morphlib.geometry.operators import ReferenceOperators
 from morphlib.solvers.arap import ARAPSystem
+from morphlib.solvers.kernels import local_step as local_step_kernels
 from morphlib.solvers.rotations import best_rotations_stacked
 
 kernels = pytest.importorskip("morphlib.solvers.kernels")
@@ -19,11 +20,15 @@ def test_numba_is_imported_on_the_first_kernel_use_not_with_the_modules():
 
     code = ("import sys\n"
             "import morphlib.solvers.kernels, morphlib.solvers.rotations, morphlib.evaluation.metrics, morphlib.output.render, morphlib.geometry.align\n"
+            "import morphlib.solvers.kernels.local_step, morphlib.solvers.kernels.spacetime\n"
+            "import morphlib.solvers.kernels.intersections, morphlib.solvers.kernels.clustering\n"
+            "import morphlib.evaluation.intersections, morphlib.evaluation.distortion\n"
+            "import morphlib.evaluation.protocols, morphlib.offline.shape_space\n"
             "import morphlib.online.interpolate, morphlib.evaluation.baselines.spacetime, morphlib.online.morph\n"
             "assert 'numba' not in sys.modules, 'numba imported with the modules'\n"
-            "kernel = morphlib.solvers.kernels.covariances\n"
+            "kernel = morphlib.solvers.kernels.local_step.covariances\n"
             "assert 'numba' in sys.modules and hasattr(kernel, 'py_func')\n"
-            "assert morphlib.solvers.kernels.spacetime_gradient.py_func.__qualname__ == 'spacetime_gradient'\n")
+            "assert morphlib.solvers.kernels.spacetime.spacetime_gradient.py_func.__qualname__ == 'spacetime_gradient'\n")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
 
@@ -52,7 +57,7 @@ def test_covariances_match_sparse_operator(setting):
     refs, system, ring, X = setting
     ops = ReferenceOperators(system, refs[1])
     P = np.empty((3, system.n, 3))
-    kernels.covariances(*ring[:2], kernels.weighted_rest_edges(*ring, refs[1]), X, P)
+    local_step_kernels.covariances(*ring[:2], kernels.weighted_rest_edges(*ring, refs[1]), X, P)
     np.testing.assert_allclose(P, ops.covariance(X, 0), atol=1e-13)
 
 
@@ -62,7 +67,7 @@ def test_rotation_rhs_matches_sparse_operator(setting):
     P = ops.covariance(X, 0)
     T = np.ascontiguousarray(best_rotations_stacked(P).transpose(2, 1, 0))
     b = np.full((system.n, 3), 0.5)
-    kernels.add_rotation_rhs(*ring[:2], kernels.weighted_rest_edges(*ring, refs[1]), T, 0.3, b)
+    local_step_kernels.add_rotation_rhs(*ring[:2], kernels.weighted_rest_edges(*ring, refs[1]), T, 0.3, b)
     np.testing.assert_allclose(b, 0.5 + 0.3 * ops.rotation_rhs_one(T, 0), atol=1e-12)
 
 
@@ -83,7 +88,7 @@ def test_refine_rotations_reaches_the_svd_optimum():
     R_exact = exact.transpose(1, 2, 0)  # [r, a, c] = R_r[a, c]
     T = np.ascontiguousarray(np.matmul(Q, R_exact).transpose(2, 0, 1))
     ok = np.empty(M, dtype=np.bool_)
-    kernels.refine_rotations(P, T, 1e-7, 8, ok)
+    local_step_kernels.refine_rotations(P, T, 1e-7, 8, ok)
     good = ok
     assert good.mean() > 0.9
     np.testing.assert_allclose(T[:, good], exact[:, good], atol=1e-10)
@@ -97,5 +102,5 @@ def test_refine_rotations_flags_a_start_near_the_wrong_stationary_point():
     P = np.eye(3)[:, None, :].repeat(1, axis=1)  # [a, 0, b] = I[a, b]
     T = np.diag([-1.0, -1.0, 1.0])[:, None, :].copy()  # R = rot_z(pi), symmetric
     ok = np.empty(1, dtype=np.bool_)
-    kernels.refine_rotations(np.ascontiguousarray(P), T, 1e-7, 8, ok)
+    local_step_kernels.refine_rotations(np.ascontiguousarray(P), T, 1e-7, 8, ok)
     assert not ok[0]

@@ -5,12 +5,12 @@ import pytest
 
 from morphlib.errors import MorphlibError
 from morphlib.geometry.mesh import bounding_box_diagonal
-from morphlib.evaluation.metrics import (DistortionMetrics, MorphMetrics, ShapePool, _aligned_sq_residuals, area_distortion,
-                              arap_energy, conformal_distortion, edge_length_distortion,
-                              frame_metrics, morph_metrics, nearest_distance,
-                              normalised_roughness, self_intersecting_faces, self_intersections,
-                              sequence_distance, trajectory_smoothness, volume_change,
-                              volume_change_symmetric)
+from morphlib.evaluation.distortion import (DistortionMetrics, area_distortion, arap_energy, conformal_distortion,
+                                            edge_length_distortion, volume_change, volume_change_symmetric)
+from morphlib.evaluation.intersections import self_intersecting_faces, self_intersections
+from morphlib.evaluation.metrics import MorphMetrics, frame_metrics, morph_metrics
+from morphlib.evaluation.plausibility import ShapePool, _aligned_sq_residuals, nearest_distance, sequence_distance
+from morphlib.evaluation.trajectories import normalised_roughness, trajectory_smoothness
 from morphlib.synthetic import (bend_cylinder, cylinder, icosphere, random_rotation,
                                 rotation_matrix, single_triangle, unit_cube)
 
@@ -88,6 +88,7 @@ def _hard_cases():
 
 def test_filtered_search_finds_exactly_libigls_pairs():
     from morphlib.solvers import kernels
+    from morphlib.solvers.kernels import intersections as intersections_kernels
 
     if not kernels.AVAILABLE:
         pytest.skip("numba not installed: the filter is not used")
@@ -99,12 +100,12 @@ def test_filtered_search_finds_exactly_libigls_pairs():
         # the filter leaves every face of an intersecting pair to the exact search, and clears
         # most of the others
         marked = np.zeros(len(F), dtype=bool)
-        assert kernels.intersection_candidates(np.ascontiguousarray(V - V.mean(0)), F, 1e-10, marked) > 0
+        assert intersections_kernels.intersection_candidates(np.ascontiguousarray(V - V.mean(0)), F, 1e-10, marked) > 0
         assert marked[np.unique(expected)].all()
     # a smooth closed mesh: nothing left for the exact search
     V, F = icosphere(3)
     marked = np.zeros(len(F), dtype=bool)
-    assert kernels.intersection_candidates(V, F, 1e-10, marked) > 0 and not marked.any()
+    assert intersections_kernels.intersection_candidates(V, F, 1e-10, marked) > 0 and not marked.any()
 
 
 # --------------------------------------------------------------------------- distortion

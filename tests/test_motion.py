@@ -6,10 +6,10 @@ import pandas as pd
 import pytest
 
 from morphlib import synthetic
-from morphlib.evaluation import realism
+from morphlib.evaluation import protocol_summary, protocols, realism_measures
 from morphlib.evaluation.baselines.arap import ARAPInterpolator
 from morphlib.evaluation.baselines.run import baseline
-from morphlib.evaluation.metrics import ShapePool
+from morphlib.evaluation.plausibility import ShapePool
 from morphlib.io.database import MeshDatabase
 from morphlib.offline.prepare import variant_spaces
 from morphlib.online.follow import FOLLOW_DEFAULTS, data_covers_route, database_spacing, follow_references, geometric_route
@@ -38,8 +38,8 @@ def sequence_database(V, F):
 # ------------------------------------------------------------------------------------ set-ups
 def test_motion_pairs_are_distinct_deterministic_and_inside_their_sequence():
     seqs = [np.arange(0, 30), np.arange(40, 52)]
-    pairs = realism.motion_pairs(seqs, (4, 6, 8), 20)
-    assert pairs == realism.motion_pairs(seqs, (4, 6, 8), 20)
+    pairs = protocols.motion_pairs(seqs, (4, 6, 8), 20)
+    assert pairs == protocols.motion_pairs(seqs, (4, 6, 8), 20)
     assert len({(a, b) for a, b, _, _ in pairs}) == len(pairs) == 20
     for a, b, s, i in pairs:
         seq = seqs[s]
@@ -50,7 +50,7 @@ def test_motion_pairs_are_distinct_deterministic_and_inside_their_sequence():
 def test_gap_protocol_removes_the_real_motion_and_two_frames_around_it(bending):
     V, F = bending
     db = sequence_database(V, F)
-    setup = realism.motion_protocol(db, {"sequence": [0, 40]}, "gap", count=12, dbar=None)
+    setup = protocols.motion_protocol(db, {"sequence": [0, 40]}, "gap", count=12, dbar=None)
     assert len(setup["pairs"]) == 12 and not setup["external"]
     for (a, b, cls), keep, truth in zip(setup["pairs"], setup["keep"], setup["truth"]):
         keep = np.asarray(keep)
@@ -66,11 +66,11 @@ def test_cross_protocol_searches_the_other_recording_only(bending):
     V, F = bending
     db = sequence_database(V, F)
     other = V[::5] + 0.0
-    setup = realism.motion_protocol(db, {"sequence": [0, 40]}, "cross", count=5, other=other)
+    setup = protocols.motion_protocol(db, {"sequence": [0, 40]}, "cross", count=5, other=other)
     assert setup["external"]
     assert all(keep == list(range(len(other))) for keep in setup["keep"])
-    with pytest.raises(realism.MorphlibError, match="another recording"):
-        realism.motion_protocol(db, {"sequence": [0, 40]}, "cross", count=5)
+    with pytest.raises(protocols.MorphlibError, match="another recording"):
+        protocols.motion_protocol(db, {"sequence": [0, 40]}, "cross", count=5)
 
 
 def test_sparse_protocol_keeps_every_fourth_frame_and_holds_out_the_rest(bending):
@@ -78,7 +78,7 @@ def test_sparse_protocol_keeps_every_fourth_frame_and_holds_out_the_rest(bending
     db = sequence_database(V, F)
     from morphlib.offline.distance import distance_matrix
 
-    setup = realism.sparse_protocol(db, {"sequence": [0, 40]}, distance_matrix(V), per_class=2)
+    setup = protocols.sparse_protocol(db, {"sequence": [0, 40]}, distance_matrix(V), per_class=2)
     kept = np.setdiff1d(np.arange(41), setup["exclude"])
     assert kept.tolist() == list(range(0, 41, 4))
     assert sorted(setup["heldout"]) == [f for f in range(41) if f % 4]
@@ -89,7 +89,7 @@ def test_other_recording_is_brought_to_this_scale_and_frame(bending):
     V, _ = bending
     R = rotation_about(np.array([0.3, 1.0, 0.2]), 1.1)
     other = 2.5 * V[::4] @ R.T + np.array([3.0, -1.0, 7.0])
-    moved = realism.other_recording(V, V[0], other)
+    moved = protocols.other_recording(V, V[0], other)
     # the scale and placement undone: the models as this recording's, each aligned onto model 0
     from morphlib.geometry.align import align_to
 
@@ -101,25 +101,25 @@ def test_motion_measures_are_zero_for_the_real_motion_and_see_a_detour(bending):
     V, F = bending
     truth = V[10:19]  # nine real frames
     scale = 1.0
-    same = realism.motion_measures(truth, truth, truth, scale)
+    same = realism_measures.motion_measures(truth, truth, truth, scale)
     assert same["set"] == pytest.approx(0.0, abs=1e-12) and same["timed"] == pytest.approx(0.0, abs=1e-12)
     # the same poses played backwards and forwards again: each frame is a real pose, but the
     # time-matched distance sees the motion is wrong
     wrong = np.concatenate([truth[:1], truth[1:8][::-1], truth[-1:]])
-    measured = realism.motion_measures(wrong, truth, truth, scale)
+    measured = realism_measures.motion_measures(wrong, truth, truth, scale)
     assert measured["set"] < 1e-12 < measured["timed"]
     # an out-of-plane detour is far from the real frames
     detour, _ = synthetic.bent_cylinder_database(angles=np.linspace(0.5, 0.9, 9),
                                                  twist=0.6 * np.sin(np.linspace(0, np.pi, 9)))
-    assert realism.motion_measures(detour, truth, truth, scale)["set"] > 10 * measured["set"] + 1e-3
+    assert realism_measures.motion_measures(detour, truth, truth, scale)["set"] > 10 * measured["set"] + 1e-3
 
 
 def test_reversed_references():
-    assert realism.reversed_references([9, 7, 5, 3])
-    assert not realism.reversed_references([3, 5, 7])
-    assert not realism.reversed_references([4])
-    assert realism.reversed_references([8, 2, 6, 1])
-    assert not realism.reversed_references([5, 5])
+    assert realism_measures.reversed_references([9, 7, 5, 3])
+    assert not realism_measures.reversed_references([3, 5, 7])
+    assert not realism_measures.reversed_references([4])
+    assert realism_measures.reversed_references([8, 2, 6, 1])
+    assert not realism_measures.reversed_references([5, 5])
 
 
 def test_timed_distance_ignores_a_rigid_motion_of_each_frame(bending):
@@ -127,7 +127,7 @@ def test_timed_distance_ignores_a_rigid_motion_of_each_frame(bending):
     frames = V[:5].copy()
     for k in range(5):
         frames[k] = frames[k] @ rotation_about(np.array([0.0, 0.0, 1.0]), 0.3 * k).T + k
-    assert realism.timed_distance(frames, V[:5], 1.0) == pytest.approx(0.0, abs=1e-9)
+    assert realism_measures.timed_distance(frames, V[:5], 1.0) == pytest.approx(0.0, abs=1e-9)
 
 
 # ------------------------------------------------------------------------------------ follow
@@ -219,9 +219,9 @@ def test_follow_never_detours_where_chain_does(bending):
     for variant in ("chain", "follow"):
         space_db = variant_spaces(database, F, variant)
         frames = guided_morph(space_db, S, T, F, 9, variant).frames
-        scores[variant] = realism.motion_measures(frames, truth, truth[::2], 1.0)["set"]
-    scores["arap"] = realism.motion_measures(baseline("arap", S, T, F, 9).frames, truth, truth[::2],
-                                             1.0)["set"]
+        scores[variant] = realism_measures.motion_measures(frames, truth, truth[::2], 1.0)["set"]
+    scores["arap"] = realism_measures.motion_measures(baseline("arap", S, T, F, 9).frames, truth, truth[::2],
+                                                      1.0)["set"]
     assert scores["chain"] > 2 * scores["arap"]
     assert scores["follow"] <= 1.05 * scores["arap"]
 
@@ -249,11 +249,11 @@ def test_protocol_ratios_are_per_dataset_and_protocol():
             rows.append({"dataset": dataset, "protocol": "gap", "source": 0, "target": 8, "method": method,
                          "set": scale * value, "timed": scale * value, "roughness": 1.0,
                          "captured_roughness": 2.0, "reversed": False, "n_references": 0})
-    table = realism.add_protocol_ratios(pd.DataFrame(rows))
+    table = protocol_summary.add_protocol_ratios(pd.DataFrame(rows))
     follow = table[table["method"] == "follow"]
     np.testing.assert_allclose(follow["set_ratio"], [0.5, 0.5])
     np.testing.assert_allclose(follow["rough_ratio"], [0.5, 0.5])
-    summary = realism.summarise_protocols(table)
+    summary = protocol_summary.summarise_protocols(table)
     assert summary[(summary["method"] == "follow")]["median_set"].tolist() == [0.5, 0.5]
 
 
@@ -263,11 +263,11 @@ def test_protocol_runner_on_a_bending_sequence(bending):
     beyond the ends."""
     V, F = bending
     db = sequence_database(V, F)
-    runner = realism.ProtocolRunner("bend", db, {"sequence": [0, 40]}, n_frames=7, per_class=2, count=4,
-                                    say=lambda *a: None)
+    runner = protocols.ProtocolRunner("bend", db, {"sequence": [0, 40]}, n_frames=7, per_class=2, count=4,
+                                      say=lambda *a: None)
     assert runner.applies("gap") and runner.applies("sparse") and not runner.applies("cross")
-    table = realism.add_protocol_ratios(pd.concat([runner.run("gap", ["follow"], ["linear", "arap"]),
-                                                   runner.run("sparse", ["follow"], ["linear", "arap"])]))
+    table = protocol_summary.add_protocol_ratios(pd.concat([runner.run("gap", ["follow"], ["linear", "arap"]),
+                                                            runner.run("sparse", ["follow"], ["linear", "arap"])]))
     assert set(table["protocol"]) == {"gap", "sparse"}
     gap = table[table["protocol"] == "gap"]
     assert len(gap) == 4 * 3 and set(gap["method"]) == {"follow", "linear", "arap"}

@@ -234,7 +234,7 @@ def test_closest_pose_by_landmarks_picks_the_matching_pose():
 def test_flip_repair_unfolds_folded_faces_on_the_surface():
     """A few vertices of a sphere remeshing pushed across their 1-ring (folded faces, still on
     the sphere) come out of the local flip repair with no flipped face, on the surface."""
-    from morphlib.evaluation.metrics import self_intersections
+    from morphlib.evaluation.intersections import self_intersections
     from morphlib.foreign.correspondence import CompatibleClosestPoints
     from morphlib.foreign.remesh import CorrespondenceRemesher, _closest_points, faces_against_surface
 

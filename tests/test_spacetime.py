@@ -7,7 +7,7 @@ from morphlib.solvers.arap import ARAP_WEIGHT_CLAMP
 from morphlib.evaluation.baselines import (ARAPInterpolator, LinearInterpolator, PoissonInterpolator,
                                 SpacetimeInterpolator, make_interpolator)
 from morphlib.errors import MorphlibError
-from morphlib.evaluation.metrics import DistortionMetrics
+from morphlib.evaluation.distortion import DistortionMetrics
 from morphlib.geometry.mesh import edge_weights, edges
 from morphlib.solvers.factorization import SparseCholesky
 from morphlib.solvers.fit import relative_closeness_scale

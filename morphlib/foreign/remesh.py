@@ -1196,7 +1196,7 @@ def _corner_angle(A, B, C):
 def _own_intersections(X, F, target):
     """(m,) bool: faces of ``(X, F)`` in a self-intersection that is not the target's own (faces
     lying on a self-intersecting face of the target follow it, e.g. a hand through the body)."""
-    from morphlib.evaluation.metrics import self_intersecting_faces
+    from morphlib.evaluation.intersections import self_intersecting_faces
 
     own = getattr(target, "_self_intersecting", None)
     if own is None:
@@ -1334,7 +1334,7 @@ def remeshing_quality(input_V, input_F, remeshed_V, F, template_V):
         (:func:`faces_against_surface`) and ``hausdorff``: the sampled two-way Hausdorff distance
         in units of the input's bounding-box diagonal.
     """
-    from morphlib.evaluation.metrics import self_intersections
+    from morphlib.evaluation.intersections import self_intersections
 
     input_V, input_F = check_mesh(input_V, input_F, "input")
     W = np.asarray(remeshed_V, dtype=np.float64)

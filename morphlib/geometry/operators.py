@@ -5,7 +5,8 @@ cotangent weights (an :class:`morphlib.solvers.arap.ARAPSystem`), :class:`Refere
 the sparse matrices that turn positions X (n, 3) into the per-vertex covariances ``P_k[i]`` of
 the local step (Sec. 3.4) and rotations into the right-hand side ``b_k(R)`` of Eq. 5-7. They are
 the numpy path of the reference-guided interpolation (:mod:`morphlib.online.interpolate`) and of the
-Eq. 8 fit (:mod:`morphlib.solvers.fit`); :mod:`morphlib.solvers.kernels` computes the same quantities compiled.
+Eq. 8 fit (:mod:`morphlib.solvers.fit`); :mod:`morphlib.solvers.kernels.local_step` computes the same
+quantities compiled.
 """
 
 import numpy as np

@@ -71,9 +71,9 @@ class ShapeSpaceDatabase:
 
     @property
     def pool(self):
-        """The models prepared for nearest-shape queries (:class:`morphlib.evaluation.metrics.ShapePool`)."""
+        """The models prepared for nearest-shape queries (:class:`morphlib.evaluation.plausibility.ShapePool`)."""
         if getattr(self, "_pool", None) is None:
-            from morphlib.evaluation.metrics import ShapePool
+            from morphlib.evaluation.plausibility import ShapePool
 
             self._pool = ShapePool(np.asarray(self.vertices, dtype=np.float64))
         return self._pool

@@ -12,6 +12,7 @@ import numpy as np
 from morphlib import defaults
 from morphlib.errors import MorphlibError
 from morphlib.solvers import kernels
+from morphlib.solvers.kernels import clustering as clustering_kernels
 
 
 @dataclass
@@ -126,7 +127,8 @@ def resolve_preference(off, preference=None):
 
 
 #: stacks of at least this many models are clustered by the compiled message passing
-#: (:func:`morphlib.solvers.kernels.affinity_propagation_messages`, the same decisions as scikit-learn's)
+#: (:func:`morphlib.solvers.kernels.clustering.affinity_propagation_messages`, the same decisions as
+#: scikit-learn's)
 AP_COMPILED_MIN = 500
 
 
@@ -156,7 +158,8 @@ def _compiled_affinity_propagation(S, preference, damping, max_iter, convergence
     noise = random_state.standard_normal(size=(N, N))
     S += (np.finfo(S.dtype).eps * S + np.finfo(S.dtype).tiny * 100) * noise
     E = np.zeros(N, dtype=bool)
-    it, converged = kernels.affinity_propagation_messages(S, float(damping), int(max_iter), int(convergence_iter), E)
+    it, converged = clustering_kernels.affinity_propagation_messages(S, float(damping), int(max_iter),
+                                                                     int(convergence_iter), E)
     I = np.flatnonzero(E)
     K = I.size
     if K == 0:

@@ -100,9 +100,9 @@ def database_spacing(dbar, tol=1e-3):
 
 def geometric_route(pool, source, target, F, samples=FOLLOW_DEFAULTS["samples"]):
     """:class:`GeometricRoute` of the ARAP morph from ``source`` to ``target`` ((n, 3) each) against
-    the database ``pool`` (:class:`morphlib.evaluation.metrics.ShapePool` of (N, n, 3) models)."""
+    the database ``pool`` (:class:`morphlib.evaluation.plausibility.ShapePool` of (N, n, 3) models)."""
     from morphlib.evaluation.baselines.arap import ARAPInterpolator
-    from morphlib.evaluation.metrics import nearest_distance
+    from morphlib.evaluation.plausibility import nearest_distance
 
     times = np.linspace(0.0, 1.0, max(int(samples), 3))
     G = ARAPInterpolator(np.asarray(source, dtype=np.float64), np.asarray(target, dtype=np.float64), F,
@@ -140,7 +140,7 @@ def follow_references(route, pool, spacing, source, target, radius=FOLLOW_DEFAUL
     route : GeometricRoute
     source, target : (n, 3) float64
         The ends (the first and last references, as given).
-    pool : morphlib.evaluation.metrics.ShapePool
+    pool : morphlib.evaluation.plausibility.ShapePool
         The database the route was measured against.
     spacing : float
         :func:`database_spacing` of the database.
@@ -153,7 +153,7 @@ def follow_references(route, pool, spacing, source, target, radius=FOLLOW_DEFAUL
     -------
     FollowedReferences
     """
-    from morphlib.evaluation.metrics import nearest_distance
+    from morphlib.evaluation.plausibility import nearest_distance
     from morphlib.geometry.align import procrustes
 
     source = np.asarray(source, dtype=np.float64)

@@ -32,6 +32,7 @@ from morphlib.errors import MorphlibError
 from morphlib.geometry.operators import ReferenceOperators
 from morphlib.solvers import kernels
 from morphlib.solvers.arap import ARAP_WEIGHT_CLAMP, ARAPSystem, rms_displacement
+from morphlib.solvers.kernels import local_step as local_step_kernels
 from morphlib.solvers.rotations import ROTATION_TOL, best_rotations_stacked, refine_rotations_stacked
 
 #: references whose normalised weight is below this are skipped (and the rest renormalised)
@@ -271,8 +272,8 @@ class ReferenceGuidedInterpolator:
         on the order in which frames are computed only at round-off level.
     compiled : bool or None
         Run the local step (covariances, rotation refinement, right-hand side) with the numba
-        kernels of :mod:`morphlib.solvers.kernels` instead of sparse products and vectorised numpy.
-        Same results to round-off; several times faster. ``None`` (default): when numba is
+        kernels of :mod:`morphlib.solvers.kernels.local_step` instead of sparse products and vectorised
+        numpy. Same results to round-off; several times faster. ``None`` (default): when numba is
         installed.
 
     Attributes
@@ -371,7 +372,7 @@ class ReferenceGuidedInterpolator:
         """
         if self.compiled:
             P = np.empty((3, self.n, 3))
-            kernels.covariances(self._ring[0], self._ring[1], self._rest[k], X, P)
+            local_step_kernels.covariances(self._ring[0], self._ring[1], self._rest[k], X, P)
         else:
             P = self.operators.covariance(X, k)
         R = self._rotations.get(k) if self.warm_start else None
@@ -385,7 +386,7 @@ class ReferenceGuidedInterpolator:
             self._rotations[k] = R
         elif self.compiled:
             ok = np.empty(self.n, dtype=np.bool_)
-            kernels.refine_rotations(P, R, ROTATION_TOL, 8, ok)
+            local_step_kernels.refine_rotations(P, R, ROTATION_TOL, 8, ok)
             if not ok.all():
                 bad = np.nonzero(~ok)[0]
                 R[:, bad] = best_rotations_stacked(np.ascontiguousarray(P[:, bad])).transpose(2, 1, 0)
@@ -397,7 +398,7 @@ class ReferenceGuidedInterpolator:
     def _add_rotation_rhs(self, b, R, k, omega):
         """``b += omega * b_k(R)`` (Eq. 5-6 right-hand side of reference ``k``)."""
         if self.compiled:
-            kernels.add_rotation_rhs(self._ring[0], self._ring[1], self._rest[k], R, omega, b)
+            local_step_kernels.add_rotation_rhs(self._ring[0], self._ring[1], self._rest[k], R, omega, b)
         else:
             b += omega * self.operators.rotation_rhs_one(R, k)
 

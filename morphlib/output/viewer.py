@@ -8,7 +8,7 @@ the page opens offline). The page shows
   events copy the dragged scene's camera to the others);
 - the reference models the path chose, in a row below, with their times ``t_k``;
 - a toggle that highlights the self-intersecting faces of every frame
-  (:func:`morphlib.evaluation.metrics.self_intersecting_faces`) in red and makes the surfaces translucent.
+  (:func:`morphlib.evaluation.intersections.self_intersecting_faces`) in red and makes the surfaces translucent.
 
 Only the display copy is reduced: coordinates are quantised to 16-bit integers over the common
 bounding box (an error of at most 1/64000 of its longest side, invisible at any zoom the page
@@ -99,7 +99,7 @@ def intersection_masks(frames, faces, counts=None):
         raise MorphlibError(f"viewer: {len(counts)} self-intersection counts for {len(frames)} frames")
     for k, V in enumerate(frames):
         if counts is None or counts[k] > 0:
-            from morphlib.evaluation.metrics import self_intersecting_faces  # scipy and igl: only when needed
+            from morphlib.evaluation.intersections import self_intersecting_faces  # scipy and igl: only when needed
 
             masks[k] = self_intersecting_faces(V, faces)[1]
     return masks

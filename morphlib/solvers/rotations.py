@@ -6,14 +6,15 @@ Eq. 8 needs ``R[i] = argmax_{R in SO(3)} tr(R P[i])`` (Sorkine & Alexa 2007).
 :func:`best_rotations` computes it by a batched 3x3 SVD; :func:`refine_rotations` (and the
 stacked-layout :func:`refine_rotations_stacked`) reach the same rotations from a nearby start
 by a few Newton steps, several times cheaper. The Newton step's arithmetic
-(:func:`morphlib.solvers.kernels.newton_system`, :func:`morphlib.solvers.kernels.cayley_step`) is shared with
-the compiled kernel :func:`morphlib.solvers.kernels.refine_rotations`.
+(:func:`morphlib.solvers.kernels.local_step.newton_system`,
+:func:`morphlib.solvers.kernels.local_step.cayley_step`) is shared with the compiled kernel
+:func:`morphlib.solvers.kernels.local_step.refine_rotations`.
 """
 
 import numpy as np
 
 from morphlib.errors import MorphlibError
-from morphlib.solvers.kernels import cayley_step, newton_system
+from morphlib.solvers.kernels.local_step import cayley_step, newton_system
 
 
 def best_rotations(P, method="auto"):

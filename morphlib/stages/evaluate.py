@@ -23,7 +23,8 @@ def evaluate_morphs(morphs, methods, aligned, upsampled, experiments_json, datas
     per morph (JSON, ``outputs``) and per frame (TSV, ``frame_tables``), in the order of
     ``methods``. The source, the pools and the end shapes' self-intersections are prepared once
     for all of them (:class:`morphlib.evaluation.metrics.MorphMetrics`)."""
-    from morphlib.evaluation.metrics import MorphMetrics, sequence_distance
+    from morphlib.evaluation.metrics import MorphMetrics
+    from morphlib.evaluation.plausibility import sequence_distance
     from morphlib.io.database import load_database
 
     if not len(morphs) == len(methods) == len(outputs) == len(frame_tables):
@@ -67,7 +68,7 @@ def plot_experiment(morphs, methods, experiments_json, experiment, figure, gifs,
 
     ``frame_tables`` (optional, in the order of ``methods``): the metrics' ``.frames.tsv`` of each
     morph, whose ``self_intersections`` counts spare the exact search in frames without any."""
-    from morphlib.evaluation.metrics import self_intersecting_faces
+    from morphlib.evaluation.intersections import self_intersecting_faces
     from morphlib.output.figures import column_indices, plot_method_comparison, plot_morph_strip, save_morph_gif
     from morphlib.output.render import Camera
 

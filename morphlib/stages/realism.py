@@ -3,7 +3,7 @@
 import numpy as np
 
 from morphlib.errors import MorphlibError
-from morphlib.evaluation import realism
+from morphlib.evaluation import protocol_summary, protocols, realism
 from morphlib.io import results
 from morphlib.offline.prepare import variant_space_db
 from morphlib.online.variants import PATH_VARIANTS, split_path_config
@@ -72,12 +72,13 @@ def plot_realism(tables, figure):
 
 def evaluate_protocol(aligned, dataset, spec, protocol, output, variants, baselines, other=None, n_frames=9,
                       count=21, per_class=7, interpolation=None, path_options=None):
-    """One motion-aware protocol (``sparse``, ``gap``, ``cross``: :class:`morphlib.evaluation.realism.ProtocolRunner`)
-    of a dataset, every path variant and geometric baseline: rows without the ratios."""
-    runner = realism.ProtocolRunner.from_files(dataset, aligned, spec, other=other, n_frames=n_frames,
-                                               per_class=per_class, count=count, say=log,
-                                               interpolation=interpolation,
-                                               path_options=split_path_config(path_options)[1])
+    """One motion-aware protocol (``sparse``, ``gap``, ``cross``:
+    :class:`morphlib.evaluation.protocols.ProtocolRunner`) of a dataset, every path variant and geometric
+    baseline: rows without the ratios."""
+    runner = protocols.ProtocolRunner.from_files(dataset, aligned, spec, other=other, n_frames=n_frames,
+                                                 per_class=per_class, count=count, say=log,
+                                                 interpolation=interpolation,
+                                                 path_options=split_path_config(path_options)[1])
     try:
         runner.setup(protocol)
     except MorphlibError as error:  # e.g. a sequence too short for the protocol's pairs
@@ -105,8 +106,8 @@ def summarise_protocols(dense_tables, protocol_tables, output, markdown, default
                                                                  errors="ignore")
         parts.append(table.assign(protocol="dense", reversed=False))
     parts += [t for t in (pd.read_csv(p) for p in protocol_tables) if len(t)]
-    table = realism.add_protocol_ratios(pd.concat(parts, ignore_index=True))
-    summary = realism.summarise_protocols(table)
+    table = protocol_summary.add_protocol_ratios(pd.concat(parts, ignore_index=True))
+    summary = protocol_summary.summarise_protocols(table)
     results.save_table(output, summary, sep=",")
-    results.save_text(markdown, realism.protocols_markdown(summary, default_variant))
+    results.save_text(markdown, protocol_summary.protocols_markdown(summary, default_variant))
     log(summary.to_string(index=False))

@@ -6,8 +6,8 @@
 The dataset is a catalogue name of ``config/config.yaml`` (its realism sequence and cross
 recording are taken from there) or ``procedural:NAME``. The geometric baselines of every pair are
 cached under ``--cache`` (they do not depend on the database), so that variants can be compared
-quickly; every pair's rows give the measures of :mod:`morphlib.evaluation.realism` and the ratios to the best
-geometric method of the pair.
+quickly; every pair's rows give the measures of :mod:`morphlib.evaluation.realism_measures` and the ratios to
+the best geometric method of the pair.
 """
 
 import argparse
@@ -31,13 +31,13 @@ def main(argv=None):
 
     import pandas as pd
 
-    from morphlib.evaluation import realism
+    from morphlib.evaluation import protocol_summary, protocols
     from morphlib.io import results
     from morphlib.progress import say
 
-    runner = realism.ProtocolRunner.from_catalogue(args.dataset, args.config, n_frames=args.frames,
-                                                   per_class=args.per_class, count=args.pairs,
-                                                   cache=Path(args.cache), say=say)
+    runner = protocols.ProtocolRunner.from_catalogue(args.dataset, args.config, n_frames=args.frames,
+                                                     per_class=args.per_class, count=args.pairs,
+                                                     cache=Path(args.cache), say=say)
     tables = []
     for kind in args.protocols.split(","):
         if not runner.applies(kind):
@@ -49,7 +49,7 @@ def main(argv=None):
         tables.append(table)
     table = pd.concat(tables, ignore_index=True)
     results.save_table(args.out, table, sep=",")
-    say(realism.summarise_protocols(table).to_string(index=False))
+    say(protocol_summary.summarise_protocols(table).to_string(index=False))
 
 
 if __name__ == "__main__":

@@ -5,7 +5,7 @@
 
 For every pair of the visible plausibility protocol (:mod:`morphlib.evaluation.realism`) the frames of a path
 variant (default ``chain``) are aligned one onto the previous, as the roughness metric does
-(:func:`morphlib.evaluation.metrics.align_consecutive`), and smoothed with a weight ``lam``::
+(:func:`morphlib.evaluation.trajectories.align_consecutive`), and smoothed with a weight ``lam``::
 
     min_Y  sum_k ||Y_k - X_k||^2 + lam * sum_k ||Y_{k+1} - 2 Y_k + Y_{k-1}||^2,   ends fixed
 
@@ -54,8 +54,9 @@ def main(argv=None):
     import numpy as np
     import pandas as pd
 
-    from morphlib.evaluation import realism
-    from morphlib.evaluation.metrics import ShapePool, align_consecutive, normalised_roughness
+    from morphlib.evaluation import realism, realism_measures
+    from morphlib.evaluation.plausibility import ShapePool
+    from morphlib.evaluation.trajectories import align_consecutive, normalised_roughness
     from morphlib.geometry.align import align_database
     from morphlib.geometry.mesh import bounding_box_diagonal
     from morphlib.io import results
@@ -92,7 +93,7 @@ def main(argv=None):
         scale = bounding_box_diagonal(V[a])
         for lam in (float(w) for w in args.weights.split(",")):
             Z = smooth_in_time(Y, lam)
-            mean, worst = realism.frame_realism(Z, pool, scale)
+            mean, worst = realism_measures.frame_realism(Z, pool, scale)
             rows.append({"source": a, "target": b, "distance_class": kind, "lam": lam, "n_references": n_refs,
                          "mean_ratio": mean / best.loc[(a, b), "mean"], "worst_ratio": worst / best.loc[(a, b), "worst"],
                          "roughness_ratio_rot": normalised_roughness(Z) / smoothest.loc[(a, b)]})

@@ -71,6 +71,8 @@ from morphlib.evaluation.baselines.poisson import start_interpolator
 from morphlib.solvers import kernels
 from morphlib.solvers.arap import ARAP_WEIGHT_CLAMP, ARAPSystem
 from morphlib.solvers.fit import relative_closeness_scale
+from morphlib.solvers.kernels import local_step as local_step_kernels
+from morphlib.solvers.kernels import spacetime as spacetime_kernels
 from morphlib.solvers.rotations import ROTATION_TOL, best_rotations_stacked, refine_rotations_stacked
 
 #: times closer than this count as the same frame
@@ -382,7 +384,7 @@ class SpacetimeInterpolator(PairInterpolator):
         alphas = np.empty(len(order))
         idx = np.array(order, dtype=np.int64)
         if self.compiled:
-            kernels.lbfgs_first_loop(S, Y, rho, idx, q, alphas)
+            spacetime_kernels.lbfgs_first_loop(S, Y, rho, idx, q, alphas)
         else:
             for t, k in enumerate(order):
                 alphas[t] = rho[k] * float(np.dot(S[k], q))
@@ -392,7 +394,7 @@ class SpacetimeInterpolator(PairInterpolator):
         # -H g: the recursion on -q, so the signs of the alphas flip
         alphas = -alphas
         if self.compiled:
-            kernels.lbfgs_second_loop(S, Y, rho, idx, alphas, d)
+            spacetime_kernels.lbfgs_second_loop(S, Y, rho, idx, alphas, d)
         else:
             for t in range(len(order) - 1, -1, -1):
                 k = order[t]
@@ -478,7 +480,7 @@ class SpacetimeInterpolator(PairInterpolator):
         if self.compiled:
             P = np.empty((3, K1 * self.n, 3))
             norms, motion = np.empty(K1 + 1), np.empty(K1)
-            kernels.spacetime_covariances(*self._ring, X.reshape(self.n, -1), P, norms, motion)
+            spacetime_kernels.spacetime_covariances(*self._ring, X.reshape(self.n, -1), P, norms, motion)
         else:
             w = self.system.w
             d = self._along(self.system.D, X)  # (3, K, e) edge vectors
@@ -497,7 +499,7 @@ class SpacetimeInterpolator(PairInterpolator):
             T = np.ascontiguousarray(best_rotations_stacked(P).transpose(2, 1, 0))
         elif self.compiled:
             ok = np.empty(P.shape[1], dtype=np.bool_)
-            kernels.refine_rotations(P, T, ROTATION_TOL, 8, ok)
+            local_step_kernels.refine_rotations(P, T, ROTATION_TOL, 8, ok)
             if not ok.all():
                 bad = np.nonzero(~ok)[0]
                 R = best_rotations_stacked(np.ascontiguousarray(P[:, bad]))
@@ -506,7 +508,7 @@ class SpacetimeInterpolator(PairInterpolator):
             refine_rotations_stacked(P, T, out=T)
         if self.compiled:
             trace = np.empty(K1)
-            kernels.spacetime_traces(P, T, self.n, trace)
+            spacetime_kernels.spacetime_traces(P, T, self.n, trace)
         else:
             trace = np.einsum("ckia,ckia->k", T.reshape(3, K1, self.n, 3),
                               P.reshape(3, K1, self.n, 3))
@@ -554,7 +556,7 @@ class SpacetimeInterpolator(PairInterpolator):
         compiled): ``A^{-1}`` along the vertices, ``T^{-1}`` along the frames."""
         if self.compiled:  # r (n, K-2, 3)
             z = np.empty(r.shape)
-            kernels.time_mix(Tinv, np.ascontiguousarray(r), z)
+            spacetime_kernels.time_mix(Tinv, np.ascontiguousarray(r), z)
             return self.system.solve(z.reshape(self.n, -1)).reshape(r.shape)
         z = np.matmul(Tinv, r)  # T is symmetric
         z = self.system.solve(z.reshape(-1, self.n).T)
@@ -564,18 +566,18 @@ class SpacetimeInterpolator(PairInterpolator):
         """``Y -> interior rows of Q Y`` for the rotations ``T (3, (K-1) n, 3)``.
 
         ``Y`` a full frame stack in the solver layout, ``(3, K, n)`` or, compiled, ``(n, K, 3)``
-        (:func:`morphlib.solvers.kernels.spacetime_gradient`, one pass over the one-rings); the result
-        has the same layout without the ends.
+        (:func:`morphlib.solvers.kernels.spacetime.spacetime_gradient`, one pass over the one-rings);
+        the result has the same layout without the ends.
         """
         K1 = len(c)
         if self.compiled:
             R9 = np.empty((self.n, 9 * K1))
-            kernels.spacetime_vertex_rotations(T, R9)
+            spacetime_kernels.spacetime_vertex_rotations(T, R9)
 
             def apply_Q(Y):
                 out = np.empty((self.n, K1 - 1, 3))
-                kernels.spacetime_gradient(*self._ring, Y.reshape(self.n, -1), R9, c, self.closeness,
-                                           out.reshape(self.n, -1))
+                spacetime_kernels.spacetime_gradient(*self._ring, Y.reshape(self.n, -1), R9, c, self.closeness,
+                                                     out.reshape(self.n, -1))
                 return out
         else:
             R = np.ascontiguousarray(T.reshape(3, K1, self.n, 3).transpose(3, 0, 1, 2))
