@@ -276,3 +276,100 @@ def test_flipped_faces_on_an_edge_use_the_pseudo_normal():
         if face_normals(T, tri)[0] @ n < 0:
             tri = tri[:, ::-1]
         assert faces_against_surface(T, tri, V, F, face_normals(V, F))[0] == flipped, normal
+
+
+# ------------------------------------------------------------------ stages called alone
+
+
+def flat_grid(k=5):
+    """A k x k vertex grid in the plane z = 0 (unit square), two triangles per cell, normals +z."""
+    x, y = np.meshgrid(np.linspace(0.0, 1.0, k), np.linspace(0.0, 1.0, k), indexing="ij")
+    V = np.c_[x.ravel(), y.ravel(), np.zeros(k * k)]
+    idx = np.arange(k * k).reshape(k, k)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+    F = np.r_[np.c_[a, b, c], np.c_[a, c, d]].astype(np.int64)
+    return V, F
+
+
+def test_flip_repair_stage_unfolds_a_folded_vertex_on_a_plane():
+    """The flip repair alone (no remesher): one interior vertex of a flat grid pushed across its
+    neighbour folds its faces; the repair puts it back inside its 1-ring, on the plane."""
+    from morphlib.foreign.correspondence import CompatibleClosestPoints, mesh_boundary
+    from morphlib.foreign.flip_repair import repair_flips
+    from morphlib.foreign.surface_fit import neighbour_average_matrix
+    from morphlib.foreign.surface_queries import faces_against_surface
+    from morphlib.geometry.mesh import face_areas
+
+    V, F = flat_grid(5)
+    target = CompatibleClosestPoints(V, F, np.cos(np.radians(60)))
+    centre = 12  # (0.5, 0.5): interior, its 1-ring the 6 vertices around it
+    X = V.copy()
+    X[centre] = [0.5 + 0.4, 0.5, 0.0]  # past its neighbour (0.75, 0.5): faces turn over
+    flipped = faces_against_surface(X, F, V, F, target.N)
+    assert flipped.sum() >= 2
+    Y = repair_flips(X, F, V, neighbour_average_matrix(F, len(V)), target, 0.01)
+    assert not faces_against_surface(Y, F, V, F, target.N).any()
+    assert np.allclose(Y[:, 2], 0.0)  # lifted onto the target plane
+    assert np.all(face_areas(Y, F) > 0.0)
+    # only the patch moved: the grid's border stays
+    assert np.array_equal(Y[mesh_boundary(len(V), F).vertex], V[mesh_boundary(len(V), F).vertex])
+    # nothing flipped: the input comes back as it is
+    assert repair_flips(V, F, V, neighbour_average_matrix(F, len(V)), target, 0.01) is V
+
+
+def test_cover_stage_holds_back_the_step_that_would_fold():
+    """The coverage step alone: a fit that would take a shrunk sphere onto the unit sphere but
+    push one vertex across its neighbour is taken everywhere except around that vertex (the
+    flip-aware line search), so no face flips and the sphere is covered closer than before."""
+    from morphlib.foreign.correspondence import CompatibleClosestPoints
+    from morphlib.foreign.surface_fit import neighbour_average_matrix
+    from morphlib.foreign.surface_queries import closest_points, flipped_on_target, surface_samples
+    from morphlib.foreign.untangle import cover
+
+    V, F = icosphere(2)
+    target = CompatibleClosestPoints(V, F, np.cos(np.radians(60)))
+    start = 0.9 * V
+    nbr = neighbour_average_matrix(F, len(V))[0].indices
+    goal = V.copy()
+    p = V[0] + 1.6 * (V[nbr[0]] - V[0])  # past its first neighbour, on the sphere
+    goal[0] = p / np.linalg.norm(p)
+
+    def gap(X):
+        return max(closest_points(surface_samples(X, F), V, F)[0].max(),
+                   closest_points(surface_samples(V, F), X, F)[0].max())
+
+    assert flipped_on_target(goal, F, target, plain=True).any()  # the full step folds
+    X = cover(start, F, target, lambda _: goal, rounds=1, snap_distance=0.0)
+    assert not flipped_on_target(X, F, target, plain=True).any()
+    assert gap(X) < gap(start)
+    away = np.ones(len(V), dtype=bool)
+    away[0] = False
+    away[nbr] = False
+    far_side = away & (V @ V[0] < 0.0)  # well away from the folding vertex: on the target
+    assert np.allclose(np.linalg.norm(X[far_side], axis=1), 1.0)
+    assert np.linalg.norm(X[0]) < 1.0 - 1e-6  # the folding vertex was held back
+    assert cover(start, F, target, lambda _: goal, rounds=0, snap_distance=0.0) is start
+
+
+def test_untangle_stage_opens_a_fold_and_leaves_clean_meshes_alone():
+    """The untangling alone: a sphere remeshing with one vertex pushed across its 1-ring (still
+    on the sphere) comes back with no face flipped against it; a clean one comes back as given."""
+    from morphlib.foreign.correspondence import CompatibleClosestPoints
+    from morphlib.foreign.surface_fit import neighbour_average_matrix
+    from morphlib.foreign.surface_queries import closest_points, faces_on_target, flipped_on_target
+    from morphlib.foreign.untangle import untangle
+
+    V, F = icosphere(2)
+    avg = neighbour_average_matrix(F, len(V))
+    target = CompatibleClosestPoints(V, F, np.cos(np.radians(60)))
+    X = V.copy()
+    p = V[0] + 1.6 * (V[avg[0].indices[0]] - V[0])
+    X[0] = p / np.linalg.norm(p)
+    face, ok = faces_on_target(X, target)
+    assert flipped_on_target(X, F, target, plain=True).any()
+    Y, face_y, ok_y = untangle(X, face, ok, F, avg, target, iterations=50, patience=10, snap_distance=0.0)
+    assert not flipped_on_target(Y, F, target, plain=True).any()
+    assert ok_y.all() and closest_points(Y, V, F)[0].max() < 1e-9  # back on the target
+    face0, ok0 = faces_on_target(V, target)
+    out = untangle(V, face0, ok0, F, avg, target, iterations=50, patience=10, snap_distance=0.0)
+    assert out[0] is V and out[1] is face0 and out[2] is ok0
