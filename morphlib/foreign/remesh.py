@@ -548,7 +548,7 @@ def remeshing_quality(input_V, input_F, remeshed_V, F, template_V):
     -------
     dict
         ``self_intersections_input``, ``_template``, ``_remeshed`` (intersecting face pairs,
-        :func:`morphlib.evaluation.metrics.self_intersections`), ``self_intersection_excess``: pairs of the
+        :func:`morphlib.evaluation.intersections.self_intersections`), ``self_intersection_excess``: pairs of the
         remeshed input beyond the template's own, over the input's (at least 1), ``flipped_faces``
         (:func:`faces_against_surface`) and ``hausdorff``: the sampled two-way Hausdorff distance
         in units of the input's bounding-box diagonal.
