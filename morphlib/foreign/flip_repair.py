@@ -15,14 +15,16 @@ local problem moves, ``faces (k,) int`` the faces around them; ``target`` a
 :class:`~morphlib.foreign.correspondence.CompatibleClosestPoints` of the target.
 """
 
+from functools import cached_property
+
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from morphlib.foreign.correspondence import barycentric, on_boundary
-from morphlib.foreign.surface_queries import (closest_points, faces_against_surface, flipped_on_target,
-                                              geodesic_rows, local_distance, local_intersections,
-                                              surface_samples, target_closest_points)
+from morphlib.foreign.surface_queries import (SurfaceTree, closest_points, faces_against_surface,
+                                              flipped_on_target, geodesic_rows, local_distance,
+                                              local_intersections, surface_samples, target_closest_points)
 from morphlib.geometry.mesh import edges, vertex_normals
 
 
@@ -94,12 +96,16 @@ def repair_flips(Vp, F, rest_V, avg, target, tolerance, rings=(1, 2, 3, 4, 6), r
             patch = idx[label == c]
             if not flipped[patch].any():
                 continue
+            region = {}  # per ring count: the free vertices, their faces and the figures of Vp on them
             for r, method in ((r, m) for r in rings for m in ("flatten", "arap", "project", 3, 10, 30)):
-                free = np.zeros(n, dtype=bool)
-                free[F[patch].ravel()] = True
-                for _ in range(r - 1):
-                    free |= (adj @ free.astype(np.float64)) > 0
-                faces = np.flatnonzero((VF[free].sum(0).A1) > 0)
+                if r not in region:
+                    free = np.zeros(n, dtype=bool)
+                    free[F[patch].ravel()] = True
+                    for _ in range(r - 1):
+                        free |= (adj @ free.astype(np.float64)) > 0
+                    faces = np.flatnonzero((VF[free].sum(0).A1) > 0)
+                    region[r] = (free, faces, _Figures(Vp, F, faces, target, margin))
+                free, faces, now = region[r]
                 if method == "flatten":
                     X = local_flatten(Vp, F, free, faces, target)
                 elif not isinstance(method, str):
@@ -113,15 +119,14 @@ def repair_flips(Vp, F, rest_V, avg, target, tolerance, rings=(1, 2, 3, 4, 6), r
                     continue
                 # flipped faces count twice, faces standing nearly on edge once (a repair
                 # that leaves them barely turned over would not survive small changes)
-                before = int(flipped_on_target(Vp, F[faces], target).sum())
                 new_fl = flipped_on_target(X, F[faces], target)
-                if new_fl.sum() > before or (
+                if new_fl.sum() > now.flipped or (
                         int(new_fl.sum()) + int(flipped_on_target(X, F[faces], target, margin).sum())
-                        >= before + int(flipped_on_target(Vp, F[faces], target, margin).sum())):
+                        >= now.flipped + now.on_edge):
                     continue
-                if local_intersections(X, F, faces) > local_intersections(Vp, F, faces):
+                if local_intersections(X, F, faces) > now.intersections:
                     continue
-                if local_distance(X, F, faces, target) > max(local_distance(Vp, F, faces, target), tolerance):
+                if local_distance(X, F, faces, target) > max(now.distance, tolerance):
                     continue
                 Vp = X
                 flipped[faces] = new_fl
@@ -130,6 +135,31 @@ def repair_flips(Vp, F, rest_V, avg, target, tolerance, rings=(1, 2, 3, 4, 6), r
         if not changed:
             break
     return Vp
+
+
+class _Figures:
+    """The figures a local repair of ``faces`` is judged against, of the positions ``Vp`` before
+    it, each computed once on first use: ``flipped`` and ``on_edge`` (flipped or within
+    ``margin`` of the tangent plane) faces, ``intersections`` and ``distance`` (:func:`repair_flips`)."""
+
+    def __init__(self, Vp, F, faces, target, margin):
+        self.Vp, self.F, self.faces, self.target, self.margin = Vp, F, faces, target, margin
+
+    @cached_property
+    def flipped(self):
+        return int(flipped_on_target(self.Vp, self.F[self.faces], self.target).sum())
+
+    @cached_property
+    def on_edge(self):
+        return int(flipped_on_target(self.Vp, self.F[self.faces], self.target, self.margin).sum())
+
+    @cached_property
+    def intersections(self):
+        return local_intersections(self.Vp, self.F, self.faces)
+
+    @cached_property
+    def distance(self):
+        return local_distance(self.Vp, self.F, self.faces, self.target)
 
 
 def local_flatten(Vp, F, free, faces, target):
@@ -360,8 +390,9 @@ def reach_tips(Vp, F, boundary, target, tolerance, rounds=3):
         if len(far) == 0:
             break
         changed = False
+        tree = SurfaceTree(Vp, F)
         for s in far[np.argsort(-d2[far], kind="stable")]:
-            dist, _, _ = closest_points(S[s:s + 1], Vp, F)
+            dist, _, _ = tree.closest(S[s:s + 1])
             if dist[0] <= tolerance:
                 continue
             tri = F[face[s]]
@@ -388,6 +419,7 @@ def reach_tips(Vp, F, boundary, target, tolerance, rounds=3):
                 if local_intersections(X, F, faces) > si0:
                     continue
                 Vp, moved[v], changed = X, True, True
+                tree = SurfaceTree(Vp, F)
                 break
         if not changed:
             break

@@ -116,8 +116,10 @@ def remesh_inputs(templates, F, inputs, landmarks, template=0, say=print, names=
     quality : list of dict
         Per input: registration distances, the figures of :func:`morphlib.foreign.remesh.
         remeshing_quality` (self-intersections of input, template and remeshed input, flipped
-        faces, Hausdorff distance in bbox diagonals), degenerate faces, unprojected vertices,
-        landmark error, ``scale`` (of the similarity), seconds, ``template`` (the model
+        faces, Hausdorff distance in bbox diagonals, uncovered share of the input's area),
+        degenerate faces, unprojected vertices, landmark error, ``scale`` (of the similarity),
+        ``seconds`` and ``timings`` (per stage: :attr:`~morphlib.foreign.remesh.RemeshResult.
+        timings`), ``template`` (the model
         registered from, or -1 when carried), ``mode`` (``"registered"``, ``"carried"``, ``"registered_from_source"``)
         and ``to_input`` (4, 4): the similarity taking the remeshed input back onto the input's
         own scale and placement, ``[V_input, 1]^T ≈ to_input @ [remeshed, 1]^T``.
@@ -178,6 +180,7 @@ def remesh_inputs(templates, F, inputs, landmarks, template=0, say=print, names=
             "mean_distance_back": float(result.mean_target_to_template),
             "max_distance_back": float(result.max_target_to_template),
             "hausdorff": figures["hausdorff"],
+            "uncovered_area": figures["uncovered_area"],
             "flipped_faces": figures["flipped_faces"],
             "degenerate_faces": int(result.n_degenerate),
             "unprojected_vertices": int(result.n_unprojected),
@@ -185,6 +188,7 @@ def remesh_inputs(templates, F, inputs, landmarks, template=0, say=print, names=
             "scale": scale,
             "to_input": to_input.tolist(),
             "seconds": time.perf_counter() - start,
+            "timings": dict(result.timings),
         })
         say(f"remeshed {names[k]} ({mode}): {result.summary()}")
     return np.stack(out), quality

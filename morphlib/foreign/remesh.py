@@ -104,6 +104,10 @@ class RemeshResult:
         ``inliers`` (fraction of template vertices with an accepted correspondence).
     time_s : float
         Wall time of the whole call.
+    timings : dict of str -> float
+        Seconds of each stage: ``registration_s`` (alignment and non-rigid ICP), ``fit_s`` (surface
+        fit and projection; the carrying of :meth:`CorrespondenceRemesher.carry`), ``untangle_s``,
+        ``cover_s``, ``repair_s`` (flip repair), ``tips_s`` and ``checks_s`` (the quality figures).
     correspondence : morphlib.foreign.correspondence.Correspondence
         Each template vertex on the target's faces (barycentric coordinates, normal offset): what
         :meth:`CorrespondenceRemesher.carry` evaluates on another pose of the target.
@@ -129,6 +133,7 @@ class RemeshResult:
     time_s: float = 0.0
     correspondence: object = field(default=None, repr=False)
     n_unprojected: int = 0
+    timings: dict = field(default_factory=dict)
 
     @property
     def hausdorff(self):
@@ -331,27 +336,34 @@ class CorrespondenceRemesher:
         """:func:`~morphlib.foreign.flip_repair.reach_tips` (not across the template's border): (n, 3)."""
         return reach_tips(Vp, self.F, self.boundary, target, tolerance, rounds=rounds)
 
-    def _finish(self, Vp, face, ok, target, T_VN, T_samples, guard=False):
+    def _finish(self, Vp, face, ok, target, T_VN, T_samples, guard=False, clock=None):
         """``finish_rounds`` rounds of untangling and coverage of a projected remeshing. The
         first untangling relaxes freely (a projection folds in places) unless ``guard`` (a carried
         remeshing); after a coverage round it is guarded (:meth:`_untangle`). Then the flip repair,
         the tips and the flip repair again. Returns the vertices (n, 3), their target faces (n,)
-        and whether they lie on the target (n,)."""
+        and whether they lie on the target (n,). ``clock``: a :class:`Stopwatch` taking the
+        stages' seconds."""
+        clock = clock or Stopwatch()
         for k in range(max(self.finish_rounds, 1)):
             Vp, face, ok = self._untangle(Vp, face, ok, target, guard=guard or k > 0)
+            clock.lap("untangle_s")
             Vp = self._cover(Vp, target, T_VN, T_samples)
             face, ok = faces_on_target(Vp, target)
+            clock.lap("cover_s")
         # local repair of the faces still flipped (coverage kept within twice the tip tolerance),
         # tips reached again, and a second repair that keeps the coverage within the tolerance
         tol = 0.004 if self.tip_tolerance is None else self.tip_tolerance
         if self.flip_repair_rounds > 0:
             Vp = self._repair_flips(Vp, target, 2 * tol, rounds=self.flip_repair_rounds)
+            clock.lap("repair_s")
         if self.tip_tolerance is not None:
             Vp = self._reach_tips(Vp, target, self.tip_tolerance, rounds=6)
+            clock.lap("tips_s")
         if self.flip_repair_rounds > 0:
             Vp = self._repair_flips(Vp, target, tol, rounds=self.flip_repair_rounds)
         if self.flip_repair_rounds > 0 or self.tip_tolerance is not None:
             face, ok = faces_on_target(Vp, target)
+            clock.lap("repair_s")
         return Vp, face, ok
 
     # ---------------------------------------------------------------------------------------
@@ -377,6 +389,7 @@ class CorrespondenceRemesher:
         LandmarkError, MeshTopologyError, RegistrationError, RemeshError
         """
         t_start = time.perf_counter()
+        clock = Stopwatch()
         T_V, T_F = check_mesh(target_V, target_F, name, self.require_closed)
         lm = validate_landmarks(landmarks, len(self.V), len(T_V))
         T_V, centre, diag = _normalised(T_V, name)
@@ -398,6 +411,7 @@ class CorrespondenceRemesher:
             landmark_weights=self.landmark_weights, symmetric_weight=self.symmetric_weight,
             max_distance=self.max_distance, cos_normal=self.cos_normal, iterations=self.iterations, tol=self.tol,
             max_residual=self.max_residual, name=name, verbose=self.verbose)
+        clock.lap("registration_s")
 
         # 3. final surface fit (per-vertex positions, Laplacian-regularised), 4. projection onto
         # the target surface: compatible closest points (agreeing normal, not on the target's
@@ -409,7 +423,8 @@ class CorrespondenceRemesher:
         Vp, face, ok = project_onto_target(Vf, self.F, self._avg, target, snap_distance=self.snap_distance,
                                            repair_iterations=self.repair_iterations,
                                            degenerate_area=self.degenerate_area)
-        Vp, face, ok = self._finish(Vp, face, ok, target, T_VN, T_samples)
+        clock.lap("fit_s")
+        Vp, face, ok = self._finish(Vp, face, ok, target, T_VN, T_samples, clock=clock)
         degenerate = face_areas(Vp, self.F) < self.degenerate_area
         corr = correspondence(Vp, T_V, T_F, face)
         # flipped: against the target surface (the registered positions, folded in places, are
@@ -419,6 +434,7 @@ class CorrespondenceRemesher:
         d1, _, _ = closest_points(surface_samples(Vp, self.F), T_V, T_F)
         d2, _, _ = closest_points(surface_samples(T_V, T_F), Vp, self.F)
         lm_err = float(np.linalg.norm(Vp[lm[:, 0]] - Q, axis=1).mean())
+        clock.lap("checks_s")
 
         to_orig = lambda X_: X_ * diag + centre  # noqa: E731
         to_norm = np.diag([1 / diag, 1 / diag, 1 / diag, 1.0]) @ _translation(-centre)
@@ -429,7 +445,7 @@ class CorrespondenceRemesher:
             mean_target_to_template=float(d2.mean()), max_target_to_template=float(d2.max()),
             n_flipped=n_flipped, n_degenerate=n_degenerate, landmark_error=lm_err,
             residual=residual, stages=stages, time_s=time.perf_counter() - t_start,
-            correspondence=corr, n_unprojected=int(np.count_nonzero(~ok)))
+            correspondence=corr, n_unprojected=int(np.count_nonzero(~ok)), timings=clock.seconds)
 
     def carry(self, result, target_V, target_F, landmarks=None, name="target mesh"):
         """Remesh another pose of the mesh ``result`` was registered to, without registering.
@@ -456,6 +472,7 @@ class CorrespondenceRemesher:
             ``V_registered`` equals ``V``; ``stages`` is empty.
         """
         t_start = time.perf_counter()
+        clock = Stopwatch()
         T_V, T_F = check_mesh(target_V, target_F, name, self.require_closed)
         corr = result.correspondence
         if corr is None or corr.face.max(initial=-1) >= len(T_F) or len(corr.face) != len(self.V):
@@ -466,8 +483,9 @@ class CorrespondenceRemesher:
         # the pose change can fold the carried mesh where the source's remeshing was off the
         # surface: the same untangling as after a registration
         target = CompatibleClosestPoints(T_V, T_F, self.cos_normal)
+        clock.lap("fit_s")
         Vp, face, _ = self._finish(Vp, corr.face.copy(), corr.offset == 0, target, vertex_normals(T_V, T_F), T_V,
-                                   guard=True)
+                                   guard=True, clock=clock)
         corr = correspondence(Vp, T_V, T_F, face)
         T_N = target.N
         flipped = faces_against_surface(Vp, self.F, T_V, T_F, T_N)
@@ -478,6 +496,7 @@ class CorrespondenceRemesher:
         if landmarks is not None:
             lm = validate_landmarks(landmarks, len(self.V), len(T_V))
             lm_err = float(np.linalg.norm(Vp[lm[:, 0]] - T_V[lm[:, 1]], axis=1).mean())
+        clock.lap("checks_s")
         V = Vp * diag + centre
         return RemeshResult(
             V=V, F=self.F.copy(), V_registered=V.copy(), alignment=result.alignment,
@@ -485,7 +504,20 @@ class CorrespondenceRemesher:
             mean_target_to_template=float(d2.mean()), max_target_to_template=float(d2.max()),
             n_flipped=int(flipped.sum()), n_degenerate=int(degenerate.sum()), landmark_error=lm_err,
             residual=0.5 * float(d1.mean() + d2.mean()), stages=[], time_s=time.perf_counter() - t_start,
-            correspondence=corr, n_unprojected=result.n_unprojected)
+            correspondence=corr, n_unprojected=result.n_unprojected, timings=clock.seconds)
+
+
+class Stopwatch:
+    """Seconds per named stage: :meth:`lap` adds the time since the previous lap to a stage."""
+
+    def __init__(self):
+        self.seconds = {}
+        self._last = time.perf_counter()
+
+    def lap(self, stage):
+        now = time.perf_counter()
+        self.seconds[stage] = self.seconds.get(stage, 0.0) + now - self._last
+        self._last = now
 
 
 def _normalised(T_V, name):
@@ -550,8 +582,10 @@ def remeshing_quality(input_V, input_F, remeshed_V, F, template_V):
         ``self_intersections_input``, ``_template``, ``_remeshed`` (intersecting face pairs,
         :func:`morphlib.evaluation.intersections.self_intersections`), ``self_intersection_excess``: pairs of the
         remeshed input beyond the template's own, over the input's (at least 1), ``flipped_faces``
-        (:func:`faces_against_surface`) and ``hausdorff``: the sampled two-way Hausdorff distance
-        in units of the input's bounding-box diagonal.
+        (:func:`faces_against_surface`), ``hausdorff``: the sampled two-way Hausdorff distance
+        in units of the input's bounding-box diagonal, and ``uncovered_area``: the fraction of the
+        input's area farther than :data:`UNCOVERED_TOLERANCE` diagonals from the remeshed input
+        (:func:`uncovered_area`).
     """
     from morphlib.evaluation.intersections import self_intersections
 
@@ -560,6 +594,7 @@ def remeshing_quality(input_V, input_F, remeshed_V, F, template_V):
     diag = float(np.linalg.norm(input_V.max(0) - input_V.min(0)))
     d1, _, _ = closest_points(surface_samples(W, F), input_V, input_F)
     d2, _, _ = closest_points(surface_samples(input_V, input_F), W, F)
+    uncovered = _uncovered(d2[len(input_V):], input_V, input_F, UNCOVERED_TOLERANCE * diag)
     si_in, si_t, si_r = (self_intersections(input_V, input_F), self_intersections(template_V, F),
                          self_intersections(W, F))
     return {"self_intersections_input": si_in, "self_intersections_template": si_t,
@@ -567,4 +602,43 @@ def remeshing_quality(input_V, input_F, remeshed_V, F, template_V):
             "self_intersection_excess": (si_r - si_t) / max(si_in, 1),
             "flipped_faces": int(faces_against_surface(W, F, input_V, input_F,
                                                        face_normals(input_V, input_F)).sum()),
-            "hausdorff": max(float(d1.max()), float(d2.max())) / diag}
+            "hausdorff": max(float(d1.max()), float(d2.max())) / diag,
+            "uncovered_area": uncovered}
+
+
+#: distance, in bounding-box diagonals of the input, beyond which a part of the input counts as
+#: not covered by its remeshing (:func:`uncovered_area`)
+UNCOVERED_TOLERANCE = 0.002
+
+
+def uncovered_area(input_V, input_F, remeshed_V, F, tolerance=UNCOVERED_TOLERANCE):
+    """Fraction of the input's area farther than ``tolerance`` bounding-box diagonals (of the
+    input) from the remeshed surface.
+
+    Each input face is sampled at its centroid and 3 interior points (:func:`surface_samples`);
+    a face counts by the share of its samples beyond the tolerance, weighted by its area.
+
+    Parameters
+    ----------
+    input_V : (p, 3), input_F : (q, 3)
+        The input.
+    remeshed_V : (n, 3), F : (m, 3)
+        Its remeshing, in the input's frame.
+
+    Returns
+    -------
+    float in [0, 1]
+    """
+    input_V = np.asarray(input_V, dtype=np.float64)
+    input_F = np.asarray(input_F, dtype=np.int64)
+    diag = float(np.linalg.norm(input_V.max(0) - input_V.min(0)))
+    d, _, _ = closest_points(surface_samples(input_V, input_F)[len(input_V):], remeshed_V, F)
+    return _uncovered(d, input_V, input_F, tolerance * diag)
+
+
+def _uncovered(d, V, F, tolerance):
+    """Area-weighted share of the face samples ``d (4 q,)`` (4 per face, face by face) beyond
+    ``tolerance``: float."""
+    area = face_areas(V, F)
+    beyond = (np.asarray(d).reshape(len(F), 4) > tolerance).mean(axis=1)
+    return float((beyond * area).sum() / max(area.sum(), 1e-300))

@@ -42,6 +42,39 @@ def closest_points(P, V, F):
     return np.sqrt(np.maximum(d2, 0.0)), face.astype(np.int64), C
 
 
+class SurfaceTree:
+    """The AABB tree of one surface ``(V (n, 3), F (m, 3))``, built once for many closest-point
+    queries (:func:`closest_points` builds one per call)."""
+
+    def __init__(self, V, F):
+        self.V = np.ascontiguousarray(V, dtype=np.float64)
+        self.F = np.ascontiguousarray(F, dtype=np.int64)
+        self._tree = igl.AABB()
+        self._tree.init(self.V, self.F)
+
+    def closest(self, P):
+        """``dist (k,), face (k,), C (k, 3)`` of the points ``P (k, 3)``, as :func:`closest_points`."""
+        d2, face, C = self._tree.squared_distance(self.V, self.F, np.ascontiguousarray(P, dtype=np.float64))
+        return np.sqrt(np.maximum(d2, 0.0)), face.astype(np.int64), C
+
+
+def nearby_distances(P, V, F, lo, hi, reach):
+    """Distances (k,) of the points ``P (k, 3)``, all inside the box ``[lo, hi]``, to the surface
+    ``(V, F)``, searched among the faces whose bounding box comes within ``reach`` of the box.
+
+    Exact: a closest point no farther than ``reach`` lies on such a face, so when every distance
+    found is within ``reach`` it is the distance to the whole surface; otherwise the whole surface
+    is searched (:func:`closest_points`).
+    """
+    T = np.asarray(V, dtype=np.float64)[F]
+    near = np.flatnonzero(((T.min(1) <= hi + reach) & (T.max(1) >= lo - reach)).all(1))
+    if len(near):
+        d = SurfaceTree(V, np.asarray(F)[near]).closest(P)[0]
+        if d.max() <= reach:
+            return d
+    return closest_points(P, V, F)[0]
+
+
 def surface_samples(V, F):
     """Deterministic surface samples: vertices, face centroids and 3 interior points per face.
 
@@ -227,7 +260,7 @@ def local_distance(X, F, faces, target):
     pad = (hi - lo).max()
     near = S[((S >= lo - pad) & (S <= hi + pad)).all(1)]
     d1 = target_closest_points(target, surface_samples(X, F[faces])[len(X):])[0].max()
-    d2 = closest_points(near, X, F)[0].max() if len(near) else 0.0
+    d2 = nearby_distances(near, X, F, lo - pad, hi + pad, pad).max() if len(near) else 0.0
     return max(float(d1), float(d2))
 
 

@@ -209,14 +209,15 @@ def guidance_sentences(rows):
 
 #: the remeshing-quality targets of the report: excess self-intersections (over the input's own),
 #: flipped faces, Hausdorff distance (input bounding-box diagonals)
-REMESH_TARGETS = {"self_intersection_excess": 2.0, "flipped_faces": 10, "hausdorff": 0.006}
+REMESH_TARGETS = {"self_intersection_excess": 2.0, "flipped_faces": 10, "hausdorff": 0.006, "uncovered_area": 0.01}
 
 
 def remeshing_quality_table(summaries):
     """Rows for the report: one per remeshed input (experiment, source/target), from the
     remeshing summaries among ``summaries`` (other summaries are skipped): self-intersecting face
     pairs of the input, the template and the remeshed input, the excess ratio
-    ``(remeshed - template) / input``, flipped faces, Hausdorff distance, how it was remeshed, and
+    ``(remeshed - template) / input``, flipped faces, Hausdorff distance, the uncovered share of
+    the input's area, how it was remeshed, and
     whether each figure meets :data:`REMESH_TARGETS`."""
     rows = []
     for path in summaries:
@@ -232,6 +233,7 @@ def remeshing_quality_table(summaries):
                          "si_remeshed": q["self_intersections_remeshed"],
                          "si_excess_ratio": round(q["self_intersection_excess"], 3),
                          "flipped_faces": q["flipped_faces"], "hausdorff": round(q["hausdorff"], 5),
+                         "uncovered_area": round(q["uncovered_area"], 5) if "uncovered_area" in q else np.nan,
                          "seconds": round(q["seconds"], 1),
-                         "meets_targets": all(q[key] <= limit for key, limit in REMESH_TARGETS.items())})
+                         "meets_targets": all(q.get(key, 0.0) <= limit for key, limit in REMESH_TARGETS.items())})
     return rows

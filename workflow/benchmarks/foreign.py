@@ -108,7 +108,7 @@ def write_case(name, folder):
     folder.mkdir(parents=True, exist_ok=True)
     write_mesh(folder / "source.obj", V_s, F_in)
     write_mesh(folder / "target.obj", V_t, F_in)
-    (folder / "landmarks.json").write_text(json.dumps(np.asarray(pairs).tolist()))
+    (folder / "landmarks.json").write_text(json.dumps({f"pair_{k}": [int(i), int(j)] for k, (i, j) in enumerate(pairs)}))
     spec = "procedural:default" if name == "procedural30k" else str(database.path)
     return spec, folder / "source.obj", folder / "target.obj", folder / "landmarks.json"
 
@@ -135,7 +135,7 @@ def run_case(name, paths, tree, frames, out):
         V_out, F_out = read_mesh(placed)
         rows.append({"case": name, "input": role, "input_vertices": len(V_in), "mode": quality["mode"],
                      "seconds": quality["seconds"],
-                     **{f"{stage}_s": s for stage, s in quality.get("timings", {}).items()},
+                     **quality.get("timings", {}),
                      "hausdorff": quality["hausdorff"], "uncovered_area": uncovered_area(V_in, F_in, V_out, F_out),
                      "flipped_faces": quality["flipped_faces"],
                      "self_intersections_input": quality["self_intersections_input"],
