@@ -373,3 +373,55 @@ def test_untangle_stage_opens_a_fold_and_leaves_clean_meshes_alone():
     face0, ok0 = faces_on_target(V, target)
     out = untangle(V, face0, ok0, F, avg, target, iterations=50, patience=10, snap_distance=0.0)
     assert out[0] is V and out[1] is face0 and out[2] is ok0
+
+
+# ------------------------------------------------------------------ fit figures and search structures
+
+
+def grid_square(k=10):
+    """A unit square in z = 0 as a (k x k) grid of 2 k^2 triangles."""
+    x, y = np.meshgrid(np.linspace(0, 1, k + 1), np.linspace(0, 1, k + 1))
+    V = np.c_[x.ravel(), y.ravel(), np.zeros(x.size)]
+    i = np.arange(k)[:, None] * (k + 1) + np.arange(k)[None, :]
+    a, b, c, d = i.ravel(), i.ravel() + 1, i.ravel() + k + 1, i.ravel() + k + 2
+    return V, np.r_[np.c_[a, b, d], np.c_[a, d, c]].astype(np.int64)
+
+
+def test_uncovered_area_is_the_share_of_the_input_away_from_the_remeshing():
+    from morphlib.foreign.remesh import uncovered_area
+
+    V, F = grid_square(10)
+    assert uncovered_area(V, F, V, F) == 0.0
+    # the remeshing covers the left half only: the right half's faces (whole grid cells) are off
+    left = F[(V[F][:, :, 0] <= 0.5 + 1e-12).all(1)]
+    assert uncovered_area(V, F, V, left) == pytest.approx(0.5)
+    # moved off the plane by twice the tolerance: nothing is covered; by half of it: all is
+    lifted = V + [0.0, 0.0, 2 * 0.002 * np.sqrt(2)]
+    assert uncovered_area(V, F, lifted, F) == 1.0
+    assert uncovered_area(V, F, V + [0.0, 0.0, 0.5 * 0.002 * np.sqrt(2)], F) == 0.0
+
+
+def test_nearby_distances_equal_the_whole_surface_search():
+    from morphlib.foreign.surface_queries import SurfaceTree, closest_points, nearby_distances
+
+    V, F = icosphere(3)
+    rng = np.random.default_rng(4)
+    lo, hi = np.array([0.2, -0.3, 0.5]), np.array([0.6, 0.1, 0.9])
+    P = lo + rng.random((200, 3)) * (hi - lo)
+    whole = closest_points(P, V, F)
+    assert np.array_equal(nearby_distances(P, V, F, lo, hi, 0.4), whole[0])
+    # a reach too short for some points: the whole surface is searched, same distances
+    assert np.array_equal(nearby_distances(P, V, F, lo, hi, 1e-3), whole[0])
+    tree = SurfaceTree(V, F)
+    for a, b in zip(tree.closest(P), whole):
+        assert np.array_equal(a, b)
+
+
+def test_remeshing_reports_the_seconds_of_every_stage(cylinders):
+    db, F = cylinders
+    W, G = isotropic_remesh(db[1], F, 0.05)
+    lm = nearest_landmarks(db[1], W, np.linspace(0, len(db[1]) - 3, 12).astype(int))
+    r = remesh_to_template(db[0], F, W, G, lm)
+    stages = {"registration_s", "fit_s", "untangle_s", "cover_s", "repair_s", "tips_s", "checks_s"}
+    assert stages == set(r.timings) and all(s >= 0 for s in r.timings.values())
+    assert sum(r.timings.values()) <= r.time_s

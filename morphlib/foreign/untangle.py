@@ -136,9 +136,15 @@ def cover(Vp, F, target, fit_round, *, rounds, snap_distance):
         X = np.where(ok[:, None], C, X)
         before = defects(Vp)
         t = np.ones(len(Vp))
+        flipped = held = None
         for _ in range(40):
             Xm = Vp + t[:, None] * (X - Vp)
-            bad = defects(Xm)
+            if flipped is None:
+                flipped = flipped_on_target(Xm, F, target, plain=True)
+            else:  # only the faces of the vertices held back changed (a face's flip is its own)
+                moved = np.flatnonzero(held[F].any(1))
+                flipped[moved] = flipped_on_target(Xm, F[moved], target, plain=True)
+            bad = flipped | own_intersections(Xm, F, target)
             if not (bad & ~before).any():
                 break
             # hold back the vertices of every defective face (a new intersection can pair

@@ -8,8 +8,9 @@ Two cases:
 * ``procedural30k``: a model of the procedural default database (3,524 vertices), subdivided
   (midpoint), remeshed isotropically to about 30,000 vertices, its skinning weights carried by
   barycentric interpolation, and posed by dual-quaternion skinning in two held-out poses (poses
-  the database does not hold). Landmarks: the skeleton landmarks of the database template and
-  the nearest input vertex to each. No third-party data.
+  the database does not hold), with two holes (the eyes) and its own scale and placement (x 243,
+  turned, moved). Landmarks: the skeleton landmarks of the database template and the nearest
+  input vertex to each. No third-party data.
 
 Each case runs ``--repeats`` times as ``morphlib morph`` in a subprocess (start-up included); the
 table has, per run, the seconds of every remeshing stage of both inputs, the total, and per input
@@ -73,7 +74,26 @@ def procedural_input(n_vertices=30000):
     R, t = char.skeleton.bone_transforms(angles)
     posed = ground(dual_quaternion_skinning(V2, W, R, t))
     pairs = np.array([[i, int(np.argmin(((V2 - V[i]) ** 2).sum(1)))] for i in skeleton_landmarks("default").values()])
-    return database, (posed[0], posed[1], F2), pairs
+    # two holes (the eyes: the faces within 1.2 cm of two points of the face), and the input's own
+    # scale and placement (x 243, turned 30 degrees about y, moved), as a scanned mesh would have
+    head = V2[:, 1].max()
+    eyes = np.array([[0.032, head - 0.09, 0.0], [-0.032, head - 0.09, 0.0]])
+    eyes[:, 2] = V2[np.abs(V2[:, 1] - eyes[0, 1]) < 0.02, 2].max()
+    hole = np.zeros(len(F2), dtype=bool)
+    for eye in eyes:
+        eye = V2[np.argmin(((V2 - eye) ** 2).sum(1))]  # on the surface
+        hole |= (np.linalg.norm(V2[F2].mean(1) - eye, axis=1) < 0.012)
+    F3 = F2[~hole]
+    used = np.unique(F3)
+    remap = -np.ones(len(V2), dtype=np.int64)
+    remap[used] = np.arange(len(used))
+    F3, posed = remap[F3], posed[:, used]
+    pairs = pairs[np.isin(pairs[:, 1], used)]
+    pairs[:, 1] = remap[pairs[:, 1]]
+    c, s_ = np.cos(np.radians(30.0)), np.sin(np.radians(30.0))
+    R = np.array([[c, 0.0, s_], [0.0, 1.0, 0.0], [-s_, 0.0, c]])
+    posed = 243.0 * posed @ R.T + np.array([120.0, -40.0, 310.0])
+    return database, (posed[0], posed[1], F3), pairs
 
 
 def lion_cat_input():
