@@ -73,3 +73,16 @@ def numba_decorators():
 
     return (numba.njit(cache=True, nogil=True, fastmath=False),
             numba.njit(inline="always", nogil=True, fastmath=False))
+
+
+def compiled_on_first_use(module_globals, compiled, compile):
+    """The ``__getattr__`` of a kernel module: a kernel named in ``compiled`` is built on first use
+    by ``compile()``, which sets it among ``module_globals`` (numba is imported then, not before)."""
+
+    def __getattr__(name):
+        if name in compiled and AVAILABLE:
+            compile()
+            return module_globals[name]
+        raise AttributeError(f"module {module_globals['__name__']!r} has no attribute {name!r}")
+
+    return __getattr__

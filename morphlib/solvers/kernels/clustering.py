@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from morphlib.solvers.kernels import AVAILABLE, numba_decorators
+from morphlib.solvers.kernels import compiled_on_first_use, numba_decorators
 
 
 #: the compiled kernels of this module, built by :func:`_compile_clustering` on the first use of
@@ -10,11 +10,7 @@ from morphlib.solvers.kernels import AVAILABLE, numba_decorators
 COMPILED = ("affinity_propagation_messages",)
 
 
-def __getattr__(name):
-    if name in COMPILED and AVAILABLE:
-        _compile_clustering()
-        return globals()[name]
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__ = compiled_on_first_use(globals(), COMPILED, lambda: _compile_clustering())
 
 
 # The kernels are defined inside functions, but as module globals (the ``global`` statements), so

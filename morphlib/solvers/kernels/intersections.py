@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from morphlib.solvers.kernels import AVAILABLE, numba_decorators
+from morphlib.solvers.kernels import compiled_on_first_use, numba_decorators
 
 
 def plane_side(a0, a1, a2, b0, b1, b2, rtol, d):
@@ -83,11 +83,7 @@ _cut_interval = cut_interval  # the plain function; _compile_intersections binds
 COMPILED = ("intersection_candidates",)
 
 
-def __getattr__(name):
-    if name in COMPILED and AVAILABLE:
-        _compile_intersections()
-        return globals()[name]
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__ = compiled_on_first_use(globals(), COMPILED, lambda: _compile_intersections())
 
 
 # The kernels are defined inside functions, but as module globals (the ``global`` statements), so

@@ -19,7 +19,7 @@ operations. It lives in this file because numba's on-disk cache of a kernel is i
 by edits to the kernel's own source file.
 """
 
-from morphlib.solvers.kernels import AVAILABLE, numba_decorators
+from morphlib.solvers.kernels import compiled_on_first_use, numba_decorators
 
 
 def mul3(x, y):
@@ -106,11 +106,7 @@ def cayley_step(g, c, det):
 COMPILED = ("covariances", "refine_rotations", "add_rotation_rhs", "arap_residual")
 
 
-def __getattr__(name):
-    if name in COMPILED and AVAILABLE:
-        _compile_local_step()
-        return globals()[name]
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__ = compiled_on_first_use(globals(), COMPILED, lambda: _compile_local_step())
 
 
 # The kernels are defined inside functions, but as module globals (the ``global`` statements), so

@@ -12,7 +12,7 @@ one-rings of :func:`morphlib.solvers.kernels.one_ring_csr`.
 
 import numpy as np
 
-from morphlib.solvers.kernels import AVAILABLE, numba_decorators
+from morphlib.solvers.kernels import compiled_on_first_use, numba_decorators
 
 
 #: the compiled kernels of this module, built by :func:`_compile_spacetime` on the first use of
@@ -21,11 +21,7 @@ COMPILED = ("spacetime_covariances", "spacetime_traces", "time_mix", "lbfgs_firs
             "spacetime_vertex_rotations", "spacetime_gradient")
 
 
-def __getattr__(name):
-    if name in COMPILED and AVAILABLE:
-        _compile_spacetime()
-        return globals()[name]
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__ = compiled_on_first_use(globals(), COMPILED, lambda: _compile_spacetime())
 
 
 # The kernels are defined inside functions, but as module globals (the ``global`` statements), so
