@@ -5,6 +5,7 @@ database models.
 
 import time
 from dataclasses import dataclass, field
+
 import numpy as np
 
 from morphlib import defaults

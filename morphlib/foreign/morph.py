@@ -3,7 +3,9 @@ each reference transferred onto the input [SP04], then the guided interpolation.
 """
 
 from dataclasses import dataclass, field
+
 import numpy as np
+
 from morphlib import defaults
 from morphlib.errors import MorphlibError
 from morphlib.evaluation.baselines.run import baseline
@@ -29,9 +31,9 @@ class TransferredReferences:
     transfer_from : list of str
         Per intermediate reference, "source" or "target": the end it was transferred from.
     times : (R,) float64 or None
-        The references' times, when the path variant sets them (:class:`PlannedPath`).
+        The references' times, when the path variant sets them (:class:`~morphlib.online.plan.PlannedPath`).
     interpolation : dict
-        Interpolation options of the plan (:class:`PlannedPath`).
+        Interpolation options of the plan (:class:`~morphlib.online.plan.PlannedPath`).
     """
 
     path: object = field(repr=False)
@@ -97,16 +99,16 @@ def morph_foreign(database, source, target, landmarks=None, target_landmarks=Non
                   reference=defaults.ALIGN_REFERENCE, transfer_method=defaults.TRANSFER_METHOD, say=print,
                   show_progress=True, variant=defaults.PATH_VARIANT, prepared=None, placement="keyframes"):
     """Morph mesh files ``source`` and ``target`` (or database models) guided by ``database``
-    (with ``prepared`` spaces, as :func:`morph`).
+    (with ``prepared`` spaces, as :func:`~morphlib.online.morph.morph`).
 
-    Mesh files may be open (holes, borders) and of any scale and placement: each is brought to the
-    database by the similarity transform of its landmarks (:func:`remesh_inputs`) and every step
-    runs in the database's frame. With ``placement="keyframes"`` (default) the first frame is the
-    remeshed source in the source's own scale and placement and the last the remeshed target in
-    the target's (each moved by its own ``to_input``), the similarity between them interpolated
-    along the morph (:func:`place_keyframes`); with ``"source"`` every frame comes back in the
-    source's scale and placement. Either way a similarity transform of both inputs moves the frames
-    by just that transform. Frames have the database connectivity.
+    Mesh files may be open (holes, borders) and of any scale and placement: each is brought to the database by
+    the similarity transform of its landmarks (:func:`~morphlib.foreign.inputs.remesh_inputs`) and every step
+    runs in the database's frame. With ``placement="keyframes"`` (default) the first frame is the remeshed
+    source in the source's own scale and placement and the last the remeshed target in the target's (each
+    moved by its own ``to_input``), the similarity between them interpolated along the morph
+    (:func:`~morphlib.online.placement.place_keyframes`); with ``"source"`` every frame comes back in the
+    source's scale and placement. Either way a similarity transform of both inputs moves the frames by just
+    that transform. Frames have the database connectivity.
 
     Returns
     -------

@@ -8,6 +8,7 @@ for the others (:func:`variant_spaces`), or the sparse kNN graph of large databa
 
 import time
 from dataclasses import dataclass, field
+
 import numpy as np
 
 from morphlib import defaults
@@ -233,7 +234,7 @@ def build_shape_spaces(vertices, F, max_size=defaults.UPSAMPLE_MAX_SIZE, prefere
 def variant_spaces(vertices, F, variant=defaults.PATH_VARIANT, max_size=defaults.UPSAMPLE_MAX_SIZE,
                    preference=None, seed=defaults.SEED, interpolation=None, show_progress=True, workers=1,
                    similarity=None, damping=None):
-    """The offline stage of a :data:`PATH_VARIANTS` entry: a ShapeSpaceDatabase.
+    """The offline stage of a :data:`~morphlib.online.variants.PATH_VARIANTS` entry: a ShapeSpaceDatabase.
 
     ``paper`` runs :func:`build_shape_spaces` (Affinity Propagation settings ``preference``,
     ``similarity``, ``damping``); the other variants use the original models only,
@@ -263,7 +264,7 @@ def scalable_spaces(vertices, variant=defaults.PATH_VARIANT, k=10, n_candidates=
                     preference=None, seed=defaults.SEED, aligned=True, out=None, on_stage=None, F=None,
                     max_size=defaults.UPSAMPLE_MAX_SIZE, interpolation=None, workers=1, show_progress=True,
                     complete_max=None):
-    """The offline stage of a :data:`PATH_VARIANTS` entry for large databases (10^5 models).
+    """The offline stage of a :data:`~morphlib.online.variants.PATH_VARIANTS` entry for large databases (10^5 models).
 
     :func:`morphlib.offline.scalable.prepare_scalable`: randomized PCA, kNN candidates in the principal
     coordinates, Eq. 1 re-measured on them, a sparse d̄ graph; for ``neighbourhood``/``paper``

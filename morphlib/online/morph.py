@@ -12,7 +12,9 @@ Every step works in the aligned database frame (:mod:`morphlib.online.placement`
 """
 
 import time
+
 import numpy as np
+
 from morphlib import defaults
 from morphlib.evaluation.baselines.run import baseline
 from morphlib.offline.prepare import kept_models, variant_spaces
@@ -77,9 +79,9 @@ def interpolate(references, F, n_frames=defaults.N_FRAMES, interpolation=None, p
 
 def guided_morph(space_db, source, target, F, n_frames=defaults.N_FRAMES, variant=defaults.PATH_VARIANT,
                  path_options=None, interpolation=None, show_progress=False):
-    """The data-driven morph of a path variant: :func:`plan_path` in the variant's spaces, then
-    :func:`interpolate`. ``space_db`` holds the variant's spaces (:func:`variant_spaces` or
-    :func:`variant_space_db`). Returns a MorphResult."""
+    """The data-driven morph of a path variant: :func:`~morphlib.online.plan.plan_path` in the variant's spaces, then
+    :func:`interpolate`. ``space_db`` holds the variant's spaces (:func:`~morphlib.offline.prepare.variant_spaces` or
+    :func:`~morphlib.offline.prepare.variant_space_db`). Returns a MorphResult."""
     plan = plan_path(space_db, source, target, F, variant, path_options, n_frames)
     interp = {**variant_options(variant, None, interpolation)[1], **plan.interpolation}
     return interpolate(plan.references, F, n_frames, interp, path=plan.path, show_progress=show_progress,
@@ -117,18 +119,19 @@ def morph(database, source, target, n_frames=defaults.N_FRAMES, method="datadriv
     exclude : sequence of int, optional
         Models removed from the database before the offline stage (never the source or target).
     max_size, preference, seed, path_options, interpolation
-        See :func:`build_shape_spaces`, :func:`find_path` and :func:`interpolate`.
+        See :func:`~morphlib.offline.prepare.build_shape_spaces`, :func:`~morphlib.online.plan.find_path`
+        and :func:`interpolate`.
     reference : int
         Model the database is rigidly aligned to.
     variant : str
-        Path variant (:data:`PATH_VARIANTS`).
+        Path variant (:data:`~morphlib.online.variants.PATH_VARIANTS`).
     prepared : PreparedSpaces, optional
-        The offline stage of ``database``, done before (:func:`prepare`); ``exclude``,
+        The offline stage of ``database``, done before (:func:`~morphlib.offline.prepare.prepare`); ``exclude``,
         ``max_size``, ``preference``, ``seed`` and ``reference`` are then those it was prepared with.
     placement : {"keyframes", "source"}
         ``"keyframes"``: the first frame is the source and the last the target, each where the
         database has it, the rigid motion between them interpolated along the morph
-        (:func:`place_keyframes`); ``"source"``: every frame (and reference) in the source's
+        (:func:`~morphlib.online.placement.place_keyframes`); ``"source"``: every frame (and reference) in the source's
         position and orientation.
 
     Returns

@@ -1,26 +1,28 @@
 """Where the frames of a morph go: the aligned database frame, the keyframes, or the source.
 
-Placement convention. Every step works in the *aligned database frame*: each model rigidly
-aligned onto model ``reference`` (Sec. 3.1); an input outside the database is remeshed and rigidly
-aligned onto that template, and the target end (input and Eq. 8 fit alike) is rigidly aligned onto
-the source end. The workflow stores frames in that frame, so that every method of an experiment
-shares one set of coordinates. :func:`morph` and :func:`morph_foreign` (CLI and API) then place
-the frames (``placement=``, :data:`PLACEMENTS`):
+Placement convention. Every step works in the *aligned database frame*: each model rigidly aligned onto model
+``reference`` (Sec. 3.1); an input outside the database is remeshed and rigidly aligned onto that template,
+and the target end (input and Eq. 8 fit alike) is rigidly aligned onto the source end. The workflow stores
+frames in that frame, so that every method of an experiment shares one set of coordinates.
+:func:`~morphlib.online.morph.morph` and :func:`~morphlib.foreign.morph.morph_foreign` (CLI and API) then
+place the frames (``placement=``, :data:`PLACEMENTS`):
 
-* ``"keyframes"`` (default): the first frame is the source as given and the last the target as
-  given. Each end has its own motion out of the aligned frame (a database model: the inverse of
-  its alignment; a mesh file: the inverse of the similarity of its landmarks that brought it to
-  the database, ``to_input`` of :func:`remesh_inputs`), and the frame of time ``t`` is moved by
-  their interpolation at ``t`` about the ends' centroid (:func:`place_keyframes`,
+* ``"keyframes"`` (default): the first frame is the source as given and the last the target as given.
+  Each end has its own motion out of the aligned frame (a database model: the inverse of its alignment; a
+  mesh file: the inverse of the similarity of its landmarks that brought it to the database, ``to_input``
+  of :func:`~morphlib.foreign.inputs.remesh_inputs`), and the frame of time ``t`` is moved by their
+  interpolation at ``t`` about the ends' centroid (:func:`place_keyframes`,
   :func:`morphlib.geometry.align.interpolate_similarity`).
 * ``"source"``: every frame moved by the source's motion (the target's own motion removed).
 """
 
 import numpy as np
+
 from morphlib.errors import MorphlibError
 
 
-#: where :func:`morph` and :func:`morph_foreign` put the frames (module docstring)
+#: where :func:`~morphlib.online.morph.morph` and :func:`~morphlib.foreign.morph.morph_foreign` put the
+#: frames (module docstring)
 PLACEMENTS = ("keyframes", "source")
 
 

@@ -2,7 +2,9 @@
 """
 
 from dataclasses import dataclass, field
+
 import numpy as np
+
 from morphlib.errors import MorphlibError
 
 
@@ -35,7 +37,7 @@ class MorphResult:
         Local/global iterations used by each frame (data-driven method).
     placement : (K, 4, 4) float64 or None
         The similarity that moved each frame out of the aligned database frame
-        (:func:`place_keyframes`); None for frames still in it.
+        (:func:`~morphlib.online.placement.place_keyframes`); None for frames still in it.
     """
 
     frames: np.ndarray = field(repr=False)

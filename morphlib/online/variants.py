@@ -18,7 +18,7 @@ REALISM_INTERPOLATION = {"weights": "bspline", "time_spacing": "distance", "star
 
 
 #: path variants: which offline spaces (Sec. 3.2), whether the path blends inside them (Sec. 3.3),
-#: whether blended references are made rigid (:func:`rigid_references`) and placed with the least
+#: whether blended references are made rigid (:func:`~morphlib.online.plan.rigid_references`) and placed with the least
 #: rigid motion between neighbours (:func:`morphlib.geometry.align.place_chain`), and the interpolation
 #: options they default to (the config's ``interpolation`` entries override them)
 PATH_VARIANTS = {

@@ -3,7 +3,9 @@ several methods of one pair sharing their Poisson frames (:func:`baselines`).
 """
 
 import time
+
 import numpy as np
+
 from morphlib import defaults
 from morphlib.online.result import MorphResult, PEER_METHODS, check_frames
 
