@@ -41,6 +41,8 @@ def procedural_input(n_vertices=30000):
     """The ``procedural30k`` case: ``(database, (V_s, V_t, F_in), landmarks (L, 2))``."""
     import numpy as np
 
+    from morphlib.foreign.correspondence import barycentric
+    from morphlib.foreign.surface_queries import closest_points
     from morphlib.geometry.meshing import isotropic_remesh
     from morphlib.io.database import load_database
     from morphlib.procedural import generate_character, generate_database, skeleton_landmarks
@@ -60,11 +62,7 @@ def procedural_input(n_vertices=30000):
     length = np.linalg.norm(V1[F1[:, 0]] - V1[F1[:, 1]], axis=1).mean()
     V2, F2 = isotropic_remesh(V1, F1, length * np.sqrt(len(V1) / n_vertices), iterations=6)
     # skinning weights at the closest rest-surface point (barycentric)
-    import igl
-
-    _, face, C = igl.point_mesh_squared_distance(V2, V, F)
-    from morphlib.foreign.correspondence import barycentric
-
+    _, face, C = closest_points(V2, V, F)
     tri = F[face]
     bary = barycentric(C, V[tri[:, 0]], V[tri[:, 1]], V[tri[:, 2]])
     W = np.einsum("pk,pkj->pj", bary, char.weights[tri])
@@ -117,8 +115,6 @@ def lion_cat_input():
 def write_case(name, folder):
     """Write case ``name``'s inputs into ``folder``: ``(database spec, source, target, landmarks)``
     paths (meshes as OBJ, landmarks as JSON), or None when its data is absent."""
-    import numpy as np
-
     from morphlib.io.meshfiles import write_mesh
 
     made = {"lion_cat": lion_cat_input, "procedural30k": procedural_input}[name]()
