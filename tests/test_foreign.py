@@ -10,8 +10,8 @@ from scipy.spatial import cKDTree
 from morphlib.foreign.correspondence import carry, correspondence, mesh_boundary
 from morphlib.foreign.inputs import remesh_inputs
 from morphlib.foreign.morph import morph_foreign
-from morphlib.foreign.remesh import _closest_points
 from morphlib.geometry.align import rigid_align
+from morphlib.geometry.closest import closest_points
 from morphlib.geometry.meshing import isotropic_remesh
 from morphlib.io.database import MeshDatabase
 from morphlib.io.meshfiles import write_mesh
@@ -82,7 +82,7 @@ def test_foreign_morph_is_invariant_to_similarity_transforms(tubes, tmp_path):
             assert err <= 1e-6, (c, err)
     # frames come back in the input's own scale and placement: the first frame is the input
     c, R, t, result, _ = runs[250.0]
-    d, _, _ = _closest_points(result.frames[0], c * ends[0] @ R.T + t, H)
+    d, _, _ = closest_points(result.frames[0], c * ends[0] @ R.T + t, H)
     assert d.max() / (c * diag(ends[0])) < 0.01
 
 
@@ -95,7 +95,7 @@ def test_inputs_of_one_connectivity_are_registered_once(tubes):
     # the carried target lies on the bent input and matches a registration from scratch
     M = np.asarray(quality[1]["to_input"])
     back = remeshed[1] @ M[:3, :3].T + M[:3, 3]
-    d, _, _ = _closest_points(back, ends[1], H)
+    d, _, _ = closest_points(back, ends[1], H)
     # on the surface but where the untangling of the carried mesh relaxed a fold
     assert np.median(d) / diag(ends[1]) < 1e-5 and d.max() / diag(ends[1]) < 0.01
     scratch, q2 = remesh_inputs(templates, F, [(ends[1], H)], [lm], say=quiet)
@@ -115,7 +115,7 @@ def test_correspondence_carries_exactly_under_similarity():
     V, F = cylinder(n_around=10, n_along=8)
     rng = np.random.default_rng(2)
     X = V[:5] + rng.normal(scale=0.01, size=(5, 3))  # off the surface
-    face = _closest_points(X, V, F)[1]
+    face = closest_points(X, V, F)[1]
     corr = correspondence(X, V, F, face)
     assert np.allclose(carry(corr, V, F), X, atol=1e-12)
     R, c, t = random_rotation(rng), 3.7, np.array([1.0, -2.0, 0.5])
@@ -143,7 +143,7 @@ def test_open_mesh_morph_covers_the_hole(tubes, tmp_path):
     q = summary["remeshing"][0]
     assert q["unprojected_vertices"] > 0
     # every remeshed vertex, the ones across the hole included, lies near the closed surface
-    d, _, _ = _closest_points(result.frames[0], W, H)
+    d, _, _ = closest_points(result.frames[0], W, H)
     assert d.max() / diag(W) < 0.01, d.max() / diag(W)
     # the last frame is the remeshed bent input (up to the rigid motion onto the source's
     # placement), which lies on the bent input, across the hole too
@@ -151,7 +151,7 @@ def test_open_mesh_morph_covers_the_hole(tubes, tmp_path):
                                       [lm_open, lm_open], say=quiet)
     M = np.asarray(quality[1]["to_input"])
     target = remeshed[1] @ M[:3, :3].T + M[:3, 3]
-    d, _, _ = _closest_points(target, ends[1], H)
+    d, _, _ = closest_points(target, ends[1], H)
     assert d.max() / diag(W) < 0.01, d.max() / diag(W)
     assert np.abs(rigid_align(result.frames[-1], target) - target).max() / diag(W) < 1e-3
 

@@ -189,7 +189,7 @@ def test_foreign_keyframes_are_the_remeshed_inputs_in_their_own_scale_and_placem
     """After remeshing to the database connectivity the target is not the input mesh: the last
     frame is compared with the remeshed target moved by the target's own similarity (its scale,
     rotation and translation), the first with the remeshed source moved by the source's."""
-    from morphlib.foreign.remesh import _closest_points
+    from morphlib.geometry.closest import closest_points
 
     database, paths, lm_file, lm = foreign_pair
     result, summary = morph_foreign(database, paths[0], paths[1], landmarks=lm_file, n_frames=4,
@@ -200,7 +200,7 @@ def test_foreign_keyframes_are_the_remeshed_inputs_in_their_own_scale_and_placem
         assert np.abs(frame - want).max() <= 1e-9 * diag(want)
     # ... which lie on the inputs as given, at their own size (the target 1.3 times the source)
     for frame, (V, F_in) in zip((result.frames[0], result.frames[-1]), inputs):
-        assert _closest_points(frame, V, F_in)[0].max() < 0.01 * diag(V)
+        assert closest_points(frame, V, F_in)[0].max() < 0.01 * diag(V)
         assert diag(frame) == pytest.approx(diag(V), rel=0.01)
     # remesh_inputs gives the target the source's similarity scale (its own size is a shape change
     # in the database frame): one scale throughout

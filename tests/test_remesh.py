@@ -236,7 +236,8 @@ def test_flip_repair_unfolds_folded_faces_on_the_surface():
     the sphere) come out of the local flip repair with no flipped face, on the surface."""
     from morphlib.evaluation.intersections import self_intersections
     from morphlib.foreign.correspondence import CompatibleClosestPoints
-    from morphlib.foreign.remesh import CorrespondenceRemesher, _closest_points, faces_against_surface
+    from morphlib.foreign.remesh import CorrespondenceRemesher, faces_against_surface
+    from morphlib.geometry.closest import closest_points
 
     V, F = icosphere(3)
     R = CorrespondenceRemesher(V, F)
@@ -252,7 +253,7 @@ def test_flip_repair_unfolds_folded_faces_on_the_surface():
     Y = R._repair_flips(X, target, 0.01)
     assert faces_against_surface(Y, F, V, F, target.N).sum() == 0
     assert self_intersections(Y, F) <= self_intersections(X, F)
-    d, _, _ = _closest_points(Y, V, F)
+    d, _, _ = closest_points(Y, V, F)
     assert d.max() < 1e-6
 
 
@@ -323,8 +324,9 @@ def test_cover_stage_holds_back_the_step_that_would_fold():
     flip-aware line search), so no face flips and the sphere is covered closer than before."""
     from morphlib.foreign.correspondence import CompatibleClosestPoints
     from morphlib.foreign.surface_fit import neighbour_average_matrix
-    from morphlib.foreign.surface_queries import closest_points, flipped_on_target, surface_samples
+    from morphlib.foreign.surface_queries import flipped_on_target, surface_samples
     from morphlib.foreign.untangle import cover
+    from morphlib.geometry.closest import closest_points
 
     V, F = icosphere(2)
     target = CompatibleClosestPoints(V, F, np.cos(np.radians(60)))
@@ -356,8 +358,9 @@ def test_untangle_stage_opens_a_fold_and_leaves_clean_meshes_alone():
     on the sphere) comes back with no face flipped against it; a clean one comes back as given."""
     from morphlib.foreign.correspondence import CompatibleClosestPoints
     from morphlib.foreign.surface_fit import neighbour_average_matrix
-    from morphlib.foreign.surface_queries import closest_points, faces_on_target, flipped_on_target
+    from morphlib.foreign.surface_queries import faces_on_target, flipped_on_target
     from morphlib.foreign.untangle import untangle
+    from morphlib.geometry.closest import closest_points
 
     V, F = icosphere(2)
     avg = neighbour_average_matrix(F, len(V))
@@ -402,7 +405,8 @@ def test_uncovered_area_is_the_share_of_the_input_away_from_the_remeshing():
 
 
 def test_nearby_distances_equal_the_whole_surface_search():
-    from morphlib.foreign.surface_queries import SurfaceTree, closest_points, nearby_distances
+    from morphlib.foreign.surface_queries import nearby_distances
+    from morphlib.geometry.closest import closest_points, SurfaceTree
 
     V, F = icosphere(3)
     rng = np.random.default_rng(4)

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from morphlib.foreign.correspondence import CompatibleClosestPoints, GeodesicConsistency, landmark_geodesics
-from morphlib.foreign.remesh import CorrespondenceRemesher, _closest_points, remesh_to_template
+from morphlib.foreign.remesh import CorrespondenceRemesher, remesh_to_template
+from morphlib.geometry.closest import closest_points
 from morphlib.geometry.mesh import vertex_normals
 from morphlib.synthetic import cylinder, rotation_matrix
 
@@ -96,7 +97,7 @@ def test_registration_correspondences_stay_on_their_part(hairpin, tolerance, exp
     geo = None if tolerance is None else GeodesicConsistency.of_meshes(X, F, S, F, lm, tolerance=tolerance)
     target = CompatibleClosestPoints(S, F, rm.cos_normal, geodesic=geo)
     w, C, ws, Bs, _ = rm._correspondences(X, target, vertex_normals(S, F), S)
-    _, face, _ = _closest_points(C, S, F)
+    _, face, _ = closest_points(C, S, F)
     bad_fwd = (w > 0) & wrong_part(part, F, face)
     # target vertex j pulls the template points of the row's faces: the other arm's?
     rows, cols = Bs.nonzero()

@@ -10,9 +10,11 @@ similarity transform of ``V``, the offsets scaled with the faces.
 """
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
+from morphlib.geometry.closest import SurfaceTree
 from morphlib.geometry.mesh import edge_face_counts, edges, face_areas, face_normals
 
 #: barycentric tolerance: a closest point this close to an edge (in barycentric units) lies on it
@@ -194,6 +196,11 @@ class CompatibleClosestPoints:
         self.boundary = mesh_boundary(len(self.V), self.F)
         self.geodesic = geodesic
 
+    @cached_property
+    def tree(self):
+        """The :class:`~morphlib.geometry.closest.SurfaceTree` of the surface, built on first use."""
+        return SurfaceTree(self.V, self.F)
+
     def query(self, P, N_P, near=0.0, G_P=None):
         """Closest points of ``P (k, 3)`` with unit normals ``N_P (k, 3)``.
 
@@ -212,16 +219,7 @@ class CompatibleClosestPoints:
             The normal agrees (or the point is nearer than ``near``) and it does not lie on the
             border of the surface.
         """
-        import igl
-
-        P = np.ascontiguousarray(P, dtype=np.float64)
-        tree = getattr(self, "_aabb", None)
-        if tree is None:  # built once (the same tree igl.point_mesh_squared_distance builds per call)
-            tree = self._aabb = igl.AABB()
-            tree.init(self.V, self.F)
-        d2, face, C = tree.squared_distance(self.V, self.F, P)
-        face = face.astype(np.int64)
-        dist = np.sqrt(np.maximum(d2, 0.0))
+        dist, face, C = self.tree.closest(P)
         agree = (np.einsum("ij,ij->i", N_P, self.N[face]) > self.cos) | (dist < near)
         tri = self.F[face]
         bary = barycentric(C, self.V[tri[:, 0]], self.V[tri[:, 1]], self.V[tri[:, 2]])

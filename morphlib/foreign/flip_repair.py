@@ -22,9 +22,10 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from morphlib.foreign.correspondence import barycentric, on_boundary
-from morphlib.foreign.surface_queries import (SurfaceTree, closest_points, faces_against_surface,
-                                              flipped_on_target, geodesic_rows, local_distance,
-                                              local_intersections, surface_samples, target_closest_points)
+from morphlib.geometry.closest import closest_points, SurfaceTree
+from morphlib.foreign.surface_queries import (faces_against_surface, flipped_on_target, geodesic_rows,
+                                              local_distance, local_intersections, surface_samples,
+                                              target_closest_points)
 from morphlib.geometry.mesh import edges, vertex_normals
 
 

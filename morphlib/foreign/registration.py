@@ -18,8 +18,8 @@ import scipy.sparse as sp
 
 from morphlib.errors import RegistrationError, RemeshError
 from morphlib.foreign.correspondence import barycentric, on_boundary
-from morphlib.foreign.surface_queries import closest_points
 from morphlib.geometry.align import similarity_transform
+from morphlib.geometry.closest import closest_points
 from morphlib.geometry.mesh import edges, face_normals, vertex_normals
 from morphlib.progress import progress
 

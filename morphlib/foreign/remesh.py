@@ -56,17 +56,16 @@ from morphlib.foreign.registration import (ALIGNMENTS, affine_transform, apply_t
                                            edge_stiffness_matrix, landmark_alignment, register_nonrigid,
                                            two_way_correspondences)
 from morphlib.foreign.surface_fit import fit_surface, neighbour_average_matrix, project_onto_target
-from morphlib.foreign.surface_queries import (closest_points, faces_against_surface, faces_on_target,
-                                              surface_samples)
+from morphlib.foreign.surface_queries import faces_against_surface, faces_on_target, surface_samples
 from morphlib.foreign.untangle import cover, untangle
+from morphlib.geometry.closest import closest_points
 from morphlib.geometry.mesh import face_areas, face_normals, vertex_normals
 
 # the public names, importable from here as before the split into stages (the checks, the
 # alignment and the flip count live in their stages' modules)
 __all__ = ["CorrespondenceRemesher", "MeshTopology", "RemeshResult", "affine_transform", "check_mesh",
-           "default_stiffness", "faces_against_surface", "mesh_topology", "remesh_to_template", "remeshing_quality"]
-
-_closest_points = closest_points  # the closest-point query by the name tests import
+           "default_stiffness", "faces_against_surface", "mesh_topology", "remesh_to_template", "remeshing_quality",
+           "uncovered_area"]
 
 
 @dataclass

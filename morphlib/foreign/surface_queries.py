@@ -2,8 +2,9 @@
 
 The helpers every remeshing stage shares (:mod:`morphlib.foreign.registration`,
 :mod:`morphlib.foreign.surface_fit`, :mod:`morphlib.foreign.untangle`,
-:mod:`morphlib.foreign.flip_repair`): closest points on a surface, deterministic surface samples,
-faces flipped against the surface they cover (pseudo-normals on edges and vertices) and
+:mod:`morphlib.foreign.flip_repair`): closest points near a patch and on the target (the queries
+themselves: :mod:`morphlib.geometry.closest`), deterministic surface samples, faces flipped against
+the surface they cover (pseudo-normals on edges and vertices) and
 self-intersections of the remeshing that are not the target's own.
 
 ``target`` is always a :class:`~morphlib.foreign.correspondence.CompatibleClosestPoints` of the
@@ -11,51 +12,11 @@ target mesh: its AABB tree, its self-intersecting faces, its pseudo-normal table
 are built once on first use and cached on it.
 """
 
-import igl
 import numpy as np
 
 from morphlib.foreign.correspondence import barycentric
+from morphlib.geometry.closest import SurfaceTree, closest_points
 from morphlib.geometry.mesh import face_normals
-
-
-def closest_points(P, V, F):
-    """Closest points of the surface (V, F) to the points P (a fresh AABB tree per call).
-
-    Parameters
-    ----------
-    P : (k, 3) array_like
-    V : (n, 3) array_like
-    F : (m, 3) array_like of int
-
-    Returns
-    -------
-    dist : (k,) float64
-        Distances.
-    face : (k,) int64
-        Index of the face holding each closest point.
-    C : (k, 3) float64
-        Closest points.
-    """
-    d2, face, C = igl.point_mesh_squared_distance(np.ascontiguousarray(P, dtype=np.float64),
-                                                  np.ascontiguousarray(V, dtype=np.float64),
-                                                  np.ascontiguousarray(F, dtype=np.int64))
-    return np.sqrt(np.maximum(d2, 0.0)), face.astype(np.int64), C
-
-
-class SurfaceTree:
-    """The AABB tree of one surface ``(V (n, 3), F (m, 3))``, built once for many closest-point
-    queries (:func:`closest_points` builds one per call)."""
-
-    def __init__(self, V, F):
-        self.V = np.ascontiguousarray(V, dtype=np.float64)
-        self.F = np.ascontiguousarray(F, dtype=np.int64)
-        self._tree = igl.AABB()
-        self._tree.init(self.V, self.F)
-
-    def closest(self, P):
-        """``dist (k,), face (k,), C (k, 3)`` of the points ``P (k, 3)``, as :func:`closest_points`."""
-        d2, face, C = self._tree.squared_distance(self.V, self.F, np.ascontiguousarray(P, dtype=np.float64))
-        return np.sqrt(np.maximum(d2, 0.0)), face.astype(np.int64), C
 
 
 def nearby_distances(P, V, F, lo, hi, reach):
@@ -95,7 +56,8 @@ def surface_samples(V, F):
 
 
 def target_closest_points(target, P):
-    """Closest points of ``P (k, 3)`` on ``target``'s surface (its AABB tree built once and cached).
+    """Closest points of ``P (k, 3)`` on ``target``'s surface (its :attr:`~morphlib.foreign.correspondence.
+    CompatibleClosestPoints.tree`, built once).
 
     Returns
     -------
@@ -103,12 +65,7 @@ def target_closest_points(target, P):
     face : (k,) int64
     C : (k, 3) float64
     """
-    tree = getattr(target, "_aabb", None)
-    if tree is None:
-        tree = target._aabb = igl.AABB()
-        tree.init(target.V, target.F)
-    d2, face, C = tree.squared_distance(target.V, target.F, np.ascontiguousarray(P, dtype=np.float64))
-    return np.sqrt(np.maximum(d2, 0.0)), face.astype(np.int64), C
+    return target.tree.closest(P)
 
 
 def faces_on_target(Vp, target):

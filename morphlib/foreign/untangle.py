@@ -16,8 +16,9 @@ the uniform 1-ring averaging matrix (:func:`~morphlib.foreign.surface_fit.neighb
 
 import numpy as np
 
-from morphlib.foreign.surface_queries import (closest_points, flipped_on_target, geodesic_rows,
-                                              own_intersections, surface_samples, target_closest_points)
+from morphlib.geometry.closest import closest_points
+from morphlib.foreign.surface_queries import (flipped_on_target, geodesic_rows, own_intersections, surface_samples,
+                                              target_closest_points)
 from morphlib.geometry.mesh import vertex_normals
 
 

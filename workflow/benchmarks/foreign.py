@@ -42,7 +42,7 @@ def procedural_input(n_vertices=30000):
     import numpy as np
 
     from morphlib.foreign.correspondence import barycentric
-    from morphlib.foreign.surface_queries import closest_points
+    from morphlib.geometry.closest import closest_points
     from morphlib.geometry.meshing import isotropic_remesh
     from morphlib.io.database import load_database
     from morphlib.procedural import generate_character, generate_database, skeleton_landmarks
