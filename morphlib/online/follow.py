@@ -98,15 +98,42 @@ def database_spacing(dbar, tol=1e-3):
     return float(np.median(nearest)) if len(nearest) else float("inf")
 
 
-def geometric_route(pool, source, target, F, samples=FOLLOW_DEFAULTS["samples"]):
-    """:class:`GeometricRoute` of the ARAP morph from ``source`` to ``target`` ((n, 3) each) against
-    the database ``pool`` (:class:`morphlib.evaluation.plausibility.ShapePool` of (N, n, 3) models)."""
+def route_times(samples=FOLLOW_DEFAULTS["samples"], n_frames=None):
+    """The ``samples`` times of the route test: evenly spaced in [0, 1], or, for a morph of
+    ``n_frames >= samples`` frames, the nearest of its frame times (so that the geometric frames of
+    the test are frames of the morph, solved once). Returns (samples,) float64, 0 and 1 included."""
+    samples = max(int(samples), 3)
+    if n_frames is None or int(n_frames) < samples:
+        return np.linspace(0.0, 1.0, samples)
+    frame_times = np.linspace(0.0, 1.0, int(n_frames))
+    return frame_times[np.unique(np.round(np.linspace(0, int(n_frames) - 1, samples)).astype(np.int64))]
+
+
+def geometric_morph(source, target, F):
+    """The geometric ARAP morph between the ends ((n, 3) each, in one frame), each frame solved
+    once: a :class:`morphlib.evaluation.baselines._common.MemoizedFrames` of
+    :class:`morphlib.evaluation.baselines.arap.ARAPInterpolator`, shared by the route test and the
+    frames' start (Sec. 3.4 with a geometric start)."""
+    from morphlib.evaluation.baselines._common import MemoizedFrames
     from morphlib.evaluation.baselines.arap import ARAPInterpolator
+
+    return MemoizedFrames(ARAPInterpolator(np.asarray(source, dtype=np.float64), np.asarray(target, dtype=np.float64),
+                                           F, align=False))
+
+
+def geometric_route(pool, source, target, F, samples=FOLLOW_DEFAULTS["samples"], times=None, geometric=None):
+    """:class:`GeometricRoute` of the ARAP morph from ``source`` to ``target`` ((n, 3) each) against
+    the database ``pool`` (:class:`morphlib.evaluation.plausibility.ShapePool` of (N, n, 3) models).
+
+    ``times``: the sample times (default :func:`route_times` of ``samples``); ``geometric``: the
+    morph to sample (default a new :func:`geometric_morph`). The ends are the given shapes."""
     from morphlib.evaluation.plausibility import nearest_distance
 
-    times = np.linspace(0.0, 1.0, max(int(samples), 3))
-    G = ARAPInterpolator(np.asarray(source, dtype=np.float64), np.asarray(target, dtype=np.float64), F,
-                         align=False).frames(times)
+    source = np.asarray(source, dtype=np.float64)
+    target = np.asarray(target, dtype=np.float64)
+    times = route_times(samples) if times is None else np.asarray(times, dtype=np.float64)
+    geometric = geometric_morph(source, target, F) if geometric is None else geometric
+    G = np.stack([source] + [geometric.frame(t) for t in times[1:-1]] + [target])
     distances, nearest = nearest_distance(G[1:-1], pool, scale=1.0, return_index=True)
     return GeometricRoute(G, times, distances, nearest)
 

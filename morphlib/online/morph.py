@@ -25,13 +25,15 @@ from morphlib.online.variants import variant_options
 
 
 def interpolate(references, F, n_frames=defaults.N_FRAMES, interpolation=None, path=None, show_progress=False,
-                times=None):
+                times=None, geometric=None):
     """Sec. 3.4: frames guided by ``references (R, n, 3)`` (source first, target last).
 
     ``times (R,)``: the references' times (default: the interpolation's ``time_spacing``). With
     ``interpolation["start"] == "geometric"`` every frame starts from the geometric ARAP morph
     between the ends (:class:`morphlib.evaluation.baselines.arap.ARAPInterpolator`) at its time; with no
-    intermediate reference the frames are that morph's.
+    intermediate reference the frames are that morph's. ``geometric``: that morph, when already
+    made (:func:`morphlib.online.follow.geometric_morph`, its solved frames reused); the ends are
+    then the references as given, not solved.
 
     Returns
     -------
@@ -45,27 +47,33 @@ def interpolate(references, F, n_frames=defaults.N_FRAMES, interpolation=None, p
     check_frames(n_frames)
     start = time.perf_counter()
     options = dict(interpolation or {})
-    geometric = None
-    if options.get("start") == "geometric":
-        from morphlib.evaluation.baselines.arap import ARAPInterpolator
+    if options.pop("start", None) != "geometric":
+        geometric = None
+    elif geometric is None:
+        from morphlib.online.follow import geometric_morph
 
-        del options["start"]
-        geometric = ARAPInterpolator(references[0], references[-1], F, align=False)
+        geometric = geometric_morph(references[0], references[-1], F)
     frame_times = np.linspace(0.0, 1.0, int(n_frames))
     steps = progress(frame_times, desc="interpolating frames") if show_progress else frame_times
     interpolator = None
     if geometric is not None and len(references) == 2:
-        frames = geometric.frames(frame_times)
+        frames = np.stack([references[0]] + [geometric.frame(t) for t in frame_times[1:-1]] + [references[-1]])
         reference_times = np.array([0.0, 1.0])
     else:
         if times is not None:
             options["times"] = np.asarray(times, dtype=np.float64)
         interpolator = ReferenceGuidedInterpolator(references, F, **options)
-        frames = np.stack([interpolator.frame(t, start=None if geometric is None else geometric.frame(t))
-                           for t in steps])
+        last = len(frame_times) - 1
+
+        def solve(k, t):
+            if geometric is None:
+                return interpolator.frame(t)
+            if k in (0, last):  # the ends exactly as given
+                return references[0 if k == 0 else -1]
+            return interpolator.frame(t, start=geometric.frame(t))
+
+        frames = np.stack([solve(k, t) for k, t in enumerate(steps)])
         reference_times = np.asarray(interpolator.times, dtype=np.float64)
-    if geometric is not None:  # the ends exactly as given
-        frames[0], frames[-1] = references[0], references[-1]
     timings = {"factor_s": float(interpolator.factor_s) if interpolator else 0.0,
                "iteration_s": interpolator.mean_iteration_s if interpolator else 0.0,
                "interpolation_s": time.perf_counter() - start}
@@ -85,7 +93,7 @@ def guided_morph(space_db, source, target, F, n_frames=defaults.N_FRAMES, varian
     plan = plan_path(space_db, source, target, F, variant, path_options, n_frames)
     interp = {**variant_options(variant, None, interpolation)[1], **plan.interpolation}
     return interpolate(plan.references, F, n_frames, interp, path=plan.path, show_progress=show_progress,
-                       times=plan.times)
+                       times=plan.times, geometric=plan.geometric)
 
 
 def morph_pair(method, space_db, source, target, F, n_frames=defaults.N_FRAMES, path_options=None,

@@ -75,6 +75,9 @@ class PlannedPath:
         starts from the geometric ARAP morph between the ends).
     followed : bool
         The references follow the geometric morph (``follow`` variant, route not covered by data).
+    geometric : morphlib.evaluation.baselines._common.MemoizedFrames or None
+        That geometric morph, with the frames the route test solved (``follow``; reused by
+        :func:`morphlib.online.morph.interpolate`).
     """
 
     path: object
@@ -82,6 +85,7 @@ class PlannedPath:
     times: object = None
     interpolation: dict = field(default_factory=dict)
     followed: bool = False
+    geometric: object = None
 
 
 def plan_path(space_db, source, target, F, variant=defaults.PATH_VARIANT, path_options=None,
@@ -105,7 +109,8 @@ def plan_path(space_db, source, target, F, variant=defaults.PATH_VARIANT, path_o
     if "follow" not in spec:
         path = find_path(space_db, source, target, **options)
         return PlannedPath(path, variant_references(path, space_db, F, variant))
-    from morphlib.online.follow import data_covers_route, follow_references, geometric_route
+    from morphlib.online.follow import (data_covers_route, follow_references, geometric_morph, geometric_route,
+                                        route_times)
     from morphlib.online.path import PathResult
 
     follow = {**spec["follow"], **options.pop("follow", {})}
@@ -115,7 +120,9 @@ def plan_path(space_db, source, target, F, variant=defaults.PATH_VARIANT, path_o
     start = time.perf_counter()
     steps = np.sqrt(((path.references[1:] - path.references[:-1]) ** 2).sum(-1).mean(-1))
     spacing = space_db.spacing
-    route = geometric_route(space_db.pool, source, target, F, follow["samples"])
+    geometric = geometric_morph(source, target, F)
+    route = geometric_route(space_db.pool, source, target, F, times=route_times(follow["samples"], n_frames),
+                            geometric=geometric)
     if data_covers_route(steps, route, spacing, follow["trust"], follow["coverage"], follow["relative"]):
         path.time_s += time.perf_counter() - start  # the route's test is part of the search
         return PlannedPath(path, variant_references(path, space_db, F, "chain"))
@@ -125,4 +132,5 @@ def plan_path(space_db, source, target, F, variant=defaults.PATH_VARIANT, path_o
                       members=[np.array([m]) for m in members], weights=[np.ones(1) for _ in members],
                       lengths=np.zeros(1), paths=[tuple(members.tolist())], iterations=0, converged=True,
                       time_s=path.time_s + time.perf_counter() - start, solver="follow", local_spaces=False)
-    return PlannedPath(path, followed.references, followed.times, {"start": "geometric"}, followed=True)
+    return PlannedPath(path, followed.references, followed.times, {"start": "geometric"}, followed=True,
+                       geometric=geometric)
