@@ -74,6 +74,35 @@ def test_sparse_cholesky_backends(backend):
     assert S.factor_s >= 0
 
 
+def test_pattern_ldl_solves_each_matrix_of_its_pattern_as_a_direct_solve():
+    pytest.importorskip("qdldl")
+    import scipy.sparse.linalg as sla
+
+    from morphlib.foreign.surface_fit import neighbour_average_matrix
+
+    V, F = synthetic.icosphere(1)
+    n = len(V)
+    rng = np.random.default_rng(5)
+    Lap = (sp.eye(n) - neighbour_average_matrix(F, n)).tocsr()
+    LtL = Lap.T @ Lap
+    solver = factorization.PatternLDL(abs(Lap).T @ abs(Lap))  # the surface fit's pattern
+    for mu in (10.0, 1.0, 0.1):  # a new matrix every time, with other nonzeros: closest faces, weights
+        faces = rng.integers(0, len(F), 2 * n)
+        bary = rng.dirichlet(np.ones(3), 2 * n)
+        Bs = sp.csr_matrix((bary.ravel(), (np.repeat(np.arange(2 * n), 3), F[faces].ravel())), shape=(2 * n, n))
+        w = (rng.random(n) > 0.3).astype(np.float64)
+        A = mu * LtL + sp.diags(w) + Bs.T @ Bs
+        B = rng.normal(size=(n, 3))
+        X = solver.solve(A, B)
+        np.testing.assert_allclose(X, sla.spsolve(A.tocsc(), B), rtol=0, atol=1e-9 * np.abs(X).max())
+        np.testing.assert_allclose(solver.solve(A, B[:, 0]), X[:, 0], rtol=0, atol=1e-12 * np.abs(X).max())
+    assert solver.factorisations == 6
+    far = int(np.argmax(((V - V[0]) ** 2).sum(1)))  # the antipode: not within two rings of vertex 0
+    outside = sp.csc_matrix(([1.0, 1.0], ([0, far], [far, 0])), shape=(n, n))
+    with pytest.raises(MorphlibError, match="outside the factorisation's pattern"):
+        solver.solve(A + outside, B)
+
+
 def test_system_laplacian_matches_geometry():
     V, F = synthetic.icosphere(2)
     system = arap.ARAPSystem(V, F, 0.5, clamp=None)

@@ -14,9 +14,10 @@ the uniform 1-ring averaging matrix (:func:`neighbour_average_matrix`); ``target
 import numpy as np
 import scipy.sparse as sp
 
-from morphlib.foreign.registration import solve_symmetric, two_way_correspondences
+from morphlib.foreign.registration import two_way_correspondences
 from morphlib.foreign.surface_queries import geodesic_rows
 from morphlib.geometry.mesh import edges, face_areas, vertex_normals
+from morphlib.solvers.factorization import PatternLDL
 
 
 def neighbour_average_matrix(F, n):
@@ -68,13 +69,15 @@ def fit_surface(V, F, boundary, avg, target, T_VN, T_samples, stiffness, iterati
     rhs = Lap.T @ (Lap @ V)
     sym = symmetric_weight * n / len(T_samples)
     X = V.copy()
+    # every matrix below lies in the 2-ring pattern of LtL (the closest points couple face corners)
+    solver = PatternLDL(abs(Lap).T @ abs(Lap))
     for mu in stiffness:
         for _ in range(iterations):
             w, C, ws, Bs, _ = two_way_correspondences(X, F, boundary, target, T_VN, T_samples, max_distance,
                                                       cos_normal)
             Bw = Bs.multiply(ws[:, None] * sym).tocsr()
             A = mu * LtL + sp.diags(w) + Bs.T @ Bw
-            X = solve_symmetric(A.tocsc(), mu * rhs + w[:, None] * C + Bw.T @ T_samples)
+            X = solver.solve(A, mu * rhs + w[:, None] * C + Bw.T @ T_samples)
     return X
 
 
