@@ -134,6 +134,7 @@ class PatternLDL:
         is read)."""
         U = sp.triu(sp.csc_matrix(A, dtype=np.float64), format="csc")
         U.sum_duplicates()
+        U.eliminate_zeros()  # stored zeros are no nonzeros
         U.sort_indices()
         if U.shape != self.shape:
             raise MorphlibError(f"matrix is {U.shape}, the factorisation's pattern {self.shape}")

@@ -19,6 +19,11 @@ the fit: Hausdorff distance and the fraction of the input's area farther than
 self-intersections of the input and of the remeshed mesh. ``--peer DIR`` runs the same cases
 with the morphlib of another checkout (e.g. an older commit), alternating with this tree's runs,
 and adds its rows: the before/after ratio of one run (the fit of both is measured by this tree).
+``--perturb K`` adds K runs of this tree per case with every input vertex moved by about 1e-6
+bounding-box diagonals (normal per axis, seeds 1..K): the precision of a mesh file written with six
+digits, and the grid :func:`morphlib.foreign.inputs.snap_to_grid` rounds inputs to (a smaller move
+would mostly be rounded away). It shows how far the fit figures depend on such differences (the
+non-rigid registration recomputes its correspondences after every solve).
 
     python workflow/benchmarks/foreign.py --repeats 3 --out results/benchmarks/foreign.csv
     python workflow/benchmarks/foreign.py --peer /tmp/morphlib-before --out results/benchmarks/foreign.csv
@@ -112,15 +117,24 @@ def lion_cat_input():
     return database, (V[0], V[5], np.asarray(lions.faces)), pairs
 
 
-def write_case(name, folder):
+def write_case(name, folder, jitter=0.0, seed=0):
     """Write case ``name``'s inputs into ``folder``: ``(database spec, source, target, landmarks)``
-    paths (meshes as OBJ, landmarks as JSON), or None when its data is absent."""
+    paths (meshes as OBJ, landmarks as JSON), or None when its data is absent. ``jitter``: every
+    input vertex moved by a normal random offset of this many bounding-box diagonals (per axis;
+    ``seed``), a perturbation far below any modelling precision."""
+    import numpy as np
+
+    from morphlib.geometry.mesh import bounding_box_diagonal
     from morphlib.io.meshfiles import write_mesh
 
     made = {"lion_cat": lion_cat_input, "procedural30k": procedural_input}[name]()
     if made is None:
         return None
     database, (V_s, V_t, F_in), pairs = made
+    if jitter:
+        rng = np.random.default_rng(seed)
+        V_s = V_s + jitter * bounding_box_diagonal(V_s) * rng.standard_normal(V_s.shape)
+        V_t = V_t + jitter * bounding_box_diagonal(V_t) * rng.standard_normal(V_t.shape)
     folder.mkdir(parents=True, exist_ok=True)
     write_mesh(folder / "source.obj", V_s, F_in)
     write_mesh(folder / "target.obj", V_t, F_in)
@@ -160,6 +174,18 @@ def run_case(name, paths, tree, frames, out):
     return rows
 
 
+#: the --perturb runs' displacement of every input vertex (standard deviation per axis), in
+#: bounding-box diagonals: about the input grid of :func:`morphlib.foreign.inputs.snap_to_grid`
+PERTURBATION = 1e-6
+
+
+def _described(found):
+    """One line of a run's rows: the total, and per input its mode, seconds and fit."""
+    return f"{found[0]['total_s']:.1f} s; " + "; ".join(
+        f"{r['input']} {r['mode']} {r['seconds']:.1f} s, hausdorff {r['hausdorff']:.4f}, "
+        f"uncovered {100 * r['uncovered_area']:.2f} %, {r['flipped_faces']} flipped" for r in found)
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cases", default=",".join(CASES))
@@ -167,6 +193,8 @@ def main(argv=None):
     parser.add_argument("--frames", type=int, default=8)
     parser.add_argument("--peer", help="another checkout whose morphlib runs the same cases (before/after)")
     parser.add_argument("--label", default="this", help="the label of this tree's rows")
+    parser.add_argument("--perturb", type=int, default=0,
+                        help="runs more per case (this tree), the inputs moved by 1e-6 diagonals (seeds 1..K)")
     parser.add_argument("--out", required=True)
     args = parser.parse_args(argv)
 
@@ -188,13 +216,24 @@ def main(argv=None):
             for repeat in range(args.repeats):
                 for label, tree in trees:  # alternated, so that both see the same machine
                     found = run_case(case, paths, tree, args.frames, tmp / f"{case}-{label}-{repeat}")
-                    rows += [{**r, "label": label, "repeat": repeat} for r in found]
-                    say(f"{case} ({label}, run {repeat + 1}): {found[0]['total_s']:.1f} s; " + "; ".join(
-                        f"{r['input']} {r['mode']} {r['seconds']:.1f} s, hausdorff {r['hausdorff']:.4f}, "
-                        f"uncovered {100 * r['uncovered_area']:.2f} %, {r['flipped_faces']} flipped" for r in found))
+                    rows += [{**r, "label": label, "repeat": repeat, "perturbation": 0} for r in found]
+                    say(f"{case} ({label}, run {repeat + 1}): " + _described(found))
+            for seed in range(1, args.perturb + 1):
+                moved = write_case(case, tmp / f"{case}-perturbed-{seed}", jitter=PERTURBATION, seed=seed)
+                found = run_case(case, moved, ROOT, args.frames, tmp / f"{case}-{args.label}-perturbed-{seed}")
+                rows += [{**r, "label": args.label, "repeat": -1, "perturbation": seed} for r in found]
+                say(f"{case} ({args.label}, inputs moved by {PERTURBATION:g} diagonals, seed {seed}): " + _described(found))
     table = pd.DataFrame(rows)
+    if table.empty:
+        say("no case was run")
+        return 0
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     table.to_csv(args.out, index=False)
+    if args.perturb:
+        spread = table[table["label"] == args.label].groupby(["case", "input"])[["flipped_faces", "hausdorff"]]
+        say("as given and perturbed, this tree (min / median / max):\n" +
+            spread.agg(["min", "median", "max"]).to_string())
+        table = table[table["perturbation"] == 0]
     medians = table.groupby(["case", "label", "input"]).median(numeric_only=True)
     say(medians[["seconds", "total_s", "hausdorff", "uncovered_area", "flipped_faces"]].to_string())
     if args.peer:
