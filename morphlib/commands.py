@@ -404,6 +404,13 @@ def add_landmarks_subcommand(sub):
                    help=f"database model shown as the template, index or name (default {defaults.ALIGN_REFERENCE}, "
                         "the alignment reference; every model has the same vertex indices)")
     p.add_argument("--landmarks", help="JSON or CSV landmark pairs to preload (template index, input index)")
+    p.add_argument("--suggest", action="store_true",
+                   help="preload suggested pairs to confirm: the template fitted onto the input (best database "
+                        "pose, affine), each template vertex paired with the nearest input vertex; with --landmarks, "
+                        "new input vertices for its template vertices (e.g. a file made for another input)")
+    p.add_argument("--suggest-count", type=int, default=16,
+                   help="pairs suggested without --landmarks: template vertices spread by farthest-point "
+                        "sampling, extremities first (default 16)")
     p.add_argument("--out", required=True, help="the page to write (.html)")
     p.add_argument("--up", choices=["x", "y", "z"], default="y", help="up axis of the initial views (default y)")
     p.add_argument("--quiet", action="store_true", help="no summary line")
@@ -422,6 +429,8 @@ def cmd_landmarks(args):
     if out.is_dir():
         raise MorphlibError(f"{out}: is a folder; give a file name")
     check_writable(out)
+    if args.suggest and args.suggest_count < 1:
+        raise MorphlibError(f"--suggest-count must be at least 1, not {args.suggest_count}")
     with step("reading the database"):
         database = load_database(args.database)
     template = resolve_model(database, args.template, "--template")
@@ -435,6 +444,17 @@ def cmd_landmarks(args):
         except LandmarkError as error:
             raise LandmarkError(f"{error} (columns: database template vertex, vertex of the input {args.input})") \
                 from None
+    suggested = ""
+    if args.suggest:
+        from morphlib.foreign.suggest import farthest_point_vertices, suggest_landmarks
+
+        with step("suggesting landmark pairs"):
+            vertices = (pairs[:, 0] if pairs is not None
+                        else farthest_point_vertices(database.vertices[template], args.suggest_count))
+            pairs, _, fit = suggest_landmarks(database.vertices, database.faces, V, F, vertices)
+        names = names if names is not None else [f"suggested_{k + 1}" for k in range(len(pairs))]
+        suggested = (f", {len(pairs)} suggested pairs (fitted from model {database.names[fit.pose]}: two-way mean "
+                     f"distance {fit.distance:.4f} of the input's diagonal; confirm or move them)")
     with writing(out):
         write_picker(out, database.vertices[template], database.faces, V, F, pairs=pairs, names=names,
                      template_name=str(database.names[template]), input_name=Path(args.input).name,
@@ -442,5 +462,6 @@ def cmd_landmarks(args):
     if not args.quiet:
         print(f"wrote {out} ({out.stat().st_size / 1e6:.1f} MB): template {database.names[template]} "
               f"({database.n_vertices} vertices), input {args.input} ({len(V)} vertices)"
-              + (f", {len(pairs)} pairs from {args.landmarks}" if pairs is not None else ""), file=sys.stderr)
+              + (suggested or (f", {len(pairs)} pairs from {args.landmarks}" if pairs is not None else "")),
+              file=sys.stderr)
     return 0

@@ -222,7 +222,8 @@ def main(argv=None):
                 moved = write_case(case, tmp / f"{case}-perturbed-{seed}", jitter=PERTURBATION, seed=seed)
                 found = run_case(case, moved, ROOT, args.frames, tmp / f"{case}-{args.label}-perturbed-{seed}")
                 rows += [{**r, "label": args.label, "repeat": -1, "perturbation": seed} for r in found]
-                say(f"{case} ({args.label}, inputs moved by {PERTURBATION:g} diagonals, seed {seed}): " + _described(found))
+                say(f"{case} ({args.label}, inputs moved by {PERTURBATION:g} diagonals, seed {seed}): "
+                    + _described(found))
     table = pd.DataFrame(rows)
     if table.empty:
         say("no case was run")
