@@ -25,6 +25,9 @@ from morphlib.errors import LandmarkError
 #: surface samples per mesh of the global fit
 FIT_SAMPLES = 3000
 
+#: most database models whose shape distributions are compared with the input's (evenly spaced)
+MAX_SCREENED = 200
+
 
 @dataclass
 class GlobalFit:
@@ -152,7 +155,7 @@ def global_fit(templates, template_F, input_V, input_F, samples=FIT_SAMPLES, pos
         Area samples per mesh for the refinement (a sixth of them for the starts).
     poses : int
         Poses tried: those whose D2 shape distributions (:func:`shape_distribution`) are nearest
-        the input's.
+        the input's (of at most :data:`MAX_SCREENED` evenly spaced models).
     keep : int
         (pose, start) pairs refined.
     iterations : (int, int, int)
@@ -175,8 +178,11 @@ def global_fit(templates, template_F, input_V, input_F, samples=FIT_SAMPLES, pos
     Q_few = area_samples(input_V, input_F, few, seed=1)
     Q = area_samples(input_V, input_F, samples, seed=1)
     shape = shape_distribution(Q_few)
-    P_few = [area_samples(T, template_F, few) for T in templates]
-    order = np.argsort([np.abs(shape_distribution(P) - shape).sum() for P in P_few], kind="stable")
+    # a large database: its shape distributions screened on evenly spaced models
+    count = min(len(templates), MAX_SCREENED)
+    screened = np.unique(np.round(np.linspace(0, len(templates) - 1, count)).astype(np.int64))
+    P_few = {int(k): area_samples(templates[k], template_F, few) for k in screened}
+    order = sorted(P_few, key=lambda k: np.abs(shape_distribution(P_few[k]) - shape).sum())
     tree_few = cKDTree(Q_few)
     cQ, sQ, EQ = _principal_axes(Q_few)
     fits = []  # (M, distance, pose)
