@@ -262,6 +262,18 @@ def test_interpolate_from_the_geometric_morph_keeps_the_ends_and_takes_given_tim
     assert np.sqrt(((at - refs[1]) ** 2).sum(1).mean()) < 0.5 * np.sqrt(((refs[0] - refs[1]) ** 2).sum(1).mean())
 
 
+@pytest.mark.parametrize("start", ["blend", "linear", "previous"])
+def test_interpolate_hands_any_other_start_to_the_solver(bending, start):
+    from morphlib.online.interpolate import ReferenceGuidedInterpolator
+
+    V, F = bending
+    refs = V[[0, 6, 16]]
+    options = {"weights": "bspline", "iterations": 4, "start": start}
+    result = interpolate(refs, F, 7, dict(options))
+    solver = ReferenceGuidedInterpolator(refs, F, **options)
+    np.testing.assert_array_equal(result.frames, solver.frames(np.linspace(0.0, 1.0, 7)))
+
+
 def test_protocol_ratios_are_per_dataset_and_protocol():
     import pandas as pd
 

@@ -47,12 +47,14 @@ def interpolate(references, F, n_frames=defaults.N_FRAMES, interpolation=None, p
     check_frames(n_frames)
     start = time.perf_counter()
     options = dict(interpolation or {})
-    if options.pop("start", None) != "geometric":
+    if options.get("start") != "geometric":  # another start ("blend", "linear", ...) is the solver's option
         geometric = None
-    elif geometric is None:
-        from morphlib.online.follow import geometric_morph
+    else:
+        del options["start"]
+        if geometric is None:
+            from morphlib.online.follow import geometric_morph
 
-        geometric = geometric_morph(references[0], references[-1], F)
+            geometric = geometric_morph(references[0], references[-1], F)
     frame_times = np.linspace(0.0, 1.0, int(n_frames))
     steps = progress(frame_times, desc="interpolating frames") if show_progress else frame_times
     interpolator = None
