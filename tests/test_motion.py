@@ -12,8 +12,8 @@ from morphlib.evaluation.baselines.run import baseline
 from morphlib.evaluation.plausibility import ShapePool
 from morphlib.io.database import MeshDatabase
 from morphlib.offline.prepare import variant_spaces
-from morphlib.online.follow import (FOLLOW_DEFAULTS, data_covers_route, database_spacing, follow_references, geometric_route,
-                                    route_times)
+from morphlib.online.follow import (FOLLOW_DEFAULTS, data_covers_route, database_spacing, follow_references,
+                                    geometric_route)
 from morphlib.online.morph import guided_morph, interpolate
 from morphlib.online.plan import plan_path
 
@@ -195,24 +195,22 @@ def test_follow_without_poses_near_the_route_is_the_geometric_morph(bending):
     np.testing.assert_array_equal(result.frames[-1], T)
 
 
-def test_the_route_test_samples_frames_of_the_morph_and_they_are_solved_once(bending):
+def test_the_route_test_and_the_frames_share_one_geometric_morph(bending):
     V, F = bending
-    times = route_times(9, 22)
-    frame_times = np.linspace(0.0, 1.0, 22)
-    assert len(times) == 9 and times[0] == 0.0 and times[-1] == 1.0
-    assert np.isin(times, frame_times).all()
-    assert np.abs(times - np.linspace(0.0, 1.0, 9)).max() <= 0.5 / 21 + 1e-12
-    np.testing.assert_array_equal(route_times(9, 5), np.linspace(0.0, 1.0, 9))
     far, _ = synthetic.bent_cylinder_database(angles=np.full(6, 0.4), twist=np.linspace(0.9, 1.6, 6))
     space_db = variant_spaces(far, F, "follow")
     S, T = V[0], V[16]
-    plan = plan_path(space_db, S, T, F, "follow", n_frames=22)
-    solved = dict(plan.geometric._frames)
-    assert sorted(solved) == sorted(times[1:-1].tolist())
-    result = interpolate(plan.references, F, 22, {"start": "geometric"}, times=plan.times, geometric=plan.geometric)
-    for t, X in solved.items():  # the route's frames are the morph's, not solved again
-        np.testing.assert_array_equal(result.frames[int(np.flatnonzero(frame_times == t)[0])], X)
-    assert len(plan.geometric._frames) == 20
+    for n_frames, solves in ((9, 7), (22, 7 + 20)):  # 9 frames: the route's own times, solved once
+        plan = plan_path(space_db, S, T, F, "follow", n_frames=n_frames)
+        solved = dict(plan.geometric._frames)
+        assert sorted(solved) == np.linspace(0.0, 1.0, 9)[1:-1].tolist()  # the route test's times
+        result = interpolate(plan.references, F, n_frames, {"start": "geometric"}, times=plan.times,
+                             geometric=plan.geometric)
+        frame_times = np.linspace(0.0, 1.0, n_frames)
+        for t, X in solved.items():
+            if t in frame_times:  # a frame at a time the route test solved is that solve
+                np.testing.assert_array_equal(result.frames[int(np.flatnonzero(frame_times == t)[0])], X)
+        assert len(plan.geometric._frames) == solves
 
 
 def test_follow_is_the_chain_path_when_the_data_covers_the_route_from_the_ends(bending):

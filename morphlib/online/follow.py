@@ -98,17 +98,6 @@ def database_spacing(dbar, tol=1e-3):
     return float(np.median(nearest)) if len(nearest) else float("inf")
 
 
-def route_times(samples=FOLLOW_DEFAULTS["samples"], n_frames=None):
-    """The ``samples`` times of the route test: evenly spaced in [0, 1], or, for a morph of
-    ``n_frames >= samples`` frames, the nearest of its frame times (so that the geometric frames of
-    the test are frames of the morph, solved once). Returns (samples,) float64, 0 and 1 included."""
-    samples = max(int(samples), 3)
-    if n_frames is None or int(n_frames) < samples:
-        return np.linspace(0.0, 1.0, samples)
-    frame_times = np.linspace(0.0, 1.0, int(n_frames))
-    return frame_times[np.unique(np.round(np.linspace(0, int(n_frames) - 1, samples)).astype(np.int64))]
-
-
 def geometric_morph(source, target, F):
     """The geometric ARAP morph between the ends ((n, 3) each, in one frame), each frame solved
     once: a :class:`morphlib.evaluation.baselines._common.MemoizedFrames` of
@@ -121,17 +110,17 @@ def geometric_morph(source, target, F):
                                            F, align=False))
 
 
-def geometric_route(pool, source, target, F, samples=FOLLOW_DEFAULTS["samples"], times=None, geometric=None):
+def geometric_route(pool, source, target, F, samples=FOLLOW_DEFAULTS["samples"], geometric=None):
     """:class:`GeometricRoute` of the ARAP morph from ``source`` to ``target`` ((n, 3) each) against
     the database ``pool`` (:class:`morphlib.evaluation.plausibility.ShapePool` of (N, n, 3) models).
 
-    ``times``: the sample times (default :func:`route_times` of ``samples``); ``geometric``: the
-    morph to sample (default a new :func:`geometric_morph`). The ends are the given shapes."""
+    ``geometric``: the morph to sample (default a new :func:`geometric_morph`), at ``samples``
+    evenly spaced times; the ends are the given shapes."""
     from morphlib.evaluation.plausibility import nearest_distance
 
     source = np.asarray(source, dtype=np.float64)
     target = np.asarray(target, dtype=np.float64)
-    times = route_times(samples) if times is None else np.asarray(times, dtype=np.float64)
+    times = np.linspace(0.0, 1.0, max(int(samples), 3))
     geometric = geometric_morph(source, target, F) if geometric is None else geometric
     G = np.stack([source] + [geometric.frame(t) for t in times[1:-1]] + [target])
     distances, nearest = nearest_distance(G[1:-1], pool, scale=1.0, return_index=True)

@@ -109,8 +109,7 @@ def plan_path(space_db, source, target, F, variant=defaults.PATH_VARIANT, path_o
     if "follow" not in spec:
         path = find_path(space_db, source, target, **options)
         return PlannedPath(path, variant_references(path, space_db, F, variant))
-    from morphlib.online.follow import (data_covers_route, follow_references, geometric_morph, geometric_route,
-                                        route_times)
+    from morphlib.online.follow import data_covers_route, follow_references, geometric_morph, geometric_route
     from morphlib.online.path import PathResult
 
     follow = {**spec["follow"], **options.pop("follow", {})}
@@ -121,8 +120,7 @@ def plan_path(space_db, source, target, F, variant=defaults.PATH_VARIANT, path_o
     steps = np.sqrt(((path.references[1:] - path.references[:-1]) ** 2).sum(-1).mean(-1))
     spacing = space_db.spacing
     geometric = geometric_morph(source, target, F)
-    route = geometric_route(space_db.pool, source, target, F, times=route_times(follow["samples"], n_frames),
-                            geometric=geometric)
+    route = geometric_route(space_db.pool, source, target, F, follow["samples"], geometric=geometric)
     if data_covers_route(steps, route, spacing, follow["trust"], follow["coverage"], follow["relative"]):
         path.time_s += time.perf_counter() - start  # the route's test is part of the search
         return PlannedPath(path, variant_references(path, space_db, F, "chain"))
