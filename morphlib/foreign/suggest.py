@@ -53,9 +53,11 @@ class GlobalFit:
 
 def area_samples(V, F, count, seed=0):
     """``count`` points on the surface, uniform by area (deterministic for ``seed``): (count, 3)."""
+    from morphlib.geometry.mesh import face_areas
+
     rng = np.random.default_rng(seed)
     T = V[F]
-    area = 0.5 * np.linalg.norm(np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]), axis=1)
+    area = face_areas(V, F)
     if not area.sum() > 0:
         raise LandmarkError("mesh has no area to sample")
     face = rng.choice(len(F), size=count, p=area / area.sum())
@@ -111,28 +113,21 @@ def shape_distribution(X, bins=32):
     return h / max(h.sum(), 1)
 
 
-def _affine_fit(P, Q):
-    """Least-squares affine ``Q ≈ [P, 1] @ A``: (4, 4) homogeneous matrix."""
-    A, *_ = np.linalg.lstsq(np.c_[P, np.ones(len(P))], Q, rcond=None)
-    M = np.eye(4)
-    M[:3, :3], M[:3, 3] = A[:3].T, A[3]
-    return M
-
-
 def _icp(P, Q, tree_Q, M, iterations, affine):
     """ICP from ``M``: closest points both ways, refitted ``iterations`` times (similarity, or
     affine). Returns ``(M, two-way mean distance)``."""
     from scipy.spatial import cKDTree
 
-    from morphlib.geometry.align import similarity_transform
+    from morphlib.foreign.registration import affine_transform
+    from morphlib.geometry.align import similarity_transform, transform_points
 
-    fit = _affine_fit if affine else similarity_transform
+    fit = affine_transform if affine else similarity_transform
     for _ in range(iterations):
-        X = P @ M[:3, :3].T + M[:3, 3]
+        X = transform_points(P, M)
         _, to_input = tree_Q.query(X)
         _, to_template = cKDTree(X).query(Q)
         M = fit(np.concatenate([P, P[to_template]]), np.concatenate([Q[to_input], Q]))
-    X = P @ M[:3, :3].T + M[:3, 3]
+    X = transform_points(P, M)
     d1, _ = tree_Q.query(X)
     d2, _ = cKDTree(X).query(Q)
     return M, 0.5 * float(d1.mean() + d2.mean())
@@ -225,6 +220,7 @@ def suggest_landmarks(templates, template_F, input_V, input_F, template_vertices
     """
     from scipy.spatial import cKDTree
 
+    from morphlib.geometry.align import transform_points
     from morphlib.geometry.mesh import bounding_box_diagonal
 
     templates = np.asarray(templates, dtype=np.float64)
@@ -234,6 +230,6 @@ def suggest_landmarks(templates, template_F, input_V, input_F, template_vertices
     if len(idx) == 0 or idx.min() < 0 or idx.max() >= templates.shape[1]:
         raise LandmarkError(f"template vertices to suggest pairs for must lie in 0..{templates.shape[1] - 1}")
     fit = fit or global_fit(templates, template_F, input_V, input_F)
-    X = templates[fit.pose][idx] @ fit.M[:3, :3].T + fit.M[:3, 3]
+    X = transform_points(templates[fit.pose][idx], fit.M)
     d, nearest = cKDTree(input_V).query(X)
     return np.stack([idx, nearest.astype(np.int64)], axis=1), d / bounding_box_diagonal(input_V), fit

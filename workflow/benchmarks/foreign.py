@@ -121,7 +121,7 @@ def write_case(name, folder, jitter=0.0, seed=0):
     """Write case ``name``'s inputs into ``folder``: ``(database spec, source, target, landmarks)``
     paths (meshes as OBJ, landmarks as JSON), or None when its data is absent. ``jitter``: every
     input vertex moved by a normal random offset of this many bounding-box diagonals (per axis;
-    ``seed``), a perturbation far below any modelling precision."""
+    ``seed``; :data:`PERTURBATION`: the precision of a mesh file written with six digits)."""
     import numpy as np
 
     from morphlib.geometry.mesh import bounding_box_diagonal
