@@ -429,3 +429,47 @@ def test_remeshing_reports_the_seconds_of_every_stage(cylinders):
     stages = {"registration_s", "fit_s", "untangle_s", "cover_s", "repair_s", "tips_s", "checks_s"}
     assert stages == set(r.timings) and all(s >= 0 for s in r.timings.values())
     assert sum(r.timings.values()) <= r.time_s
+
+
+def test_a_restart_registers_from_another_start_and_keeps_the_fewest_flipped_faces(cylinders, monkeypatch):
+    """A remeshing with more flipped faces than ``restart_flipped`` is run again from the aligned
+    template moved by RESTART_JITTER (seeded: the same every time), and the better one is kept."""
+    from morphlib.foreign import remesh as remesh_module
+    from morphlib.foreign.remesh import RESTART_JITTER, CorrespondenceRemesher
+
+    db, F = cylinders
+    W, G = isotropic_remesh(db[1], F, 0.05)
+    lm = nearest_landmarks(db[1], W, np.linspace(0, len(db[1]) - 3, 12).astype(int))
+    remesher = CorrespondenceRemesher(db[0], F)
+    plain = remesher.remesh(W, G, lm)
+    assert plain.attempts == [plain.n_flipped] == [0]  # nothing flipped: registered once
+    starts = []
+    original = remesh_module.register_nonrigid
+    monkeypatch.setattr(remesh_module, "register_nonrigid", lambda V0, *a, **k: (starts.append(V0.copy()),
+                                                                                original(V0, *a, **k))[1])
+    again = [remesher._remesh_attempt(W, G, lm, "target", 1) for _ in range(2)]
+    first = remesher._remesh_attempt(W, G, lm, "target", 0)
+    moved = np.abs(starts[0] - starts[2])
+    assert 0 < moved.max() < 10 * RESTART_JITTER and np.array_equal(starts[0], starts[1])
+    assert np.array_equal(again[0].V, again[1].V) and np.array_equal(first.V, plain.V)
+    assert again[0].hausdorff < 0.01 and again[0].n_flipped == 0
+
+    # the choice: attempts in order, the fewest flipped faces kept, the seconds of all added up
+    outcomes = {0: 30, 1: 7}  # flipped faces of each attempt
+
+    def attempt(self, V, G_, pairs, name, k):
+        return first.__class__(**{**first.__dict__, "n_flipped": outcomes[k], "landmark_error": k,
+                                  "timings": {"registration_s": 1.0}})
+
+    monkeypatch.setattr(CorrespondenceRemesher, "_remesh_attempt", attempt)
+    kept = remesher.remesh(W, G, lm)
+    assert kept.attempts == [30, 7] and kept.landmark_error == 1 and kept.timings["registration_s"] == 2.0
+    outcomes[1] = 40
+    assert remesher.remesh(W, G, lm).landmark_error == 0  # the first is kept when the restart is worse
+    outcomes[0] = 20
+    assert remesher.remesh(W, G, lm).attempts == [20]  # at restart_flipped: no restart
+    outcomes[0] = 21
+    assert remesher.remesh(W, G, lm).attempts == [21, 40]
+    assert CorrespondenceRemesher(db[0], F, restarts=0).remesh(W, G, lm).attempts == [21]
+    with pytest.raises(MorphlibError, match="restarts"):
+        CorrespondenceRemesher(db[0], F, restarts=-1)

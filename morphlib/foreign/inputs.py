@@ -118,7 +118,9 @@ def remesh_inputs(templates, F, inputs, landmarks, template=0, say=print, names=
         Per input: registration distances, the figures of :func:`morphlib.foreign.remesh.
         remeshing_quality` (self-intersections of input, template and remeshed input, flipped
         faces, Hausdorff distance in bbox diagonals, uncovered share of the input's area),
-        degenerate faces, unprojected vertices, landmark error, ``scale`` (of the similarity),
+        degenerate faces, unprojected vertices, ``registration_attempts`` (flipped faces of each
+        registration run: :attr:`~morphlib.foreign.remesh.RemeshResult.attempts`), landmark error,
+        ``scale`` (of the similarity),
         ``seconds`` and ``timings`` (per stage: :attr:`~morphlib.foreign.remesh.RemeshResult.
         timings`), ``template`` (the model
         registered from, or -1 when carried), ``mode`` (``"registered"``, ``"carried"``, ``"registered_from_source"``)
@@ -185,6 +187,7 @@ def remesh_inputs(templates, F, inputs, landmarks, template=0, say=print, names=
             "flipped_faces": figures["flipped_faces"],
             "degenerate_faces": int(result.n_degenerate),
             "unprojected_vertices": int(result.n_unprojected),
+            "registration_attempts": [int(f) for f in result.attempts],
             "landmark_error": float(result.landmark_error),
             "scale": scale,
             "to_input": to_input.tolist(),

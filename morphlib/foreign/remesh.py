@@ -68,6 +68,11 @@ __all__ = ["CorrespondenceRemesher", "MeshTopology", "RemeshResult", "affine_tra
            "uncovered_area"]
 
 
+#: the move of the aligned template (normal per coordinate, in target bounding-box diagonals) each
+#: restart of :meth:`CorrespondenceRemesher.remesh` registers from
+RESTART_JITTER = 1e-6
+
+
 @dataclass
 class RemeshResult:
     """Outcome of :func:`remesh_to_template`.
@@ -114,6 +119,9 @@ class RemeshResult:
         Template vertices off the target surface (farther than 1e-9 diagonals): no compatible
         target point (across a hole of the target, or only surface of another part nearby), or
         held back by the flip-aware coverage step.
+    attempts : list of int
+        Flipped faces of each remeshing :meth:`CorrespondenceRemesher.remesh` ran (its
+        ``restarts``); empty for a carried remeshing.
     """
 
     V: np.ndarray
@@ -133,6 +141,7 @@ class RemeshResult:
     correspondence: object = field(default=None, repr=False)
     n_unprojected: int = 0
     timings: dict = field(default_factory=dict)
+    attempts: list = field(default_factory=list)
 
     @property
     def hausdorff(self):
@@ -145,7 +154,9 @@ class RemeshResult:
                 f"{self.max_template_to_target:.2e}, target->template mean "
                 f"{self.mean_target_to_template:.2e} max {self.max_target_to_template:.2e} "
                 f"(bbox diagonals); {self.n_flipped} flipped, {self.n_degenerate} degenerate "
-                f"faces; landmark error {self.landmark_error:.2e}; {self.time_s:.1f} s")
+                f"faces; landmark error {self.landmark_error:.2e}; {self.time_s:.1f} s"
+                + (f" (registered {len(self.attempts)} times, flipped faces "
+                   f"{' / '.join(map(str, self.attempts))}: the best kept)" if len(self.attempts) > 1 else ""))
 
 
 class CorrespondenceRemesher:
@@ -243,6 +254,16 @@ class CorrespondenceRemesher:
         borders) are remeshed: a closest point on the border of the other surface is no
         correspondence, so template vertices spanning a hole of the target follow their
         neighbours' affine maps (the stiffness term) and are not projected onto the hole's rim.
+    restarts : int
+        The non-rigid registration is chaotic: input changes of 1e-6 diagonals give another
+        registration, and on lion -> cat 2 of 15 draws leave a fold of tens of faces that no
+        local repair undoes. When a remeshing ends with more than ``restart_flipped`` flipped
+        faces, it is run again up to ``restarts`` times, each from the aligned template moved by
+        :data:`RESTART_JITTER` diagonals (normal, seeded by the attempt: deterministic), and the
+        remeshing with the fewest flipped faces is kept (the first on a tie). 0: never.
+    restart_flipped : int
+        Flipped faces a remeshing may end with before it is restarted (default 20: scattered
+        flips of 11-12 faces were not lowered by a restart on lion -> cat; its folds had 35-57).
     verbose : bool
         Print a progress bar over the stages.
     """
@@ -254,7 +275,7 @@ class CorrespondenceRemesher:
                  untangle_iterations=150, untangle_patience=10, snap_distance=0.0, geodesic_tolerance=0.5,
                  geodesic_slack=0.15, fit_stiffness=(1.0, 0.1, 0.01), fit_iterations=3, cover_rounds=6,
                  cover_stiffness=(0.1, 0.01), finish_rounds=1, flip_repair_rounds=3, tip_tolerance=0.004,
-                 verbose=False):
+                 restarts=1, restart_flipped=20, verbose=False):
         self.V, self.F = check_mesh(template_V, template_F, "template", require_closed)
         self.stiffness = np.asarray(default_stiffness() if stiffness is None else stiffness,
                                     dtype=np.float64).ravel()
@@ -291,6 +312,9 @@ class CorrespondenceRemesher:
         self.geodesic_tolerance = None if geodesic_tolerance is None else float(geodesic_tolerance)
         self.geodesic_slack = float(geodesic_slack)
         self.require_closed = require_closed
+        self.restarts, self.restart_flipped = int(restarts), int(restart_flipped)
+        if self.restarts < 0 or self.restart_flipped < 0:
+            raise RemeshError("restarts and restart_flipped must be non-negative integers")
         self.verbose = verbose
         self.boundary = mesh_boundary(len(self.V), self.F)
         n = len(self.V)
@@ -382,11 +406,31 @@ class CorrespondenceRemesher:
         Returns
         -------
         RemeshResult
+            Its ``attempts`` lists the flipped faces of every remeshing run (more than one after a
+            restart, ``restarts``); ``time_s`` and ``timings`` are those of all of them together.
 
         Raises
         ------
         LandmarkError, MeshTopologyError, RegistrationError, RemeshError
         """
+        t_start = time.perf_counter()
+        result = self._remesh_attempt(target_V, target_F, landmarks, name, 0)
+        seconds, flipped = dict(result.timings), [result.n_flipped]
+        for attempt in range(1, self.restarts + 1):
+            if result.n_flipped <= self.restart_flipped:
+                break
+            other = self._remesh_attempt(target_V, target_F, landmarks, name, attempt)
+            for key, value in other.timings.items():
+                seconds[key] = seconds.get(key, 0.0) + value
+            flipped.append(other.n_flipped)
+            if other.n_flipped < result.n_flipped:
+                result = other
+        result.timings, result.time_s, result.attempts = seconds, time.perf_counter() - t_start, flipped
+        return result
+
+    def _remesh_attempt(self, target_V, target_F, landmarks, name, attempt):
+        """One remeshing (:meth:`remesh`); ``attempt`` > 0 starts the registration from the
+        aligned template moved by :data:`RESTART_JITTER` diagonals (seeded by ``attempt``)."""
         t_start = time.perf_counter()
         clock = Stopwatch()
         T_V, T_F = check_mesh(target_V, target_F, name, self.require_closed)
@@ -397,6 +441,8 @@ class CorrespondenceRemesher:
         P, Q = self.V[lm[:, 0]], T_V[lm[:, 1]]
         M = landmark_alignment((P - centre) / diag, Q, self.alignment)
         V0 = apply_transform(M, (self.V - centre) / diag)
+        if attempt:
+            V0 = V0 + RESTART_JITTER * np.random.default_rng(attempt).standard_normal(V0.shape)
         T_N = face_normals(T_V, T_F)
         T_VN = vertex_normals(T_V, T_F)
         geodesic = None

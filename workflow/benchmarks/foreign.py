@@ -1,10 +1,13 @@
 """Inputs outside the database: time and fit of the foreign morph, stage by stage (issue 27).
 
-Two cases:
+Three cases:
 
 * ``lion_cat``: the Sumner lion (reference pose and pose 5, 5,000 vertices) morphed with the cat
   poses as the database (7,207 vertices, another connectivity), landmarks
   ``config/landmarks/lion_to_cat.json``. Needs ``../shared/datasets``; skipped without it.
+* ``cat_lion``: the same pair of datasets the other way round, set up after the method was tuned on
+  ``lion_cat``: cat reference pose and pose 5 (7,207 vertices) morphed with the lion poses as the
+  database, the landmark file's columns swapped.
 * ``procedural30k``: a model of the procedural default database (3,524 vertices), subdivided
   (midpoint), remeshed isotropically to about 30,000 vertices, its skinning weights carried by
   barycentric interpolation, and posed by dual-quaternion skinning in two held-out poses (poses
@@ -39,7 +42,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 DATASETS = ROOT.parent / "shared" / "datasets"
-CASES = ("lion_cat", "procedural30k")
+CASES = ("lion_cat", "cat_lion", "procedural30k")
 
 
 def procedural_input(n_vertices=30000):
@@ -99,8 +102,9 @@ def procedural_input(n_vertices=30000):
     return database, (posed[0], posed[1], F3), pairs
 
 
-def lion_cat_input():
-    """The ``lion_cat`` case: ``(database, (V_s, V_t, F_in), landmarks (L, 2))`` or None."""
+def lion_cat_input(reverse=False):
+    """The ``lion_cat`` case (``reverse``: ``cat_lion``): ``(database, (V_s, V_t, F_in), landmarks
+    (L, 2))`` or None."""
     import numpy as np
 
     from morphlib.foreign.landmarks import read_landmarks
@@ -111,10 +115,12 @@ def lion_cat_input():
     if not (cat.is_file() and lion.is_file()):
         return None
     database = load_database(cat, validate=False)
-    lions = load_database(lion, validate=False)
-    pairs = read_landmarks(ROOT / "config" / "landmarks" / "lion_to_cat.json", database.n_vertices, lions.n_vertices)
-    V = np.asarray(lions.vertices, dtype=np.float64)
-    return database, (V[0], V[5], np.asarray(lions.faces)), pairs
+    inputs = load_database(lion, validate=False)
+    pairs = read_landmarks(ROOT / "config" / "landmarks" / "lion_to_cat.json", database.n_vertices, inputs.n_vertices)
+    if reverse:
+        database, inputs, pairs = inputs, database, pairs[:, ::-1].copy()
+    V = np.asarray(inputs.vertices, dtype=np.float64)
+    return database, (V[0], V[5], np.asarray(inputs.faces)), pairs
 
 
 def write_case(name, folder, jitter=0.0, seed=0):
@@ -127,7 +133,8 @@ def write_case(name, folder, jitter=0.0, seed=0):
     from morphlib.geometry.mesh import bounding_box_diagonal
     from morphlib.io.meshfiles import write_mesh
 
-    made = {"lion_cat": lion_cat_input, "procedural30k": procedural_input}[name]()
+    made = {"lion_cat": lion_cat_input, "cat_lion": lambda: lion_cat_input(reverse=True),
+            "procedural30k": procedural_input}[name]()
     if made is None:
         return None
     database, (V_s, V_t, F_in), pairs = made
@@ -168,6 +175,7 @@ def run_case(name, paths, tree, frames, out):
                      **quality.get("timings", {}),
                      "hausdorff": quality["hausdorff"], "uncovered_area": uncovered_area(V_in, F_in, V_out, F_out),
                      "flipped_faces": quality["flipped_faces"],
+                     "registration_attempts": "/".join(map(str, quality.get("registration_attempts", []))),
                      "self_intersections_input": quality["self_intersections_input"],
                      "self_intersections_remeshed": quality["self_intersections_remeshed"],
                      "unprojected_vertices": quality["unprojected_vertices"], "total_s": total})
