@@ -454,8 +454,9 @@ def test_a_restart_registers_from_another_start_and_keeps_the_fewest_flipped_fac
     assert np.array_equal(again[0].V, again[1].V) and np.array_equal(first.V, plain.V)
     assert again[0].hausdorff < 0.01 and again[0].n_flipped == 0
 
-    # the choice: attempts in order, the fewest flipped faces kept, the seconds of all added up
-    outcomes = {0: 30, 1: 7}  # flipped faces of each attempt
+    # the choice: attempts in order until one is within restart_flipped (20), at most restarts (2)
+    # more, the fewest flipped faces kept (the first on a tie), the seconds of all added up
+    outcomes = {0: 30, 1: 7, 2: 1}  # flipped faces of each attempt
 
     def attempt(self, V, G_, pairs, name, k):
         return first.__class__(**{**first.__dict__, "n_flipped": outcomes[k], "landmark_error": k,
@@ -464,12 +465,15 @@ def test_a_restart_registers_from_another_start_and_keeps_the_fewest_flipped_fac
     monkeypatch.setattr(CorrespondenceRemesher, "_remesh_attempt", attempt)
     kept = remesher.remesh(W, G, lm)
     assert kept.attempts == [30, 7] and kept.landmark_error == 1 and kept.timings["registration_s"] == 2.0
-    outcomes[1] = 40
-    assert remesher.remesh(W, G, lm).landmark_error == 0  # the first is kept when the restart is worse
+    outcomes.update({1: 40, 2: 30})
+    kept = remesher.remesh(W, G, lm)  # both restarts worse or level: the first is kept
+    assert kept.attempts == [30, 40, 30] and kept.landmark_error == 0 and kept.timings["registration_s"] == 3.0
+    outcomes[2] = 25
+    assert remesher.remesh(W, G, lm).landmark_error == 2
     outcomes[0] = 20
     assert remesher.remesh(W, G, lm).attempts == [20]  # at restart_flipped: no restart
     outcomes[0] = 21
-    assert remesher.remesh(W, G, lm).attempts == [21, 40]
+    assert CorrespondenceRemesher(db[0], F, restarts=1).remesh(W, G, lm).attempts == [21, 40]
     assert CorrespondenceRemesher(db[0], F, restarts=0).remesh(W, G, lm).attempts == [21]
     with pytest.raises(MorphlibError, match="restarts"):
         CorrespondenceRemesher(db[0], F, restarts=-1)

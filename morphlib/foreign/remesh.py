@@ -257,10 +257,11 @@ class CorrespondenceRemesher:
     restarts : int
         The non-rigid registration is chaotic: input changes of 1e-6 diagonals give another
         registration, and on lion -> cat 2 of 15 draws leave a fold of tens of faces that no
-        local repair undoes. When a remeshing ends with more than ``restart_flipped`` flipped
-        faces, it is run again up to ``restarts`` times, each from the aligned template moved by
-        :data:`RESTART_JITTER` diagonals (normal, seeded by the attempt: deterministic), and the
-        remeshing with the fewest flipped faces is kept (the first on a tie). 0: never.
+        local repair undoes (cat -> lion: 3 of 5). While a remeshing ends with more than
+        ``restart_flipped`` flipped faces, it is run again, at most ``restarts`` times, each from
+        the aligned template moved by :data:`RESTART_JITTER` diagonals (normal, seeded by the
+        attempt: deterministic), and the remeshing with the fewest flipped faces is kept (the
+        first on a tie). 0: never.
     restart_flipped : int
         Flipped faces a remeshing may end with before it is restarted (default 20: scattered
         flips of 11-12 faces were not lowered by a restart on lion -> cat; its folds had 35-57).
@@ -275,7 +276,7 @@ class CorrespondenceRemesher:
                  untangle_iterations=150, untangle_patience=10, snap_distance=0.0, geodesic_tolerance=0.5,
                  geodesic_slack=0.15, fit_stiffness=(1.0, 0.1, 0.01), fit_iterations=3, cover_rounds=6,
                  cover_stiffness=(0.1, 0.01), finish_rounds=1, flip_repair_rounds=3, tip_tolerance=0.004,
-                 restarts=1, restart_flipped=20, verbose=False):
+                 restarts=2, restart_flipped=20, verbose=False):
         self.V, self.F = check_mesh(template_V, template_F, "template", require_closed)
         self.stiffness = np.asarray(default_stiffness() if stiffness is None else stiffness,
                                     dtype=np.float64).ravel()
