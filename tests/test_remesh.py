@@ -458,7 +458,7 @@ def test_a_restart_registers_from_another_start_and_keeps_the_fewest_flipped_fac
     # more, the fewest flipped faces kept (the first on a tie), the seconds of all added up
     outcomes = {0: 30, 1: 7, 2: 1}  # flipped faces of each attempt
 
-    def attempt(self, V, G_, pairs, name, k):
+    def attempt(self, V, G_, pairs, name, k, setup=None):
         return first.__class__(**{**first.__dict__, "n_flipped": outcomes[k], "landmark_error": k,
                                   "timings": {"registration_s": 1.0}})
 

@@ -68,8 +68,7 @@ __all__ = ["CorrespondenceRemesher", "MeshTopology", "RemeshResult", "affine_tra
            "uncovered_area"]
 
 
-#: the move of the aligned template (normal per coordinate, in target bounding-box diagonals) each
-#: restart of :meth:`CorrespondenceRemesher.remesh` registers from
+#: a restart's move of the aligned template (normal per coordinate, target bounding-box diagonals)
 RESTART_JITTER = 1e-6
 
 
@@ -415,12 +414,13 @@ class CorrespondenceRemesher:
         LandmarkError, MeshTopologyError, RegistrationError, RemeshError
         """
         t_start = time.perf_counter()
-        result = self._remesh_attempt(target_V, target_F, landmarks, name, 0)
+        setup = {}  # made by the first attempt, the same for the restarts
+        result = self._remesh_attempt(target_V, target_F, landmarks, name, 0, setup)
         seconds, flipped = dict(result.timings), [result.n_flipped]
         for attempt in range(1, self.restarts + 1):
             if result.n_flipped <= self.restart_flipped:
                 break
-            other = self._remesh_attempt(target_V, target_F, landmarks, name, attempt)
+            other = self._remesh_attempt(target_V, target_F, landmarks, name, attempt, setup)
             for key, value in other.timings.items():
                 seconds[key] = seconds.get(key, 0.0) + value
             flipped.append(other.n_flipped)
@@ -429,28 +429,38 @@ class CorrespondenceRemesher:
         result.timings, result.time_s, result.attempts = seconds, time.perf_counter() - t_start, flipped
         return result
 
-    def _remesh_attempt(self, target_V, target_F, landmarks, name, attempt):
-        """One remeshing (:meth:`remesh`); ``attempt`` > 0 starts the registration from the
-        aligned template moved by :data:`RESTART_JITTER` diagonals (seeded by ``attempt``)."""
-        t_start = time.perf_counter()
-        clock = Stopwatch()
+    def _target_setup(self, target_V, target_F, landmarks, name):
+        """A dict of what every remeshing of one target starts from: the checked, normalised target
+        (``T_V``, ``T_F``, ``centre``, ``diag``, normals ``T_N``, ``T_VN``), landmarks ``lm`` at ``Q``,
+        the template's landmark alignment ``M`` and the ``target`` queries (caches shared by attempts)."""
         T_V, T_F = check_mesh(target_V, target_F, name, self.require_closed)
         lm = validate_landmarks(landmarks, len(self.V), len(T_V))
         T_V, centre, diag = _normalised(T_V, name)
-
-        # 1. landmark alignment, 2. non-rigid registration
         P, Q = self.V[lm[:, 0]], T_V[lm[:, 1]]
         M = landmark_alignment((P - centre) / diag, Q, self.alignment)
-        V0 = apply_transform(M, (self.V - centre) / diag)
-        if attempt:
-            V0 = V0 + RESTART_JITTER * np.random.default_rng(attempt).standard_normal(V0.shape)
-        T_N = face_normals(T_V, T_F)
-        T_VN = vertex_normals(T_V, T_F)
         geodesic = None
         if self.geodesic_tolerance is not None:
             geodesic = GeodesicConsistency.of_meshes(self.V, self.F, T_V, T_F, lm, tolerance=self.geodesic_tolerance,
                                                      slack=self.geodesic_slack)
         target = CompatibleClosestPoints(T_V, T_F, self.cos_normal, geodesic=geodesic)
+        return dict(T_V=T_V, T_F=T_F, centre=centre, diag=diag, lm=lm, Q=Q, M=M, T_N=face_normals(T_V, T_F),
+                    T_VN=vertex_normals(T_V, T_F), target=target)
+
+    def _remesh_attempt(self, target_V, target_F, landmarks, name, attempt, setup=None):
+        """One remeshing (:meth:`remesh`) from ``setup`` (:meth:`_target_setup`, filled in here when empty);
+        ``attempt`` > 0 registers from the aligned template moved by :data:`RESTART_JITTER` (seeded by it)."""
+        t_start = time.perf_counter()
+        clock = Stopwatch()
+        setup = {} if setup is None else setup
+        if not setup:
+            setup.update(self._target_setup(target_V, target_F, landmarks, name))
+        T_V, T_F, centre, diag, lm, Q, M, T_N, T_VN, target = (
+            setup[key] for key in ("T_V", "T_F", "centre", "diag", "lm", "Q", "M", "T_N", "T_VN", "target"))
+
+        # 1. landmark alignment, 2. non-rigid registration
+        V0 = apply_transform(M, (self.V - centre) / diag)
+        if attempt:
+            V0 = V0 + RESTART_JITTER * np.random.default_rng(attempt).standard_normal(V0.shape)
         T_samples = T_V
         Vc, stages, residual = register_nonrigid(
             V0, self.F, self.boundary, lm, Q, target, T_VN, T_samples, self._KtK, stiffness=self.stiffness,
