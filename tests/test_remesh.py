@@ -318,6 +318,28 @@ def test_flip_repair_stage_unfolds_a_folded_vertex_on_a_plane():
     assert repair_flips(V, F, V, neighbour_average_matrix(F, len(V)), target, 0.01) is V
 
 
+def test_outlier_pull_puts_a_held_back_vertex_onto_the_surface_but_not_onto_a_rim():
+    """The outlier pull alone: an interior vertex of a flat grid left 0.05 above the plane goes
+    onto it (no face flips, nothing else moves); a border vertex past the target's border, whose
+    closest point is on the rim, stays where it is."""
+    from morphlib.foreign.correspondence import CompatibleClosestPoints
+    from morphlib.foreign.flip_repair import pull_outliers
+    from morphlib.foreign.surface_queries import faces_against_surface
+
+    V, F = flat_grid(5)
+    target = CompatibleClosestPoints(V, F, np.cos(np.radians(60)))
+    X = V.copy()
+    X[12, 2] = 0.05  # (0.5, 0.5), interior
+    Y = pull_outliers(X, F, target, 0.004)
+    assert abs(Y[12, 2]) < 1e-12 and np.allclose(Y[12, :2], X[12, :2])
+    assert np.array_equal(np.delete(Y, 12, 0), np.delete(X, 12, 0))
+    assert not faces_against_surface(Y, F, V, F, target.N).any()
+    border = int(np.flatnonzero(np.isclose(V[:, 0], V[:, 0].max()) & np.isclose(V[:, 1], 0.5))[0])
+    X = V.copy()
+    X[border] += [0.2, 0.0, 0.1]  # beyond the edge x = max: its closest point lies on the rim
+    assert np.array_equal(pull_outliers(X, F, target, 0.004), X)
+
+
 def test_cover_stage_holds_back_the_step_that_would_fold():
     """The coverage step alone: a fit that would take a shrunk sphere onto the unit sphere but
     push one vertex across its neighbour is taken everywhere except around that vertex (the

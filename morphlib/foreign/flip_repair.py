@@ -4,7 +4,8 @@
 local problems whose result makes no new defect: a Tutte re-embedding on the target
 (:func:`local_flatten`), a local ARAP toward the template's shape (:func:`local_arap`) or the
 untangling's relaxation on the patch (:func:`local_relax`). :func:`reach_tips` pulls single
-vertices onto target tips the remeshing does not reach. Flips are judged by the pseudo-normal of
+vertices onto target tips the remeshing does not reach, :func:`pull_outliers` single vertices the
+projection held back onto the target. Flips are judged by the pseudo-normal of
 the target at the closest point (:func:`~morphlib.foreign.surface_queries.faces_against_surface`).
 
 Arrays: ``Vp (n, 3) float64`` the remeshing, ``F (m, 3) int64`` the template faces, ``rest_V
@@ -26,7 +27,7 @@ from morphlib.geometry.closest import closest_points, SurfaceTree
 from morphlib.foreign.surface_queries import (faces_against_surface, flipped_on_target, geodesic_rows,
                                               local_distance, local_intersections, surface_samples,
                                               target_closest_points)
-from morphlib.geometry.mesh import edges, vertex_normals
+from morphlib.geometry.mesh import edges, face_areas, vertex_normals
 
 
 def _vertex_face_incidence(F, n):
@@ -421,6 +422,64 @@ def reach_tips(Vp, F, boundary, target, tolerance, rounds=3):
                     continue
                 Vp, moved[v], changed = X, True, True
                 tree = SurfaceTree(Vp, F)
+                break
+        if not changed:
+            break
+    return Vp
+
+
+def pull_outliers(Vp, F, target, tolerance, degenerate_area=0.0, rounds=2):
+    """Moves single vertices still farther than ``tolerance`` from the target onto their closest
+    point (or half-way there): the other direction of :func:`reach_tips`.
+
+    The final projection holds a vertex back where the normal at its closest point disagrees (a
+    face turned away, beside a tip or a thin part), and one such vertex can decide the remeshing's
+    Hausdorff distance. Per vertex, farthest first, the move is taken when it makes no new flipped
+    face, no new intersecting face pair and no new degenerate face (area below
+    ``degenerate_area``) among its faces and leaves their two-way distance to the target no
+    larger. Closest points on the target's border (a hole's rim) are left out.
+
+    Parameters
+    ----------
+    Vp : (n, 3) float64
+    F : (m, 3) int64
+    target : CompatibleClosestPoints
+    tolerance : float
+        Bounding-box diagonals.
+    degenerate_area : float
+        Diagonal² units.
+    rounds : int
+        Passes (stops early when one moves nothing).
+
+    Returns
+    -------
+    (n, 3) float64
+        A copy of ``Vp`` with the moved vertices.
+    """
+    VF = _vertex_face_incidence(F, len(Vp))
+    Vp = Vp.copy()
+    for _ in range(rounds):
+        d, face, C = target_closest_points(target, Vp)
+        tri = target.F[face]
+        rim = on_boundary(face, barycentric(C, target.V[tri[:, 0]], target.V[tri[:, 1]], target.V[tri[:, 2]]),
+                          target.F, target.boundary)
+        far = np.flatnonzero((d > tolerance) & ~rim)
+        changed = False
+        for v in far[np.argsort(-d[far], kind="stable")]:
+            faces = VF[v].indices
+            flipped = int(flipped_on_target(Vp, F[faces], target).sum())
+            crossing = local_intersections(Vp, F, faces)
+            spread = local_distance(Vp, F, faces, target)
+            thin = int(np.count_nonzero(face_areas(Vp, F[faces]) < degenerate_area))
+            for step in (1.0, 0.5):
+                X = Vp.copy()
+                X[v] = Vp[v] + step * (C[v] - Vp[v])
+                if (flipped_on_target(X, F[faces], target).sum() > flipped
+                        or np.count_nonzero(face_areas(X, F[faces]) < degenerate_area) > thin
+                        or local_intersections(X, F, faces) > crossing
+                        or local_distance(X, F, faces, target) > spread):
+                    continue
+                Vp, changed = X, True
                 break
         if not changed:
             break

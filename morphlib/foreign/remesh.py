@@ -28,8 +28,9 @@ geometry (the paper's \\hat N_S from N_S). Steps, each a module of its own that
    the relaxation shrank (:mod:`morphlib.foreign.untangle`);
 5. a local repair of the faces still flipped (per patch: Tutte re-embedding on the target,
    local ARAP toward the template, or local relaxation, each taken only without new flips,
-   intersections or lost coverage), single vertices pulled onto target tips still uncovered,
-   and the repair again (:mod:`morphlib.foreign.flip_repair`).
+   intersections or lost coverage), single vertices pulled onto target tips still uncovered and
+   held-back vertices still far from the target pulled onto it, and the repair again
+   (:mod:`morphlib.foreign.flip_repair`).
 
 The closest-point queries and defect counts the stages share are in
 :mod:`morphlib.foreign.surface_queries`, the mesh checks in :mod:`morphlib.foreign.mesh_checks`.
@@ -49,7 +50,7 @@ import numpy as np
 from morphlib.errors import RemeshError
 from morphlib.foreign.correspondence import (CompatibleClosestPoints, GeodesicConsistency, carry, correspondence,
                                              mesh_boundary)
-from morphlib.foreign.flip_repair import reach_tips, repair_flips
+from morphlib.foreign.flip_repair import pull_outliers, reach_tips, repair_flips
 from morphlib.foreign.landmarks import validate_landmarks
 from morphlib.foreign.mesh_checks import MeshTopology, check_mesh, mesh_topology
 from morphlib.foreign.registration import (ALIGNMENTS, affine_transform, apply_transform, default_stiffness,
@@ -61,8 +62,7 @@ from morphlib.foreign.untangle import cover, untangle
 from morphlib.geometry.closest import closest_points
 from morphlib.geometry.mesh import face_areas, face_normals, vertex_normals
 
-# the public names, importable from here as before the split into stages (the checks, the
-# alignment and the flip count live in their stages' modules)
+# the public names, importable from here as before the split into stages
 __all__ = ["CorrespondenceRemesher", "MeshTopology", "RemeshResult", "affine_transform", "check_mesh",
            "default_stiffness", "faces_against_surface", "mesh_topology", "remesh_to_template", "remeshing_quality",
            "uncovered_area"]
@@ -74,9 +74,7 @@ RESTART_JITTER = 1e-6
 
 @dataclass
 class RemeshResult:
-    """Outcome of :func:`remesh_to_template`.
-
-    Distances are in units of the target's bounding-box diagonal.
+    """Outcome of :func:`remesh_to_template` (distances in target bounding-box diagonals).
 
     Attributes
     ----------
@@ -115,9 +113,8 @@ class RemeshResult:
         Each template vertex on the target's faces (barycentric coordinates, normal offset): what
         :meth:`CorrespondenceRemesher.carry` evaluates on another pose of the target.
     n_unprojected : int
-        Template vertices off the target surface (farther than 1e-9 diagonals): no compatible
-        target point (across a hole of the target, or only surface of another part nearby), or
-        held back by the flip-aware coverage step.
+        Template vertices off the target surface: no compatible target point (across a hole of the
+        target, or only surface of another part nearby), or held back by the coverage step.
     attempts : list of int
         Flipped faces of each remeshing :meth:`CorrespondenceRemesher.remesh` ran (its
         ``restarts``); empty for a carried remeshing.
@@ -149,11 +146,10 @@ class RemeshResult:
 
     def summary(self):
         """One line with the quality numbers."""
-        return (f"template->target mean {self.mean_template_to_target:.2e} max "
-                f"{self.max_template_to_target:.2e}, target->template mean "
-                f"{self.mean_target_to_template:.2e} max {self.max_target_to_template:.2e} "
-                f"(bbox diagonals); {self.n_flipped} flipped, {self.n_degenerate} degenerate "
-                f"faces; landmark error {self.landmark_error:.2e}; {self.time_s:.1f} s"
+        return (f"template->target mean {self.mean_template_to_target:.2e} max {self.max_template_to_target:.2e}, "
+                f"target->template mean {self.mean_target_to_template:.2e} max {self.max_target_to_template:.2e} "
+                f"(bbox diagonals); {self.n_flipped} flipped, {self.n_degenerate} degenerate faces; "
+                f"landmark error {self.landmark_error:.2e}; {self.time_s:.1f} s"
                 + (f" (registered {len(self.attempts)} times, flipped faces "
                    f"{' / '.join(map(str, self.attempts))}: the best kept)" if len(self.attempts) > 1 else ""))
 
@@ -161,8 +157,7 @@ class RemeshResult:
 class CorrespondenceRemesher:
     """Template-side precomputation for landmark-guided non-rigid ICP remeshing.
 
-    Build once per database template, then :meth:`remesh` any number of targets (e.g. both the
-    new source N_S and the new target N_T of Sec. 3.5).
+    Build once per database template, then :meth:`remesh` any number of targets (N_S, N_T of Sec. 3.5).
 
     Parameters
     ----------
@@ -199,11 +194,10 @@ class CorrespondenceRemesher:
         (collapsed) faces and the unprojected vertices to their 1-ring average and projecting
         them again where compatible (0: plain projection); across a hole this relaxes the span.
     snap_distance : float
-        The final projection takes a closest point nearer than this (bounding-box-diagonal units)
-        whatever its normal (not on the target's border): a part that close is the surface the
-        vertex belongs to. Farther incompatible vertices keep their registered position.
-        Default 0 (off): 0.003 on lion -> cat left 70 instead of 267 vertices unprojected but
-        doubled the self-intersections and did not lower the Hausdorff distance.
+        The final projection takes a closest point nearer than this (diagonals) whatever its
+        normal (not on the target's border); farther incompatible vertices keep their registered
+        position. Default 0 (off): 0.003 on lion -> cat left 70 instead of 267 vertices
+        unprojected but doubled the self-intersections and did not lower the Hausdorff distance.
     untangle_iterations : int
         At most this many rounds of relaxing the vertices of self-intersecting faces and
         projecting them again (0: none); the round with the fewest intersecting pairs plus faces
@@ -236,11 +230,11 @@ class CorrespondenceRemesher:
         the plain normal of the closest face (what their schedules were set with); the repair and
         the reported count use the pseudo-normal (:func:`faces_against_surface`).
     tip_tolerance : float or None
-        Between two flip repairs, target samples farther than this (bounding-box diagonals) from
-        the remeshing pull single vertices onto them where that makes no new defect
-        (:func:`~morphlib.foreign.flip_repair.reach_tips`); the first repair may lose coverage up
-        to twice this, the second up to this. None: no tip step (the repairs keep coverage within
-        0.004).
+        Between two flip repairs, target samples farther than this (diagonals) from the remeshing
+        pull single vertices onto them (:func:`~morphlib.foreign.flip_repair.reach_tips`), and at
+        the end vertices farther than this from the target go onto it (:func:`~morphlib.foreign.
+        flip_repair.pull_outliers`), where that makes no new defect; the first repair may lose
+        coverage up to twice this, the second up to this. None: neither (coverage within 0.004).
     geodesic_tolerance : float or None
         Part-aware correspondences (:class:`~morphlib.foreign.correspondence.GeodesicConsistency`): a
         template point only takes target points whose geodesic distances to the landmarks agree
@@ -265,13 +259,12 @@ class CorrespondenceRemesher:
         Flipped faces a remeshing may end with before it is restarted (default 20: scattered
         flips of 11-12 faces were not lowered by a restart on lion -> cat; its folds had 35-57).
     verbose : bool
-        Print a progress bar over the stages.
+        A progress bar over the stages.
     """
 
-    def __init__(self, template_V, template_F, stiffness=None, landmark_weight=1.0,
-                 symmetric_weight=1.0, max_distance=0.1, max_normal_angle=60.0, gamma=1.0,
-                 iterations=10, tol=2e-4, max_residual=0.02, alignment="similarity",
-                 degenerate_area=1e-10, repair_iterations=10, require_closed=False,
+    def __init__(self, template_V, template_F, stiffness=None, landmark_weight=1.0, symmetric_weight=1.0,
+                 max_distance=0.1, max_normal_angle=60.0, gamma=1.0, iterations=10, tol=2e-4, max_residual=0.02,
+                 alignment="similarity", degenerate_area=1e-10, repair_iterations=10, require_closed=False,
                  untangle_iterations=150, untangle_patience=10, snap_distance=0.0, geodesic_tolerance=0.5,
                  geodesic_slack=0.15, fit_stiffness=(1.0, 0.1, 0.01), fit_iterations=3, cover_rounds=6,
                  cover_stiffness=(0.1, 0.01), finish_rounds=1, flip_repair_rounds=3, tip_tolerance=0.004,
@@ -359,13 +352,17 @@ class CorrespondenceRemesher:
         """:func:`~morphlib.foreign.flip_repair.reach_tips` (not across the template's border): (n, 3)."""
         return reach_tips(Vp, self.F, self.boundary, target, tolerance, rounds=rounds)
 
+    def _pull(self, Vp, target):
+        """:func:`~morphlib.foreign.flip_repair.pull_outliers` beyond ``tip_tolerance`` (none without it)."""
+        return Vp if self.tip_tolerance is None else pull_outliers(Vp, self.F, target, self.tip_tolerance,
+                                                                  self.degenerate_area)
+
     def _finish(self, Vp, face, ok, target, T_VN, T_samples, guard=False, clock=None):
         """``finish_rounds`` rounds of untangling and coverage of a projected remeshing. The
         first untangling relaxes freely (a projection folds in places) unless ``guard`` (a carried
         remeshing); after a coverage round it is guarded (:meth:`_untangle`). Then the flip repair,
         the tips and the flip repair again. Returns the vertices (n, 3), their target faces (n,)
-        and whether they lie on the target (n,). ``clock``: a :class:`Stopwatch` taking the
-        stages' seconds."""
+        and whether they lie on the target (n,); ``clock``: a :class:`Stopwatch`."""
         clock = clock or Stopwatch()
         for k in range(max(self.finish_rounds, 1)):
             Vp, face, ok = self._untangle(Vp, face, ok, target, guard=guard or k > 0)
@@ -469,10 +466,8 @@ class CorrespondenceRemesher:
             max_residual=self.max_residual, name=name, verbose=self.verbose)
         clock.lap("registration_s")
 
-        # 3. final surface fit (per-vertex positions, Laplacian-regularised), 4. projection onto
-        # the target surface: compatible closest points (agreeing normal, not on the target's
-        # border; the others keep their fitted position), fold repair, untangling, coverage,
-        # 5. flip repair
+        # 3. final surface fit, 4. projection onto compatible closest points (agreeing normal, not
+        # on the target's border), fold repair, untangling, coverage, 5. flip repair and tips
         Vf = Vc
         if self.fit_stiffness:
             Vf = self._fit_surface(Vc, target, T_VN, T_samples, self.fit_stiffness, self.fit_iterations)
@@ -481,8 +476,11 @@ class CorrespondenceRemesher:
                                            degenerate_area=self.degenerate_area)
         clock.lap("fit_s")
         Vp, face, ok = self._finish(Vp, face, ok, target, T_VN, T_samples, clock=clock)
+        corr = correspondence(Vp, T_V, T_F, face)  # carried before the outlier pull: the carry has its own
+        Y = self._pull(Vp, target)
+        Vp, ok = Y, ok | (Y != Vp).any(axis=1)
+        clock.lap("tips_s")
         degenerate = face_areas(Vp, self.F) < self.degenerate_area
-        corr = correspondence(Vp, T_V, T_F, face)
         # flipped: against the target surface (the registered positions, folded in places, are
         # no reference for the orientation)
         flipped = faces_against_surface(Vp, self.F, T_V, T_F, T_N)
@@ -493,7 +491,8 @@ class CorrespondenceRemesher:
         clock.lap("checks_s")
 
         to_orig = lambda X_: X_ * diag + centre  # noqa: E731
-        to_norm = np.diag([1 / diag, 1 / diag, 1 / diag, 1.0]) @ _translation(-centre)
+        to_norm = np.diag([1 / diag, 1 / diag, 1 / diag, 1.0])
+        to_norm[:3, 3] = (1 / diag) * -centre
         M_orig = np.linalg.inv(to_norm) @ M @ to_norm
         return RemeshResult(
             V=to_orig(Vp), F=self.F.copy(), V_registered=to_orig(Vc), alignment=M_orig,
@@ -543,6 +542,8 @@ class CorrespondenceRemesher:
         Vp, face, _ = self._finish(Vp, corr.face.copy(), corr.offset == 0, target, vertex_normals(T_V, T_F), T_V,
                                    guard=True, clock=clock)
         corr = correspondence(Vp, T_V, T_F, face)
+        Vp = self._pull(Vp, target)
+        clock.lap("tips_s")
         T_N = target.N
         flipped = faces_against_surface(Vp, self.F, T_V, T_F, T_N)
         degenerate = face_areas(Vp, self.F) < self.degenerate_area
@@ -584,13 +585,6 @@ def _normalised(T_V, name):
     if diag <= 0:
         raise RemeshError(f"{name} has zero extent (all vertices coincide)")
     return (T_V - centre) / diag, centre, diag
-
-
-def _translation(t):
-    """(4, 4) homogeneous translation by ``t (3,)``."""
-    M = np.eye(4)
-    M[:3, 3] = t
-    return M
 
 
 def remesh_to_template(template_V, template_F, target_V, target_F, landmarks, name="target mesh", **options):
