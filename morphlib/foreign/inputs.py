@@ -148,18 +148,17 @@ def remesh_inputs(templates, F, inputs, landmarks, template=0, say=print, names=
             to_db = similarity_transform(scale * P, Q, scale=False) @ np.diag([scale, scale, scale, 1.0])
         V_db = snap_to_grid(V @ to_db[:3, :3].T + to_db[:3, 3], templates[choice])
         same = first is not None and len(V) == len(first[2][0]) and np.array_equal(F_in, first[2][1])
+        mode = "carried" if same else "registered" if first is None else "registered_from_source"
+        say(f"remeshing {names[k]} ({mode}, {len(V)} vertices) ...")
         if same:
-            mode = "carried"
             result = first[0].carry(first[1], V_db, F_in, pairs, name=names[k])
             choice = -1
         elif first is not None:
             # start from the source's remeshing, carried into this input's pose: the deformation
             # from the source's closest database pose to this input's, transferred onto it [SP04]
-            mode = "registered_from_source"
             start_shape = DeformationTransfer(templates[first_choice], first[1].V, F).transfer(templates[choice])
             result = CorrespondenceRemesher(start_shape, F, **remesh_options).remesh(V_db, F_in, pairs, name=names[k])
         else:
-            mode = "registered"
             if choice not in remeshers:
                 remeshers[choice] = CorrespondenceRemesher(templates[choice], F, **remesh_options)
             result = remeshers[choice].remesh(V_db, F_in, pairs, name=names[k])

@@ -151,7 +151,8 @@ def morph_foreign(database, source, target, landmarks=None, target_landmarks=Non
         else:
             ends[role] = aligned[database.index(item)]
     if inputs:
-        remeshed, quality = remesh_inputs(aligned, F, inputs, pairs, template=reference, say=say, names=names)
+        remeshed, quality = remesh_inputs(aligned, F, inputs, pairs, template=reference, say=say, names=names,
+                                          verbose=show_progress)
     else:
         remeshed, quality = np.zeros((0,)), []
     for k, role in enumerate(role for role in ("source", "target") if role in files):
