@@ -477,8 +477,8 @@ class CorrespondenceRemesher:
         clock.lap("fit_s")
         Vp, face, ok = self._finish(Vp, face, ok, target, T_VN, T_samples, clock=clock)
         corr = correspondence(Vp, T_V, T_F, face)  # carried before the outlier pull: the carry has its own
-        Y = self._pull(Vp, target)
-        Vp, ok = Y, ok | (Y != Vp).any(axis=1)
+        Vp = self._pull(Vp, target)
+        ok = ok | faces_on_target(Vp, target)[1]
         clock.lap("tips_s")
         degenerate = face_areas(Vp, self.F) < self.degenerate_area
         # flipped: against the target surface (the registered positions, folded in places, are
