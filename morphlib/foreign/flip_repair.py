@@ -459,11 +459,9 @@ def pull_outliers(Vp, F, target, tolerance, degenerate_area=0.0, rounds=2):
     VF = _vertex_face_incidence(F, len(Vp))
     Vp = Vp.copy()
     for _ in range(rounds):
-        d, face, C = target_closest_points(target, Vp)
-        tri = target.F[face]
-        rim = on_boundary(face, barycentric(C, target.V[tri[:, 0]], target.V[tri[:, 1]], target.V[tri[:, 2]]),
-                          target.F, target.boundary)
-        far = np.flatnonzero((d > tolerance) & ~rim)
+        # every normal agrees within ``near=inf``: ``off_rim`` is the query's border test alone
+        d, _, C, off_rim = target.query(Vp, np.zeros_like(Vp), near=np.inf)
+        far = np.flatnonzero((d > tolerance) & off_rim)
         changed = False
         for v in far[np.argsort(-d[far], kind="stable")]:
             faces = VF[v].indices
@@ -471,16 +469,17 @@ def pull_outliers(Vp, F, target, tolerance, degenerate_area=0.0, rounds=2):
             crossing = local_intersections(Vp, F, faces)
             spread = local_distance(Vp, F, faces, target)
             thin = int(np.count_nonzero(face_areas(Vp, F[faces]) < degenerate_area))
+            start = Vp[v].copy()
             for step in (1.0, 0.5):
-                X = Vp.copy()
-                X[v] = Vp[v] + step * (C[v] - Vp[v])
-                if (flipped_on_target(X, F[faces], target).sum() > flipped
-                        or np.count_nonzero(face_areas(X, F[faces]) < degenerate_area) > thin
-                        or local_intersections(X, F, faces) > crossing
-                        or local_distance(X, F, faces, target) > spread):
-                    continue
-                Vp, changed = X, True
-                break
+                Vp[v] = start + step * (C[v] - start)
+                if not (flipped_on_target(Vp, F[faces], target).sum() > flipped
+                        or np.count_nonzero(face_areas(Vp, F[faces]) < degenerate_area) > thin
+                        or local_intersections(Vp, F, faces) > crossing
+                        or local_distance(Vp, F, faces, target) > spread):
+                    changed = True
+                    break
+            else:
+                Vp[v] = start
         if not changed:
             break
     return Vp

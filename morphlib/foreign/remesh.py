@@ -477,8 +477,9 @@ class CorrespondenceRemesher:
         clock.lap("fit_s")
         Vp, face, ok = self._finish(Vp, face, ok, target, T_VN, T_samples, clock=clock)
         corr = correspondence(Vp, T_V, T_F, face)  # carried before the outlier pull: the carry has its own
-        Vp = self._pull(Vp, target)
-        ok = ok | faces_on_target(Vp, target)[1]
+        Y = self._pull(Vp, target)
+        moved = np.flatnonzero((Y != Vp).any(axis=1))
+        Vp, ok[moved] = Y, faces_on_target(Y[moved], target)[1]  # a half-way move stays unprojected
         clock.lap("tips_s")
         degenerate = face_areas(Vp, self.F) < self.degenerate_area
         # flipped: against the target surface (the registered positions, folded in places, are
